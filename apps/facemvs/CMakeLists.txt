@@ -1,0 +1,1 @@
+add_executable(facemvs main.cc)

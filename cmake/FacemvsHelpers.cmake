@@ -1,0 +1,31 @@
+# facemvs_add_library(NAME SOURCES ... DEPS ...): one CMake library per module.
+function(facemvs_add_library name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPS;PRIVATE_DEPS" ${ARGN})
+  add_library(facemvs_${name} STATIC ${ARG_SOURCES})
+  target_include_directories(facemvs_${name} PUBLIC
+    ${PROJECT_SOURCE_DIR}/include ${PROJECT_BINARY_DIR}/generated)
+  target_link_libraries(facemvs_${name} PUBLIC ${ARG_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
+endfunction()
+
+# facemvs_add_test(MODULE NAME SOURCES ... DEPS ... [LABELS ...]): registers MODULE/NAME,
+# so that `ctest -R core/` runs one module's tests.
+function(facemvs_add_test module name)
+  cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;DEPS;LABELS" ${ARGN})
+  if(NOT FACEMVS_BUILD_TESTS)
+    return()
+  endif()
+  set(target ${module}_${name}_test)
+  add_executable(${target} ${ARG_SOURCES})
+  target_link_libraries(${target} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${target} PRIVATE
+    FACEMVS_SHARED_DIR="${FACEMVS_SHARED_DIR}"
+    FACEMVS_BINARY="$<TARGET_FILE:facemvs>")
+  add_test(NAME ${module}/${name} COMMAND ${target})
+  set(labels ${module} ${ARG_LABELS})
+  set(timeout 600)
+  if(ARG_TIMEOUT)
+    set(timeout ${ARG_TIMEOUT})
+  endif()
+  set_tests_properties(${module}/${name} PROPERTIES LABELS "${labels}" TIMEOUT ${timeout}
+    SKIP_RETURN_CODE 77)
+endfunction()

@@ -1,0 +1,5 @@
+add_subdirectory(core)
+add_subdirectory(render)
+add_subdirectory(morph)
+add_subdirectory(synth)
+add_subdirectory(eval)

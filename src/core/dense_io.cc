@@ -1,0 +1,69 @@
+#include "facemvs/core/dense_io.h"
+
+#include <fstream>
+#include <locale>
+#include <vector>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+
+namespace facemvs {
+
+cv::Mat ReadDenseMap(std::istream& in, const std::string& source) {
+  in.imbue(std::locale::classic());
+  int width = 0, height = 0, channels = 0;
+  char s1 = 0, s2 = 0, s3 = 0;
+  if (!(in >> width >> s1 >> height >> s2 >> channels >> s3) || s1 != '&' || s2 != '&' ||
+      s3 != '&') {
+    ThrowError("'", source, "' is not a COLMAP dense map (header 'W&H&C&' expected).");
+  }
+  if (width <= 0 || height <= 0 || (channels != 1 && channels != 3) ||
+      static_cast<int64_t>(width) * height > (int64_t{1} << 28)) {
+    ThrowError("'", source, "' has an invalid size ", width, "x", height, "x", channels, ".");
+  }
+  const size_t n = static_cast<size_t>(width) * height * channels;
+  std::vector<float> data(n);
+  if (!in.read(reinterpret_cast<char*>(data.data()), static_cast<std::streamsize>(n * 4))) {
+    ThrowError("'", source, "' is truncated: the header announces ", width, "x", height, "x",
+               channels, " values.");
+  }
+  cv::Mat map(height, width, CV_32FC(channels));
+  for (int c = 0; c < channels; ++c) {
+    for (int y = 0; y < height; ++y) {
+      float* row = map.ptr<float>(y);
+      for (int x = 0; x < width; ++x) {
+        row[x * channels + c] = data[(static_cast<size_t>(c) * height + y) * width + x];
+      }
+    }
+  }
+  return map;
+}
+
+cv::Mat ReadDenseMapFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) ThrowError("Cannot open dense map '", path, "'.");
+  return ReadDenseMap(in, path);
+}
+
+void WriteDenseMap(const cv::Mat& map, std::ostream& out) {
+  FACEMVS_CHECK(map.depth() == CV_32F);
+  const int channels = map.channels();
+  out << map.cols << "&" << map.rows << "&" << channels << "&";
+  std::vector<float> data(static_cast<size_t>(map.total()) * channels);
+  for (int c = 0; c < channels; ++c) {
+    for (int y = 0; y < map.rows; ++y) {
+      const float* row = map.ptr<float>(y);
+      for (int x = 0; x < map.cols; ++x) {
+        data[(static_cast<size_t>(c) * map.rows + y) * map.cols + x] = row[x * channels + c];
+      }
+    }
+  }
+  out.write(reinterpret_cast<const char*>(data.data()),
+            static_cast<std::streamsize>(data.size() * 4));
+}
+
+void WriteDenseMapFile(const cv::Mat& map, const std::string& path) {
+  WriteStreamAtomic(path, [&](std::ostream& out) { WriteDenseMap(map, out); }, true);
+}
+
+}  // namespace facemvs

@@ -1,0 +1,120 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <opencv2/core.hpp>
+#include <sstream>
+
+#include "facemvs/core/dense_io.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/mesh_io.h"
+
+namespace facemvs {
+namespace {
+
+TriangleMesh MakeMesh() {
+  TriangleMesh mesh;
+  mesh.vertices = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0.5f}};
+  mesh.faces = {{0, 1, 2}, {1, 3, 2}};
+  mesh.colors = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1, 1}};
+  mesh.ComputeVertexNormals();
+  return mesh;
+}
+
+TEST(Ply, BinaryAndAsciiRoundTrip) {
+  const TriangleMesh mesh = MakeMesh();
+  for (bool binary : {true, false}) {
+    std::stringstream buffer;
+    WritePly(mesh, buffer, binary);
+    const TriangleMesh back = ReadPly(buffer, "test.ply");
+    ASSERT_EQ(back.vertices.size(), 4u);
+    ASSERT_EQ(back.faces.size(), 2u);
+    for (int i = 0; i < 4; ++i) {
+      EXPECT_NEAR((back.vertices[i] - mesh.vertices[i]).norm(), 0, 1e-6);
+      EXPECT_NEAR((back.normals[i] - mesh.normals[i]).norm(), 0, 1e-6);
+      EXPECT_NEAR((back.colors[i] - mesh.colors[i]).norm(), 0, 1e-6);
+    }
+    EXPECT_EQ(back.faces[1], mesh.faces[1]);
+  }
+}
+
+TEST(Ply, TruncatedBodyIsAnError) {
+  std::stringstream buffer;
+  WritePly(MakeMesh(), buffer, true);
+  std::string bytes = buffer.str();
+  bytes.resize(bytes.size() - 7);
+  std::istringstream in(bytes);
+  EXPECT_THROW(ReadPly(in, "t.ply"), Error);
+  std::istringstream not_ply("obj\n");
+  EXPECT_THROW(ReadPly(not_ply, "n.ply"), Error);
+}
+
+TEST(Obj, ParsesFansNegativeIndicesAndTexcoords) {
+  std::istringstream in(
+      "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+      "f 1/1 2/2 3/3 4/4\nf -4/-4 -2/-2 -1/-1\n");
+  const TriangleMesh mesh = ReadObj(in, "q.obj", nullptr);
+  EXPECT_EQ(mesh.faces.size(), 3u);
+  EXPECT_EQ(mesh.face_texcoords.size(), 3u);
+  EXPECT_EQ(mesh.faces[2], Eigen::Vector3i(0, 2, 3));
+}
+
+TEST(Obj, OutOfRangeIndexIsAnError) {
+  std::istringstream in("v 0 0 0\nv 1 0 0\nf 1 2 3\n");
+  try {
+    ReadObj(in, "bad.obj", nullptr);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("line 3"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Obj, FileRoundTripWithTexture) {
+  const std::string dir = (std::filesystem::temp_directory_path() / "facemvs_obj_test").string();
+  CreateDirs(dir);
+  TriangleMesh mesh = MakeMesh();
+  mesh.colors.clear();
+  mesh.texcoords = {{0, 0}, {1, 0}, {0, 1}, {1, 1}};
+  mesh.face_texcoords = {{0, 1, 2}, {1, 3, 2}};
+  mesh.texture = cv::Mat(8, 8, CV_8UC3, cv::Scalar(10, 20, 30));
+  const std::string path = JoinPath(dir, "m.obj");
+  WriteObjFile(mesh, path);
+  const TriangleMesh back = ReadObjFile(path);
+  EXPECT_EQ(back.faces.size(), 2u);
+  EXPECT_TRUE(back.HasTexture());
+  EXPECT_EQ(back.texture.at<cv::Vec3b>(3, 3), cv::Vec3b(10, 20, 30));
+  std::filesystem::remove_all(dir);
+}
+
+TEST(DenseMap, RoundTripOneAndThreeChannels) {
+  cv::Mat depth(3, 5, CV_32F);
+  cv::randu(depth, 0.1, 2.0);
+  cv::Mat normals(3, 5, CV_32FC3);
+  cv::randu(normals, -1, 1);
+  for (const cv::Mat& m : {depth, normals}) {
+    std::stringstream buffer;
+    WriteDenseMap(m, buffer);
+    EXPECT_EQ(buffer.str().rfind("5&3&", 0), 0u);
+    const cv::Mat back = ReadDenseMap(buffer, "m.bin");
+    EXPECT_EQ(cv::norm(back, m, cv::NORM_INF), 0.0);
+  }
+}
+
+TEST(AtomicOutput, UncommittedWriteLeavesNothing) {
+  const std::string dir = (std::filesystem::temp_directory_path() / "facemvs_atomic").string();
+  CreateDirs(dir);
+  const std::string path = JoinPath(dir, "out.txt");
+  {
+    AtomicOutputFile file(path);
+    file.stream() << "partial";
+  }
+  EXPECT_FALSE(FileExists(path));
+  EXPECT_EQ(std::distance(std::filesystem::directory_iterator(dir),
+                          std::filesystem::directory_iterator()),
+            0);
+  EXPECT_THROW(AtomicOutputFile(JoinPath(dir, "missing/out.txt")), Error);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace facemvs
