@@ -1,1 +1,296 @@
-int main() { return 0; }
+// facemvs command line: parses options into each stage's options struct and calls its
+// RunX(). Exit status: 0 success, 1 bad input or failure (one sentence on stderr), 2 usage
+// error, 3 command not built yet.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/run_record.h"
+#include "facemvs/pipeline/commands.h"
+#include "facemvs/pipeline/versions.h"
+#include "facemvs/synth/synth.h"
+#include "facemvs/version.h"
+
+namespace facemvs {
+namespace {
+
+constexpr int kExitNotBuilt = 3;
+
+struct NotBuilt {
+  std::string command;
+  std::string issue;
+};
+
+void ParseSize(const std::string& text, int* width, int* height) {
+  const auto x = text.find('x');
+  try {
+    if (x == std::string::npos) throw std::invalid_argument("no x");
+    size_t used_w = 0, used_h = 0;
+    *width = std::stoi(text.substr(0, x), &used_w);
+    *height = std::stoi(text.substr(x + 1), &used_h);
+    if (used_w != x || used_h != text.size() - x - 1) throw std::invalid_argument("extra");
+  } catch (const std::exception&) {
+    ThrowError("--size '", text, "' is not of the form WIDTHxHEIGHT (e.g. 800x600).");
+  }
+  if (*width <= 0 || *height <= 0) {
+    ThrowError("--size ", text, " must have a positive width and height.");
+  }
+}
+
+Eigen::Vector3d ParseVector(const std::string& text, const char* what) {
+  Eigen::Vector3d v;
+  char c1 = 0, c2 = 0;
+  std::istringstream s(text);
+  if (!(s >> v.x() >> c1 >> v.y() >> c2 >> v.z()) || c1 != ',' || c2 != ',') {
+    ThrowError(what, " '", text, "' is not of the form X,Y,Z.");
+  }
+  return v;
+}
+
+void Record(const std::string& dir, const nlohmann::json& options, const StageTimer& timer) {
+  if (dir.empty() || !DirExists(dir)) return;
+  AppendRunRecord(dir, BuildVersions(), options, timer.Stop());
+}
+
+void AddLightingOptions(CLI::App* cmd, RenderOptions* render, std::string* light) {
+  cmd->add_option("--ambient", render->ambient, "Ambient light term")->capture_default_str();
+  cmd->add_option("--diffuse", render->diffuse, "Lambertian light term")->capture_default_str();
+  cmd->add_option("--light", *light, "Direction towards the light in world coordinates, X,Y,Z")
+      ->capture_default_str();
+}
+
+void AddSynth(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "synth", "Render a synthetic capture with ground truth (cameras, depth, masks, chessboards)");
+  auto o = std::make_shared<SynthOptions>();
+  auto mesh = std::make_shared<std::string>();
+  auto model = std::make_shared<ModelSubjectOptions>();
+  auto size = std::make_shared<std::string>("800x600");
+  auto background = std::make_shared<std::string>("plain");
+  auto expressions = std::make_shared<std::vector<std::string>>();
+  auto builtin = std::make_shared<bool>(false);
+  auto light = std::make_shared<std::string>("0.4,0.6,1");
+  cmd->add_option("--mesh", *mesh, "Subject mesh: OBJ with texture, or OBJ/PLY with vertex colours "
+                                   "(metres, +Y up, face towards +Z)");
+  cmd->add_option("--model", model->model_path, "3DMM HDF5 file: a random identity as subject");
+  cmd->add_option("--identity-seed", model->identity_seed, "Seed of the 3DMM identity")
+      ->capture_default_str();
+  cmd->add_option("--expression", *expressions, "Blendshape NAME=WEIGHT (repeatable)");
+  cmd->add_flag("--builtin", *builtin, "Use the built-in procedural head");
+  cmd->add_option("--out", o->out_dir, "Output folder (created; replaced if an earlier capture)")
+      ->required();
+  cmd->add_option("--views", o->views, "Number of views")->capture_default_str();
+  cmd->add_option("--arc", o->arc_deg, "Arc around the head, degrees")->capture_default_str();
+  cmd->add_option("--elevation-jitter", o->elevation_jitter_deg, "Elevation jitter, +- degrees")
+      ->capture_default_str();
+  cmd->add_option("--distance", o->distance, "Camera distance to the head centre, metres")
+      ->capture_default_str();
+  cmd->add_option("--size", *size, "Image size WIDTHxHEIGHT")->capture_default_str();
+  cmd->add_option("--hfov", o->hfov_deg, "Horizontal field of view, degrees")->capture_default_str();
+  cmd->add_option("--k1", o->k1, "Radial distortion k1")->capture_default_str();
+  cmd->add_option("--k2", o->k2, "Radial distortion k2")->capture_default_str();
+  cmd->add_option("--noise", o->noise_sigma, "Gaussian pixel noise sigma in [0,1] units")
+      ->capture_default_str();
+  cmd->add_option("--exposure-jitter", o->exposure_jitter, "Per-view gain in 1 +- jitter")
+      ->capture_default_str();
+  cmd->add_option("--blur", o->blur_sigma, "Gaussian blur sigma, pixels")->capture_default_str();
+  cmd->add_option("--background", *background, "plain or clutter")->capture_default_str();
+  cmd->add_option("--seed", o->seed, "Random seed (captures are deterministic per seed)")
+      ->capture_default_str();
+  cmd->add_option("--calibration-views", o->calibration_views, "Chessboard photos (0: none)")
+      ->capture_default_str();
+  cmd->add_option("--board-square", o->board_square, "Chessboard square, metres")
+      ->capture_default_str();
+  AddLightingOptions(cmd, &o->lighting, light.get());
+  cmd->callback([=]() {
+    StageTimer timer("synth");
+    ParseSize(*size, &o->width, &o->height);
+    o->lighting.light_direction_in_world = ParseVector(*light, "--light");
+    if (*background == "plain") {
+      o->background = SynthBackground::kPlain;
+    } else if (*background == "clutter") {
+      o->background = SynthBackground::kClutter;
+    } else {
+      ThrowError("--background must be plain or clutter (got '", *background, "').");
+    }
+    const int sources = !mesh->empty() + !model->model_path.empty() + *builtin;
+    if (sources != 1) ThrowError("synth needs exactly one of --mesh, --model or --builtin.");
+    o->Check();
+    SynthSubject subject;
+    if (!mesh->empty()) {
+      subject = LoadMeshSubject(*mesh);
+    } else if (*builtin) {
+      subject = MakeBuiltinSubject();
+    } else {
+      for (const std::string& e : *expressions) {
+        const auto eq = e.find('=');
+        float w = 0;
+        try {
+          if (eq == std::string::npos) throw std::invalid_argument("no =");
+          w = std::stof(e.substr(eq + 1));
+        } catch (const std::exception&) {
+          ThrowError("--expression '", e, "' is not of the form NAME=WEIGHT.");
+        }
+        model->expressions.emplace_back(e.substr(0, eq), w);
+      }
+      subject = MakeModelSubject(*model);
+    }
+    const SynthSummary summary = RunSynth(*o, subject);
+    nlohmann::json options = o->ToJson();
+    options["subject"] = subject.description;
+    Record(o->out_dir, options, timer);
+    std::printf("synth: %d views and %d chessboard photos in %.1f s -> %s\n", summary.views,
+                summary.calibration_views, summary.seconds, o->out_dir.c_str());
+  });
+}
+
+void AddRender(CLI::App& app) {
+  auto* cmd = app.add_subcommand("render", "Render a mesh into the cameras of a workspace");
+  auto o = std::make_shared<RenderCommandOptions>();
+  auto renderer = std::make_shared<std::string>("embree");
+  auto light = std::make_shared<std::string>("0.4,0.6,1");
+  cmd->add_option("--mesh", o->mesh_path, "Mesh to render (OBJ or PLY)")->required();
+  cmd->add_option("--workspace", o->workspace, "Workspace whose sparse/ cameras are used");
+  cmd->add_option("--sparse", o->sparse_dir, "A COLMAP text model instead of WORKSPACE/sparse");
+  cmd->add_option("--renderer", *renderer, "embree or osmesa")->capture_default_str();
+  cmd->add_option("--out", o->out_dir, "Output folder")->required();
+  cmd->add_option("--only", o->only, "Render only these image names");
+  cmd->add_flag("--unlit", o->render.unlit, "Albedo only (for texture-baked reconstructions)");
+  AddLightingOptions(cmd, &o->render, light.get());
+  cmd->callback([=]() {
+    StageTimer timer("render");
+    o->renderer = RendererTypeFromName(*renderer);
+    o->render.light_direction_in_world = ParseVector(*light, "--light");
+    const int n = RunRender(*o);
+    Record(o->workspace.empty() ? o->out_dir : o->workspace,
+           {{"mesh", o->mesh_path}, {"renderer", *renderer}, {"out", o->out_dir},
+            {"unlit", o->render.unlit}},
+           timer);
+    std::printf("render: %d views with %s -> %s\n", n, renderer->c_str(), o->out_dir.c_str());
+  });
+}
+
+void AddEval(CLI::App& app) {
+  auto* cmd = app.add_subcommand("eval", "Measure renders against photos and a mesh against a reference");
+  auto o = std::make_shared<EvalCommandOptions>();
+  auto region = std::make_shared<std::string>("face");
+  auto holdout = std::make_shared<std::string>();
+  cmd->add_option("--workspace", o->workspace, "Workspace (defaults for every path)");
+  cmd->add_option("--photos", o->photos_dir, "Folder of photos");
+  cmd->add_option("--renders", o->renders_dir, "Folder of renders with the photos' names");
+  cmd->add_option("--masks", o->masks_dir, "Folder of 8-bit masks limiting the pixels measured");
+  cmd->add_option("--holdout", *holdout, "Comma-separated image names to measure");
+  cmd->add_option("--reference", o->reference_mesh, "Reference mesh (ground truth)");
+  cmd->add_option("--target", o->target, "Reconstruction: mesh or point cloud");
+  cmd->add_option("--region", *region, "face or all")->capture_default_str();
+  cmd->add_option("--cameras", o->cameras_dir, "True cameras (COLMAP text) defining the face region");
+  cmd->add_option("--align", o->align, "none or cameras")->capture_default_str();
+  cmd->add_option("--estimated-cameras", o->estimated_cameras_dir,
+                  "The cameras the target was reconstructed in (for --align cameras)");
+  cmd->add_option("--spacing", o->geometry.sample_spacing_m, "Surface sampling, metres")
+      ->capture_default_str();
+  cmd->add_option("--out", o->out_json, "report.json path (an .html is written beside it)");
+  cmd->callback([=]() {
+    StageTimer timer("eval");
+    if (*region == "face") {
+      o->geometry.region = EvalRegion::kFace;
+    } else if (*region == "all") {
+      o->geometry.region = EvalRegion::kAll;
+    } else {
+      ThrowError("--region must be face or all (got '", *region, "').");
+    }
+    std::stringstream names(*holdout);
+    for (std::string n; std::getline(names, n, ',');) {
+      if (!n.empty()) o->holdout.push_back(n);
+    }
+    const nlohmann::json report = RunEval(*o);
+    Record(o->workspace.empty() ? ParentPath(o->out_json) : o->workspace,
+           {{"reference", o->reference_mesh}, {"target", o->target}, {"region", *region},
+            {"align", o->align}},
+           timer);
+    std::printf("%s\n", report.dump(2).c_str());
+  });
+}
+
+void AddDemo(CLI::App& app) {
+  auto* cmd = app.add_subcommand("demo", "Synthesize the built-in head and measure it end to end");
+  auto o = std::make_shared<DemoOptions>();
+  cmd->add_option("--out", o->out_dir, "Output folder")->capture_default_str();
+  cmd->add_option("--views", o->views, "Number of views")->capture_default_str();
+  cmd->callback([=]() { RunDemo(*o); });
+}
+
+void AddNotBuilt(CLI::App& app, const std::string& name, const std::string& what,
+                 const std::string& issue) {
+  auto* cmd = app.add_subcommand(name, what + " [not built yet]");
+  cmd->allow_extras();
+  cmd->callback([name, issue]() { throw NotBuilt{name, issue}; });
+}
+
+int Main(int argc, char** argv) {
+  CLI::App app{"facemvs: photographs of a face to a metric, textured 3D face, with a measured "
+               "quality report. CPU only."};
+  app.require_subcommand(1);
+  bool verbose = false, quiet = false;
+  app.add_flag("-v,--verbose", verbose, "Debug output");
+  app.add_flag("-q,--quiet", quiet, "Warnings and errors only");
+  app.set_version_flag("--version", std::string("facemvs ") + FACEMVS_VERSION + " (" +
+                                        FACEMVS_GIT_COMMIT + ")");
+  app.parse_complete_callback([&]() {
+    SetLogLevel(verbose ? LogLevel::kDebug : quiet ? LogLevel::kWarning : LogLevel::kInfo);
+  });
+  AddNotBuilt(app, "calibrate", "Chessboard calibration of the camera", "#3");
+  AddNotBuilt(app, "sfm", "COLMAP structure from motion", "#3");
+  AddNotBuilt(app, "import", "Import known cameras (COLMAP model, transforms.json)", "#3");
+  AddNotBuilt(app, "export", "Export cameras (COLMAP model, transforms.json)", "#3");
+  AddNotBuilt(app, "landmarks", "68 face landmarks per view and in 3D", "#4");
+  AddNotBuilt(app, "mask", "Skin and face masks per view", "#4");
+  AddNotBuilt(app, "depth", "Plane-sweep depth maps on reference views", "#5");
+  AddNotBuilt(app, "fuse", "Fusion of depth maps into an oriented point cloud", "#5");
+  AddNotBuilt(app, "fit", "3DMM fit with Ceres and regularization", "#6");
+  AddNotBuilt(app, "mesh", "CGAL surface reconstruction and clean-up", "#7");
+  AddNotBuilt(app, "texture", "Multi-view texture atlas", "#7");
+  AddRender(app);
+  AddEval(app);
+  AddNotBuilt(app, "run", "The whole pipeline", "#8");
+  AddSynth(app);
+  AddDemo(app);
+  AddNotBuilt(app, "batch", "Many captures, one summary table", "#8");
+  const std::string command = argc > 1 ? argv[1] : "";
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::fprintf(stderr, "facemvs: %s (see 'facemvs %s--help').\n", e.what(),
+                 command.empty() || command[0] == '-' ? "" : (command + " ").c_str());
+    return 2;
+  } catch (const NotBuilt& e) {
+    std::fprintf(stderr,
+                 "facemvs: the '%s' command is not built yet (tracked in issue %s); nothing was "
+                 "done.\n",
+                 e.command.c_str(), e.issue.c_str());
+    return kExitNotBuilt;
+  } catch (const Error& e) {
+    std::fprintf(stderr, "facemvs %s: %s\n", command.c_str(), e.what());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "facemvs %s: unexpected failure: %s\n", command.c_str(), e.what());
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace facemvs
+
+int main(int argc, char** argv) { return facemvs::Main(argc, argv); }

@@ -23,6 +23,7 @@ class EmbreeRenderer : public Renderer {
     out.color = cv::Mat(camera.height, camera.width, CV_32FC3, cv::Scalar::all(0));
     out.depth = cv::Mat(camera.height, camera.width, CV_32F, cv::Scalar(0));
     out.mask = cv::Mat(camera.height, camera.width, CV_8U, cv::Scalar(0));
+    out.face_id = cv::Mat(camera.height, camera.width, CV_32S, cv::Scalar(-1));
     const Eigen::Matrix3d world_from_cam_r = cam_from_world.rotation.inverse().toRotationMatrix();
     const Eigen::Vector3f origin = cam_from_world.Inverse().translation.cast<float>();
     const TriangleMesh& mesh = scene_.mesh;
@@ -58,6 +59,7 @@ class EmbreeRenderer : public Renderer {
             cv::Vec3f(albedo.x() * shade, albedo.y() * shade, albedo.z() * shade);
         out.depth.at<float>(y, x) = hit.t;
         out.mask.at<uint8_t>(y, x) = 255;
+        out.face_id.at<int>(y, x) = hit.face;
       }
     }
     return out;

@@ -15,10 +15,11 @@ namespace facemvs {
 
 struct RenderOptions {
   // Lighting: albedo * (ambient + diffuse * max(0, n . l)); both sides of a surface are lit.
-  double ambient = 0.35;
-  double diffuse = 0.65;
-  // Direction towards the light, in world coordinates (normalized internally).
-  Eigen::Vector3d light_direction_in_world = Eigen::Vector3d(0.3, 0.5, 1.0);
+  double ambient = 0.45;
+  double diffuse = 0.55;
+  // Direction towards the light, in world coordinates (normalized internally): above and
+  // to the left of a face that looks towards +Z.
+  Eigen::Vector3d light_direction_in_world = Eigen::Vector3d(0.4, 0.6, 1.0);
   // Albedo only (what a texture-baked reconstruction is compared with).
   bool unlit = false;
   // Albedo of a mesh with neither texture nor vertex colours.
@@ -33,6 +34,7 @@ struct RenderResult {
   cv::Mat color;  // CV_32FC3, BGR in [0, 1]; 0 where nothing is hit
   cv::Mat depth;  // CV_32F, z along the optical axis in metres; 0 where nothing is hit
   cv::Mat mask;   // CV_8U, 255 where the mesh covers the pixel centre
+  cv::Mat face_id;  // CV_32S, the face hit per pixel, -1 elsewhere (Embree only; else empty)
 };
 
 enum class RendererType { kEmbree, kOSMesa };

@@ -1,0 +1,56 @@
+// A 3D Morphable Model in the Basel Face Model 2017 HDF5 layout (ICT Face Model Light ships in
+// it). Shape = mean + U_id (sigma_id * alpha) + U_exp (sigma_exp * beta) [+ blendshapes],
+// alpha, beta ~ N(0, I). Blanz & Vetter, "A Morphable Model for the Synthesis of 3D Faces",
+// SIGGRAPH 1999; Gerig et al., "Morphable Face Models - An Open Framework", FG 2018.
+#pragma once
+
+#include <Eigen/Core>
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "facemvs/core/mesh.h"
+
+namespace facemvs {
+
+struct MorphableModelOptions {
+  // Modes kept from the file; -1 keeps all.
+  int max_identity_modes = -1;
+  int max_expression_modes = -1;
+  void Check() const;
+};
+
+struct MorphableModel {
+  Eigen::VectorXf shape_mean;          // 3N, metres
+  Eigen::MatrixXf shape_basis;         // 3N x K, orthonormal columns
+  Eigen::VectorXf shape_variance;      // K
+  Eigen::VectorXf expression_mean;     // 3N (may be zero)
+  Eigen::MatrixXf expression_basis;    // 3N x E
+  Eigen::VectorXf expression_variance; // E
+  Eigen::MatrixXf blendshape_deltas;   // B x 3N (optional: empty when absent)
+  std::vector<std::string> blendshape_names;
+  std::vector<Eigen::Vector3i> faces;
+  std::vector<int> landmarks_ibug68;  // 68 vertex ids in dlib's order (optional)
+  std::map<std::string, std::pair<int, int>> regions;  // name -> [first, last) vertex ids
+
+  int NumVertices() const { return static_cast<int>(shape_mean.size() / 3); }
+  int NumIdentityModes() const { return static_cast<int>(shape_basis.cols()); }
+  int NumExpressionModes() const { return static_cast<int>(expression_basis.cols()); }
+
+  // Vertex positions (3N) for identity coefficients `alpha` (size <= K, rest zero) and
+  // expression PCA coefficients `beta` (size <= E).
+  Eigen::VectorXf Shape(const Eigen::VectorXf& alpha, const Eigen::VectorXf& beta) const;
+  // Adds blendshape `name` with weight `w` to `shape`; throws for unknown names.
+  void AddBlendshape(const std::string& name, float w, Eigen::VectorXf* shape) const;
+  // A mesh of the model topology with the given vertex positions.
+  TriangleMesh ToMesh(const Eigen::VectorXf& shape) const;
+  // True if vertex v lies in region `name` (false for unknown regions).
+  bool InRegion(const std::string& name, int v) const;
+};
+
+// Throws facemvs::Error naming the file and the missing or malformed dataset.
+MorphableModel LoadMorphableModel(const std::string& path,
+                                  const MorphableModelOptions& options = MorphableModelOptions());
+
+}  // namespace facemvs

@@ -1,0 +1,53 @@
+// The testable bodies of the command-line commands: apps/facemvs only parses options into
+// these structs and calls RunX().
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "facemvs/eval/geometry_metrics.h"
+#include "facemvs/render/renderer.h"
+
+namespace facemvs {
+
+struct RenderCommandOptions {
+  std::string mesh_path;
+  std::string workspace;        // renders into the cameras of WORKSPACE/sparse
+  std::string sparse_dir;       // overrides WORKSPACE/sparse
+  std::string out_dir;          // NAME.png, masks/NAME.png, depth_maps/NAME.geometric.bin
+  RendererType renderer = RendererType::kEmbree;
+  RenderOptions render;
+  std::vector<std::string> only;  // image names to render; empty: all
+  void Check() const;
+};
+// Returns the number of views rendered.
+int RunRender(const RenderCommandOptions& options);
+
+struct EvalCommandOptions {
+  std::string workspace;
+  // Image measures: photos vs renders (same file names); masks restrict the pixels.
+  std::string photos_dir, renders_dir, masks_dir;
+  std::vector<std::string> holdout;  // image names; empty: every render present
+  // Geometry measures.
+  std::string reference_mesh, target;
+  std::string cameras_dir;           // the cameras defining the face region
+  std::string align = "none";        // none | cameras
+  std::string estimated_cameras_dir;  // with --align cameras: the model the target lives in
+  GeometryEvalOptions geometry;
+  std::string out_json, out_html;
+  void Check() const;
+};
+// Returns the report (also written to out_json / out_html).
+nlohmann::json RunEval(const EvalCommandOptions& options);
+
+struct DemoOptions {
+  std::string out_dir = "facemvs-demo";
+  int views = 12;
+  int width = 640, height = 480;
+  void Check() const;
+};
+// Returns the report path.
+std::string RunDemo(const DemoOptions& options);
+
+}  // namespace facemvs

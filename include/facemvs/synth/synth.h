@@ -1,0 +1,86 @@
+// Synthetic captures with ground truth: a subject rendered from cameras on an arc around the
+// head, the true cameras as a COLMAP model, true depth maps and masks, and chessboard photos
+// taken with the same lens.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "facemvs/core/mesh.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/render/renderer.h"
+
+namespace facemvs {
+
+enum class SynthBackground { kPlain, kClutter };
+
+struct SynthOptions {
+  std::string out_dir;
+  int views = 24;
+  double arc_deg = 180;               // around the vertical axis through the head, centred on +Z
+  double elevation_jitter_deg = 10;   // uniform in +-jitter
+  double distance = 0.6;              // camera to head centre, metres
+  int width = 800;
+  int height = 600;
+  double hfov_deg = 40;
+  double k1 = 0, k2 = 0;              // radial distortion of the lens
+  double noise_sigma = 0;             // Gaussian pixel noise, in [0, 1] units
+  double exposure_jitter = 0;         // per-view gain uniform in 1 +- jitter
+  double blur_sigma = 0;              // Gaussian blur in pixels
+  SynthBackground background = SynthBackground::kPlain;
+  uint32_t seed = 0;
+  int calibration_views = 15;         // chessboard photos (0: none)
+  int board_columns = 9, board_rows = 6;  // inner corners
+  double board_square = 0.024;        // metres
+  RenderOptions lighting;
+
+  void Check() const;
+  nlohmann::json ToJson() const;
+};
+
+// What is rendered: a mesh with texture or vertex colours, in metres, +Y up, face towards +Z.
+struct SynthSubject {
+  TriangleMesh mesh;
+  std::string description;
+  Eigen::Vector3d head_center = Eigen::Vector3d::Zero();
+  std::vector<uint8_t> face_region;  // per face: 1 if in the face region (optional)
+  nlohmann::json truth = nlohmann::json::object();  // subject-specific truth (coefficients...)
+};
+
+// A mesh file (OBJ with texture, or OBJ/PLY with vertex colours); throws for meshes with
+// neither UVs nor colours or a missing texture.
+SynthSubject LoadMeshSubject(const std::string& path);
+// The built-in procedural head.
+SynthSubject MakeBuiltinSubject();
+
+struct ModelSubjectOptions {
+  std::string model_path;
+  uint32_t identity_seed = 0;
+  std::vector<std::pair<std::string, float>> expressions;  // blendshape name, weight
+  int subdivisions = 2;  // midpoint subdivisions: finer vertex colours for stereo
+  void Check() const;
+};
+// A random identity of the 3DMM with a procedural skin; truth holds the coefficients and the
+// 68 true 3D landmarks.
+SynthSubject MakeModelSubject(const ModelSubjectOptions& options);
+
+// The head centre guessed from a bust: below the top of the head, centred on the upper part.
+Eigen::Vector3d EstimateHeadCenter(const TriangleMesh& mesh);
+
+// Cameras on the arc (what synth renders from).
+SparseModel MakeArcCameras(const SynthOptions& options, const Eigen::Vector3d& head_center);
+
+struct SynthSummary {
+  int views = 0;
+  int calibration_views = 0;
+  double seconds = 0;
+};
+
+// Writes the capture into options.out_dir atomically (built beside it, then renamed).
+SynthSummary RunSynth(const SynthOptions& options, const SynthSubject& subject);
+
+}  // namespace facemvs

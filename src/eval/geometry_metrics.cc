@@ -1,0 +1,317 @@
+#include "facemvs/eval/geometry_metrics.h"
+
+#include <CGAL/AABB_traits.h>
+#include <CGAL/AABB_tree.h>
+#include <CGAL/AABB_triangle_primitive.h>
+#include <CGAL/Orthogonal_k_neighbor_search.h>
+#include <CGAL/Search_traits_3.h>
+#include <CGAL/Simple_cartesian.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/render/ray_caster.h"
+
+namespace facemvs {
+namespace {
+
+using K = CGAL::Simple_cartesian<double>;
+using Point = K::Point_3;
+using Triangle = K::Triangle_3;
+using TriangleIterator = std::vector<Triangle>::const_iterator;
+using Primitive = CGAL::AABB_triangle_primitive<K, TriangleIterator>;
+using AabbTree = CGAL::AABB_tree<CGAL::AABB_traits<K, Primitive>>;
+using SearchTraits = CGAL::Search_traits_3<K>;
+using NeighborSearch = CGAL::Orthogonal_k_neighbor_search<SearchTraits>;
+
+Point ToCgal(const Eigen::Vector3d& p) { return Point(p.x(), p.y(), p.z()); }
+Eigen::Vector3d ToEigen(const Point& p) { return {p.x(), p.y(), p.z()}; }
+
+// Distances from points to a mesh surface (exact, through an AABB tree) or to a point cloud.
+class SurfaceDistance {
+ public:
+  explicit SurfaceDistance(const TriangleMesh& mesh) {
+    if (mesh.IsPointCloud()) {
+      std::vector<Point> points;
+      for (const auto& v : mesh.vertices) points.emplace_back(v.x(), v.y(), v.z());
+      kd_tree_ = std::make_unique<NeighborSearch::Tree>(points.begin(), points.end());
+      kd_tree_->build();
+    } else {
+      for (size_t f = 0; f < mesh.faces.size(); ++f) {
+        const auto& t = mesh.faces[f];
+        Triangle tri(ToCgal(mesh.vertices[t[0]].cast<double>()),
+                     ToCgal(mesh.vertices[t[1]].cast<double>()),
+                     ToCgal(mesh.vertices[t[2]].cast<double>()));
+        if (tri.is_degenerate()) continue;
+        triangles_.push_back(tri);
+        face_ids_.push_back(static_cast<int>(f));
+      }
+      if (triangles_.empty()) ThrowError("The mesh has only degenerate faces.");
+      tree_ = std::make_unique<AabbTree>(triangles_.cbegin(), triangles_.cend());
+      tree_->build();
+      tree_->accelerate_distance_queries();
+      tree_->closest_point(Point(0, 0, 0));  // builds the lazy search structures now
+    }
+  }
+  // Closest surface point of `p`; *face receives the mesh face (-1 for clouds).
+  Eigen::Vector3d Closest(const Eigen::Vector3d& p, int* face = nullptr) const {
+    if (kd_tree_) {
+      NeighborSearch search(*kd_tree_, ToCgal(p), 1);
+      if (face) *face = -1;
+      return ToEigen(search.begin()->first);
+    }
+    const auto hit = tree_->closest_point_and_primitive(ToCgal(p));
+    if (face) *face = face_ids_[hit.second - triangles_.cbegin()];
+    return ToEigen(hit.first);
+  }
+
+ private:
+  std::vector<Triangle> triangles_;
+  std::vector<int> face_ids_;
+  std::unique_ptr<AabbTree> tree_;
+  std::unique_ptr<NeighborSearch::Tree> kd_tree_;
+};
+
+// The evaluation region on the reference surface.
+class RegionTest {
+ public:
+  RegionTest(const TriangleMesh& reference, const SparseModel* cameras,
+             const GeometryEvalOptions& options)
+      : options_(options) {
+    if (options.region == EvalRegion::kAll) return;
+    if (!cameras || cameras->images.empty()) {
+      ThrowError("The face evaluation region needs the capture's cameras; pass them, or use ",
+                 "--region all.");
+    }
+    EstimateCaptureFrame(*cameras, &center_, &forward_);
+    caster_ = std::make_unique<RayCaster>(reference);
+    for (const auto& [id, image] : cameras->images) {
+      views_.push_back({cameras->CameraOf(image), image.cam_from_world, image.ProjectionCenter()});
+    }
+  }
+  bool Contains(const Eigen::Vector3d& p, const Eigen::Vector3d& n) const {
+    if (options_.region == EvalRegion::kAll) return true;
+    const Eigen::Vector3d d = p - center_;
+    if (d.dot(forward_) < std::cos(options_.face_cone_deg * M_PI / 180) * d.norm()) return false;
+    int seen = 0;
+    for (const View& v : views_) {
+      const Eigen::Vector3d to_camera = v.center - p;
+      if (n.dot(to_camera) <= 0) continue;
+      const Eigen::Vector3d pc = v.cam_from_world * p;
+      if (pc.z() <= 0) continue;
+      const Eigen::Vector2d px = v.camera.Project(pc);
+      if (px.x() < 0 || px.y() < 0 || px.x() >= v.camera.width || px.y() >= v.camera.height) {
+        continue;
+      }
+      const Eigen::Vector3f origin = (p + 2e-4 * n).cast<float>();
+      if (caster_->Occluded(origin, to_camera.cast<float>(), 0, 1)) continue;
+      if (++seen >= options_.min_views) return true;
+    }
+    return false;
+  }
+
+ private:
+  struct View {
+    Camera camera;
+    Rigid3d cam_from_world;
+    Eigen::Vector3d center;
+  };
+  GeometryEvalOptions options_;
+  Eigen::Vector3d center_, forward_;
+  std::unique_ptr<RayCaster> caster_;
+  std::vector<View> views_;
+};
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  const size_t mid = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + mid, v.end());
+  if (v.size() % 2) return v[mid];
+  const double upper = v[mid];
+  return 0.5 * (upper + *std::max_element(v.begin(), v.begin() + mid));
+}
+
+// Mean and median (mm) over the inliers, and the fraction below the threshold over all.
+void Summarize(const std::vector<double>& d, const GeometryEvalOptions& o, double* mean_mm,
+               double* median_mm, double* below) {
+  std::vector<double> inliers;
+  int64_t good = 0;
+  for (double v : d) {
+    if (v < o.outlier_m) inliers.push_back(v);
+    if (v < o.threshold_m) ++good;
+  }
+  double sum = 0;
+  for (double v : inliers) sum += v;
+  *mean_mm = inliers.empty() ? 0 : 1000 * sum / inliers.size();
+  *median_mm = 1000 * Median(inliers);
+  *below = d.empty() ? 0 : static_cast<double>(good) / d.size();
+}
+
+}  // namespace
+
+void GeometryEvalOptions::Check() const {
+  if (!(sample_spacing_m > 0) || !(outlier_m > 0) || !(threshold_m > 0)) {
+    ThrowError("Sample spacing, outlier and threshold distances must be positive.");
+  }
+  if (min_views < 1) ThrowError("min_views must be at least 1.");
+  if (!(face_cone_deg > 0 && face_cone_deg <= 180)) ThrowError("face_cone_deg must be in (0, 180].");
+}
+
+nlohmann::json GeometryMetrics::ToJson(const GeometryEvalOptions& o) const {
+  return {{"accuracy_mean_mm", accuracy_mean_mm},
+          {"accuracy_median_mm", accuracy_median_mm},
+          {"completeness_mean_mm", completeness_mean_mm},
+          {"completeness_median_mm", completeness_median_mm},
+          {"overall_mm", overall_mm},
+          {"precision_1mm", precision},
+          {"recall_1mm", recall},
+          {"fscore_1mm", fscore},
+          {"threshold_mm", 1000 * o.threshold_m},
+          {"outlier_mm", 1000 * o.outlier_m},
+          {"sample_spacing_mm", 1000 * o.sample_spacing_m},
+          {"region", o.region == EvalRegion::kFace ? "face" : "all"},
+          {"reference_samples", reference_samples},
+          {"target_samples", target_samples}};
+}
+
+SurfaceSamples SampleSurface(const TriangleMesh& mesh, double spacing, uint32_t seed) {
+  SurfaceSamples s;
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> uni(0, 1);
+  const double density = 1.0 / (spacing * spacing);
+  for (const auto& f : mesh.faces) {
+    const Eigen::Vector3d a = mesh.vertices[f[0]].cast<double>();
+    const Eigen::Vector3d b = mesh.vertices[f[1]].cast<double>();
+    const Eigen::Vector3d c = mesh.vertices[f[2]].cast<double>();
+    const Eigen::Vector3d cross = (b - a).cross(c - a);
+    const double area = 0.5 * cross.norm();
+    if (area <= 0) continue;
+    const double expected = area * density;
+    const int n = static_cast<int>(expected) + (uni(rng) < expected - std::floor(expected));
+    const Eigen::Vector3d normal = cross.normalized();
+    for (int i = 0; i < n; ++i) {
+      const double r1 = std::sqrt(uni(rng)), r2 = uni(rng);
+      s.points.push_back((1 - r1) * a + r1 * (1 - r2) * b + r1 * r2 * c);
+      s.normals.push_back(normal);
+    }
+  }
+  return s;
+}
+
+void EstimateCaptureFrame(const SparseModel& cameras, Eigen::Vector3d* head_center,
+                          Eigen::Vector3d* forward) {
+  // Minimize the sum of squared distances to the optical axes: sum (I - d d^T) (x - c) = 0.
+  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero(), mean_center = Eigen::Vector3d::Zero();
+  for (const auto& [id, image] : cameras.images) {
+    const Eigen::Vector3d c = image.ProjectionCenter(), d = image.ViewingDirection();
+    const Eigen::Matrix3d p = Eigen::Matrix3d::Identity() - d * d.transpose();
+    a += p;
+    b += p * c;
+    mean_center += c;
+  }
+  mean_center /= static_cast<double>(cameras.images.size());
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(a, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  if (cameras.images.size() < 2 || svd.singularValues()(2) < 1e-6 * svd.singularValues()(0)) {
+    ThrowError("The cameras' optical axes do not converge; the face region cannot be found ",
+               "(use --region all).");
+  }
+  *head_center = svd.solve(b);
+  *forward = (mean_center - *head_center).normalized();
+}
+
+GeometryMetrics EvaluateGeometry(const TriangleMesh& reference, const TriangleMesh& target,
+                                 const SparseModel* cameras, const GeometryEvalOptions& options) {
+  options.Check();
+  if (reference.faces.empty()) ThrowError("The reference must be a mesh with faces.");
+  if (target.vertices.empty()) ThrowError("The reconstruction to evaluate is empty.");
+  const RegionTest region(reference, cameras, options);
+
+  // Reference samples in the region.
+  const SurfaceSamples ref_all = SampleSurface(reference, options.sample_spacing_m, options.seed);
+  std::vector<uint8_t> keep(ref_all.points.size());
+#pragma omp parallel for schedule(dynamic, 4096)
+  for (int64_t i = 0; i < static_cast<int64_t>(ref_all.points.size()); ++i) {
+    keep[i] = region.Contains(ref_all.points[i], ref_all.normals[i]);
+  }
+  std::vector<Eigen::Vector3d> ref_points;
+  for (size_t i = 0; i < keep.size(); ++i) {
+    if (keep[i]) ref_points.push_back(ref_all.points[i]);
+  }
+  if (ref_points.empty()) ThrowError("No part of the reference lies in the evaluation region.");
+
+  // Target samples (or points).
+  std::vector<Eigen::Vector3d> target_points;
+  if (target.IsPointCloud()) {
+    for (const auto& v : target.vertices) target_points.push_back(v.cast<double>());
+  } else {
+    target_points = SampleSurface(target, options.sample_spacing_m, options.seed + 1).points;
+  }
+
+  const SurfaceDistance to_reference(reference);
+  const SurfaceDistance to_target(target);
+
+  // Accuracy: target samples whose closest reference point lies in the region.
+  std::vector<double> accuracy(target_points.size(), -1);
+#pragma omp parallel for schedule(dynamic, 1024)
+  for (int64_t i = 0; i < static_cast<int64_t>(target_points.size()); ++i) {
+    int face = -1;
+    const Eigen::Vector3d q = to_reference.Closest(target_points[i], &face);
+    const auto& f = reference.faces[face];
+    const Eigen::Vector3d n = (reference.vertices[f[1]] - reference.vertices[f[0]])
+                                  .cross(reference.vertices[f[2]] - reference.vertices[f[0]])
+                                  .cast<double>()
+                                  .normalized();
+    if (region.Contains(q, n)) accuracy[i] = (q - target_points[i]).norm();
+  }
+  accuracy.erase(std::remove(accuracy.begin(), accuracy.end(), -1.0), accuracy.end());
+
+  std::vector<double> completeness(ref_points.size());
+#pragma omp parallel for schedule(dynamic, 1024)
+  for (int64_t i = 0; i < static_cast<int64_t>(ref_points.size()); ++i) {
+    completeness[i] = (to_target.Closest(ref_points[i]) - ref_points[i]).norm();
+  }
+
+  GeometryMetrics m;
+  m.reference_samples = static_cast<int64_t>(ref_points.size());
+  m.target_samples = static_cast<int64_t>(accuracy.size());
+  if (accuracy.empty()) {
+    LogWarning("No part of the reconstruction lies near the evaluation region.");
+  }
+  Summarize(accuracy, options, &m.accuracy_mean_mm, &m.accuracy_median_mm, &m.precision);
+  Summarize(completeness, options, &m.completeness_mean_mm, &m.completeness_median_mm, &m.recall);
+  m.overall_mm = 0.5 * (m.accuracy_mean_mm + m.completeness_mean_mm);
+  m.fscore = m.precision + m.recall > 0 ? 2 * m.precision * m.recall / (m.precision + m.recall) : 0;
+  return m;
+}
+
+Sim3d AlignCameraCenters(const SparseModel& estimated, const SparseModel& truth) {
+  std::map<std::string, Eigen::Vector3d> true_centers;
+  for (const auto& [id, image] : truth.images) true_centers[image.name] = image.ProjectionCenter();
+  std::vector<Eigen::Vector3d> src, dst;
+  for (const auto& [id, image] : estimated.images) {
+    auto it = true_centers.find(image.name);
+    if (it == true_centers.end()) continue;
+    src.push_back(image.ProjectionCenter());
+    dst.push_back(it->second);
+  }
+  if (src.size() < 3) {
+    ThrowError("Camera alignment needs at least 3 images present in both models (found ",
+               src.size(), "); check that image names match.");
+  }
+  Eigen::Matrix3Xd s(3, src.size()), d(3, dst.size());
+  for (size_t i = 0; i < src.size(); ++i) s.col(i) = src[i], d.col(i) = dst[i];
+  return Sim3d::Estimate(s, d);
+}
+
+void TransformMesh(const Sim3d& sim, TriangleMesh* mesh) {
+  for (auto& v : mesh->vertices) v = (sim * v.cast<double>()).cast<float>();
+  const Eigen::Matrix3f r = sim.rotation.toRotationMatrix().cast<float>();
+  for (auto& n : mesh->normals) n = r * n;
+}
+
+}  // namespace facemvs

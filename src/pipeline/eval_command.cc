@@ -1,0 +1,157 @@
+#include <cmath>
+#include <filesystem>
+#include <opencv2/imgproc.hpp>
+#include <set>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/eval/image_metrics.h"
+#include "facemvs/eval/report.h"
+#include "facemvs/pipeline/commands.h"
+
+namespace facemvs {
+namespace fs = std::filesystem;
+namespace {
+
+// PSNR of identical images is infinite; JSON has no infinity, so reports cap it.
+constexpr double kPsnrCap = 100.0;
+
+std::string FindByStem(const std::string& dir, const std::string& stem) {
+  for (const char* ext : {".png", ".jpg", ".jpeg", ".JPG", ".PNG"}) {
+    const std::string p = JoinPath(dir, stem + ext);
+    if (FileExists(p)) return p;
+  }
+  return "";
+}
+
+nlohmann::json EvaluateImages(const EvalCommandOptions& o) {
+  const std::string photos = o.photos_dir.empty() ? JoinPath(o.workspace, "images") : o.photos_dir;
+  const std::string renders =
+      o.renders_dir.empty() ? JoinPath(o.workspace, "eval/renders") : o.renders_dir;
+  if (!DirExists(photos)) ThrowError("Photo folder '", photos, "' does not exist.");
+  if (!DirExists(renders)) ThrowError("Render folder '", renders, "' does not exist; run render first.");
+  std::set<std::string> stems;
+  if (!o.holdout.empty()) {
+    for (const auto& n : o.holdout) stems.insert(FileStem(n));
+  } else {
+    for (const auto& entry : fs::directory_iterator(renders)) {
+      const std::string ext = FileExtensionLower(entry.path().string());
+      if (entry.is_regular_file() && (ext == ".png" || ext == ".jpg")) {
+        stems.insert(entry.path().stem().string());
+      }
+    }
+  }
+  if (stems.empty()) ThrowError("No renders found in '", renders, "' to compare with photos.");
+  nlohmann::json per_view = nlohmann::json::array();
+  double psnr_sum = 0, ssim_sum = 0;
+  for (const std::string& stem : stems) {
+    const std::string photo_path = FindByStem(photos, stem);
+    const std::string render_path = FindByStem(renders, stem);
+    if (photo_path.empty()) ThrowError("No photo named '", stem, ".*' in '", photos, "'.");
+    if (render_path.empty()) ThrowError("No render named '", stem, ".*' in '", renders, "'.");
+    const cv::Mat photo = ReadImage(photo_path);
+    const cv::Mat render = ReadImage(render_path);
+    if (photo.size() != render.size()) {
+      ThrowError("Photo '", photo_path, "' and render '", render_path, "' differ in size.");
+    }
+    cv::Mat mask;
+    const std::string coverage = FindByStem(JoinPath(renders, "masks"), stem);
+    if (!coverage.empty()) mask = ReadGrayImage(coverage);
+    if (!o.masks_dir.empty()) {
+      const std::string m = FindByStem(o.masks_dir, stem);
+      if (m.empty()) ThrowError("No mask named '", stem, ".png' in '", o.masks_dir, "'.");
+      const cv::Mat user = ReadGrayImage(m);
+      if (user.size() != photo.size()) ThrowError("Mask '", m, "' differs in size from its photo.");
+      mask = mask.empty() ? user : (mask & user);
+    }
+    if (!mask.empty()) mask = mask > 127;
+    const double psnr = std::min(kPsnrCap, ComputePsnr(photo, render, mask));
+    const double ssim = ComputeSsim(photo, render, mask);
+    per_view.push_back({{"name", stem},
+                        {"psnr", psnr},
+                        {"ssim", ssim},
+                        {"pixels", mask.empty() ? photo.total() : cv::countNonZero(mask)}});
+    psnr_sum += psnr;
+    ssim_sum += ssim;
+  }
+  const double n = static_cast<double>(per_view.size());
+  return {{"psnr_mean", psnr_sum / n},
+          {"ssim_mean", ssim_sum / n},
+          {"views", per_view.size()},
+          {"psnr_cap_db", kPsnrCap},
+          {"per_view", per_view}};
+}
+
+nlohmann::json EvaluateGeometryCommand(const EvalCommandOptions& o) {
+  const TriangleMesh reference = ReadMeshFile(o.reference_mesh);
+  TriangleMesh target = ReadMeshFile(o.target);
+  SparseModel cameras;
+  const SparseModel* cameras_ptr = nullptr;
+  std::string cameras_dir = o.cameras_dir;
+  if (cameras_dir.empty() && !o.workspace.empty()) cameras_dir = JoinPath(o.workspace, "sparse");
+  if (!cameras_dir.empty()) {
+    cameras = ReadSparseModelText(cameras_dir);
+    cameras_ptr = &cameras;
+  }
+  nlohmann::json alignment = {{"mode", o.align}};
+  if (o.align == "cameras") {
+    std::string estimated = o.estimated_cameras_dir;
+    if (estimated.empty() && !o.workspace.empty()) estimated = JoinPath(o.workspace, "sparse");
+    if (estimated.empty() || cameras_dir.empty()) {
+      ThrowError("--align cameras needs the true cameras (--cameras) and the estimated ones ",
+                 "(--estimated-cameras or the workspace's sparse model).");
+    }
+    const Sim3d sim = AlignCameraCenters(ReadSparseModelText(estimated), cameras);
+    TransformMesh(sim, &target);
+    alignment["scale"] = sim.scale;
+  }
+  const GeometryMetrics m = EvaluateGeometry(reference, target, cameras_ptr, o.geometry);
+  nlohmann::json g = m.ToJson(o.geometry);
+  g["reference"] = o.reference_mesh;
+  g["target"] = o.target;
+  g["alignment"] = alignment;
+  return g;
+}
+
+}  // namespace
+
+void EvalCommandOptions::Check() const {
+  const bool images = !photos_dir.empty() || !renders_dir.empty();
+  const bool wants_geometry = !reference_mesh.empty() || !target.empty();
+  if (!images && !wants_geometry && workspace.empty()) {
+    ThrowError("eval needs --photos and --renders, or --reference and --target, or --workspace.");
+  }
+  if (wants_geometry && (reference_mesh.empty() || target.empty())) {
+    ThrowError("Geometry evaluation needs both --reference and --target.");
+  }
+  if (align != "none" && align != "cameras") ThrowError("--align must be none or cameras.");
+  if (out_json.empty() && workspace.empty()) ThrowError("eval needs --out (or --workspace).");
+  geometry.Check();
+}
+
+nlohmann::json RunEval(const EvalCommandOptions& o) {
+  o.Check();
+  nlohmann::json report = nlohmann::json::object();
+  const bool geometry = !o.reference_mesh.empty();
+  const bool images = !o.photos_dir.empty() || !o.renders_dir.empty() ||
+                      (!o.workspace.empty() && DirExists(JoinPath(o.workspace, "eval/renders")));
+  if (images) report["images"] = EvaluateImages(o);
+  if (geometry) report["geometry"] = EvaluateGeometryCommand(o);
+  if (!images && !geometry) ThrowError("Nothing to evaluate: no renders and no --reference.");
+  const std::string json_path =
+      o.out_json.empty() ? JoinPath(o.workspace, "eval/report.json") : o.out_json;
+  std::string html_path = o.out_html;
+  if (html_path.empty()) {
+    html_path = JoinPath(ParentPath(json_path), FileStem(json_path) + ".html");
+  }
+  const std::string parent = ParentPath(json_path);
+  if (!parent.empty()) EnsureWritableDir(parent);
+  WriteReport(report, json_path, html_path);
+  return report;
+}
+
+}  // namespace facemvs

@@ -1,0 +1,434 @@
+#include "facemvs/synth/synth.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "facemvs/core/dense_io.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/core/progress.h"
+#include "facemvs/synth/procedural_head.h"
+#include "noise.h"
+
+namespace facemvs {
+namespace fs = std::filesystem;
+namespace {
+
+constexpr double kDegToRad = M_PI / 180.0;
+
+std::string ViewName(int i) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "view_%03d.png", i);
+  return name;
+}
+
+Camera MakeCamera(const SynthOptions& o) {
+  Intrinsics k;
+  k.fx = k.fy = 0.5 * o.width / std::tan(0.5 * o.hfov_deg * kDegToRad);
+  k.cx = 0.5 * o.width;
+  k.cy = 0.5 * o.height;
+  k.k1 = o.k1;
+  k.k2 = o.k2;
+  const bool distorted = o.k1 != 0 || o.k2 != 0;
+  Camera camera =
+      Camera::Create(distorted ? CameraModel::kOpenCV : CameraModel::kPinhole, o.width, o.height, k);
+  camera.camera_id = 1;
+  return camera;
+}
+
+// Background seen along a ray: plain, or a textured sphere of radius 2.5 m around the head
+// (a still room: consistent across views, as a real background is).
+Eigen::Vector3f BackgroundColor(const SynthOptions& o, const Eigen::Vector3d& origin,
+                                const Eigen::Vector3d& dir, const Eigen::Vector3d& center) {
+  if (o.background == SynthBackground::kPlain) {
+    const float shade = static_cast<float>(0.05 * dir.normalized().y());
+    return Eigen::Vector3f(0.60f, 0.62f, 0.64f) + Eigen::Vector3f::Constant(shade);
+  }
+  const double radius = 2.5;
+  const Eigen::Vector3d oc = origin - center;
+  const double b = oc.dot(dir), c = oc.squaredNorm() - radius * radius, a = dir.squaredNorm();
+  const double t = (-b + std::sqrt(std::max(0.0, b * b - a * c))) / a;
+  const Eigen::Vector3f p = (origin + t * dir).cast<float>();
+  using synth_internal::Fbm;
+  const float n1 = Fbm(p, 2.0f, 4, o.seed + 1000u), n2 = Fbm(p, 8.0f, 4, o.seed + 2000u);
+  const float n3 = Fbm(p, 40.0f, 2, o.seed + 3000u);
+  Eigen::Vector3f color(0.3f + 0.6f * n1, 0.25f + 0.5f * n2, 0.2f + 0.6f * (1 - n1));
+  // Blocky objects (shelves, posters): piecewise-constant cells.
+  const Eigen::Vector3f cell = (p * 3.0f).array().floor();
+  const float block = synth_internal::Lattice(static_cast<int>(cell.x()), static_cast<int>(cell.y()),
+                                              static_cast<int>(cell.z()), o.seed + 4000u);
+  if (block > 0.6f) color = color * 0.5f + Eigen::Vector3f(block, 1 - block, 0.5f) * 0.5f;
+  return (color * (0.8f + 0.4f * n3)).cwiseMin(1.0f);
+}
+
+// Camera-processing chain of a real photo: exposure, lens blur, sensor noise, 8 bits.
+cv::Mat Develop(const SynthOptions& o, cv::Mat image, std::mt19937& rng) {
+  if (o.exposure_jitter > 0) {
+    std::uniform_real_distribution<double> gain(1 - o.exposure_jitter, 1 + o.exposure_jitter);
+    image *= gain(rng);
+  }
+  if (o.blur_sigma > 0) cv::GaussianBlur(image, image, cv::Size(0, 0), o.blur_sigma);
+  if (o.noise_sigma > 0) {
+    cv::Mat noise(image.size(), image.type());
+    cv::theRNG().state = rng();
+    cv::randn(noise, cv::Scalar::all(0), cv::Scalar::all(o.noise_sigma));
+    image += noise;
+  }
+  return ToByte(image);
+}
+
+struct BoardShot {
+  Rigid3d cam_from_board;
+  cv::Mat image;
+};
+
+// A chessboard photo: board plane z = 0 in board coordinates, squares of `square` metres,
+// 1-square white margin; rendered with 3x3 supersampling through the full lens model.
+BoardShot RenderBoard(const SynthOptions& o, const Camera& camera, std::mt19937& rng) {
+  const int squares_x = o.board_columns + 1, squares_y = o.board_rows + 1;
+  const double s = o.board_square;
+  const double w = squares_x * s, h = squares_y * s;
+  std::uniform_real_distribution<double> uni(-1, 1);
+  BoardShot shot;
+  for (int attempt = 0; attempt < 1000; ++attempt) {
+    const double distance = 0.45 + 0.25 * (uni(rng) + 1) / 2 + 0.2 * std::max(0.0, uni(rng));
+    const Eigen::Vector3d axis = Eigen::Vector3d(uni(rng), uni(rng), 0.3 * uni(rng)).normalized();
+    const double tilt = (10 + 30 * (uni(rng) + 1) / 2) * kDegToRad;
+    const Eigen::Quaterniond rotation =
+        Eigen::Quaterniond(Eigen::AngleAxisd(tilt, axis)) *
+        Eigen::Quaterniond(Eigen::AngleAxisd(0.25 * uni(rng), Eigen::Vector3d::UnitZ()));
+    const double span = distance * std::tan(0.5 * o.hfov_deg * kDegToRad);
+    const Eigen::Vector3d center(0.45 * span * uni(rng), 0.3 * span * uni(rng), distance);
+    shot.cam_from_board.rotation = rotation;
+    shot.cam_from_board.translation = center - rotation * Eigen::Vector3d(w / 2, h / 2, 0);
+    bool inside = true;
+    for (double bx : {-0.5 * s, w + 0.5 * s}) {
+      for (double by : {-0.5 * s, h + 0.5 * s}) {
+        const Eigen::Vector3d pc = shot.cam_from_board * Eigen::Vector3d(bx, by, 0);
+        const Eigen::Vector2d px = camera.Project(pc);
+        inside &= pc.z() > 0.1 && px.x() > 10 && px.y() > 10 && px.x() < camera.width - 10 &&
+                  px.y() < camera.height - 10;
+      }
+    }
+    if (inside) break;
+  }
+  const Rigid3d board_from_cam = shot.cam_from_board.Inverse();
+  const Eigen::Matrix3d r = board_from_cam.rotation.toRotationMatrix();
+  const Eigen::Vector3d origin = board_from_cam.translation;
+  cv::Mat image(camera.height, camera.width, CV_32FC3);
+  const float gain = static_cast<float>(0.85 + 0.1 * uni(rng));
+  cv::parallel_for_(cv::Range(0, camera.height), [&](const cv::Range& range) {
+    for (int y = range.start; y < range.end; ++y) {
+      for (int x = 0; x < camera.width; ++x) {
+        float sum = 0;
+        for (int sy = 0; sy < 3; ++sy) {
+          for (int sx = 0; sx < 3; ++sx) {
+            const Eigen::Vector2d n = camera.CamFromImg({x + (sx + 0.5) / 3, y + (sy + 0.5) / 3});
+            const Eigen::Vector3d dir = r * Eigen::Vector3d(n.x(), n.y(), 1);
+            float value = 0.35f;  // the room behind the board
+            if (dir.z() * origin.z() < 0) {
+              const double t = -origin.z() / dir.z();
+              const double bx = origin.x() + t * dir.x(), by = origin.y() + t * dir.y();
+              if (bx > -s && by > -s && bx < w + s && by < h + s) {
+                value = 0.92f;
+                if (bx >= 0 && by >= 0 && bx < w && by < h) {
+                  const int ix = static_cast<int>(bx / s), iy = static_cast<int>(by / s);
+                  if ((ix + iy) % 2 == 0) value = 0.08f;
+                }
+              } else {
+                value = 0.3f + 0.2f * synth_internal::ValueNoise(
+                                          Eigen::Vector3f(static_cast<float>(x) / 40,
+                                                          static_cast<float>(y) / 40, 0),
+                                          o.seed);
+              }
+            }
+            sum += value;
+          }
+        }
+        const float v = gain * sum / 9;
+        image.at<cv::Vec3f>(y, x) = cv::Vec3f(v, v, v);
+      }
+    }
+  });
+  shot.image = image;
+  return shot;
+}
+
+nlohmann::json PoseJson(const Rigid3d& t) {
+  const auto& q = t.rotation;
+  return {{"qw", q.w()}, {"qx", q.x()}, {"qy", q.y()}, {"qz", q.z()},
+          {"tx", t.translation.x()}, {"ty", t.translation.y()}, {"tz", t.translation.z()}};
+}
+
+// The staging folder beside the output; removed unless the run finishes.
+class StagingDir {
+ public:
+  explicit StagingDir(const std::string& out) : out_(fs::absolute(out).lexically_normal()) {
+    if (out_.filename().empty()) out_ = out_.parent_path();
+    std::error_code ec;
+    if (fs::exists(out_, ec) && !fs::is_directory(out_, ec)) {
+      ThrowError("Output '", out_.string(), "' exists and is not a folder; choose another --out.");
+    }
+    if (fs::is_directory(out_, ec) && !fs::is_empty(out_, ec) &&
+        !fs::exists(out_ / "truth" / "truth.json", ec)) {
+      ThrowError("Output folder '", out_.string(),
+                 "' is not empty and not an earlier synth capture; choose a new or empty folder.");
+    }
+    const fs::path parent = out_.parent_path();
+    if (!fs::is_directory(parent, ec)) CreateDirs(parent.string());
+    staging_ = parent / (out_.filename().string() + ".partial-" + std::to_string(::getpid()));
+    fs::remove_all(staging_, ec);
+    if (!fs::create_directory(staging_, ec) || ::access(staging_.c_str(), W_OK) != 0) {
+      ThrowError("Cannot write into '", parent.string(),
+                 "' (permission denied or read-only); choose a writable --out.");
+    }
+  }
+  ~StagingDir() {
+    if (!committed_) {
+      std::error_code ec;
+      fs::remove_all(staging_, ec);
+    }
+  }
+  std::string Path(const std::string& rel) const { return (staging_ / rel).string(); }
+  void Commit() {
+    std::error_code ec;
+    if (fs::exists(out_, ec)) fs::remove_all(out_, ec);
+    fs::rename(staging_, out_, ec);
+    if (ec) ThrowError("Cannot move the capture into '", out_.string(), "': ", ec.message(), ".");
+    committed_ = true;
+  }
+
+ private:
+  fs::path out_, staging_;
+  bool committed_ = false;
+};
+
+}  // namespace
+
+void SynthOptions::Check() const {
+  if (out_dir.empty()) ThrowError("synth needs an output folder (--out).");
+  if (views < 1 || views > 1000) ThrowError("--views must be 1 to 1000 (got ", views, ").");
+  if (width < 16 || height < 16 || width > 16384 || height > 16384) {
+    ThrowError("--size must be between 16x16 and 16384x16384 (got ", width, "x", height, ").");
+  }
+  if (!(arc_deg >= 0 && arc_deg <= 360)) ThrowError("--arc must be 0 to 360 degrees.");
+  if (!(hfov_deg > 1 && hfov_deg < 170)) ThrowError("--hfov must be between 1 and 170 degrees.");
+  if (!(distance > 0.05)) ThrowError("--distance must be above 0.05 m.");
+  if (!(elevation_jitter_deg >= 0 && elevation_jitter_deg < 80)) {
+    ThrowError("--elevation-jitter must be 0 to 80 degrees.");
+  }
+  if (!(noise_sigma >= 0 && noise_sigma < 1) || !(exposure_jitter >= 0 && exposure_jitter < 1) ||
+      !(blur_sigma >= 0 && blur_sigma < 50)) {
+    ThrowError("--noise and --exposure-jitter must be in [0, 1), --blur in [0, 50).");
+  }
+  if (calibration_views < 0 || calibration_views > 100) {
+    ThrowError("--calibration-views must be 0 to 100.");
+  }
+  if (board_columns < 2 || board_rows < 2 || !(board_square > 0)) {
+    ThrowError("The chessboard needs at least 2x2 inner corners and a positive square size.");
+  }
+  lighting.Check();
+  MakeCamera(*this).Check();
+}
+
+nlohmann::json SynthOptions::ToJson() const {
+  return {{"views", views},
+          {"arc_deg", arc_deg},
+          {"elevation_jitter_deg", elevation_jitter_deg},
+          {"distance_m", distance},
+          {"width", width},
+          {"height", height},
+          {"hfov_deg", hfov_deg},
+          {"k1", k1},
+          {"k2", k2},
+          {"noise_sigma", noise_sigma},
+          {"exposure_jitter", exposure_jitter},
+          {"blur_sigma", blur_sigma},
+          {"background", background == SynthBackground::kPlain ? "plain" : "clutter"},
+          {"seed", seed},
+          {"calibration_views", calibration_views},
+          {"board", {{"inner_corners", {board_columns, board_rows}}, {"square_m", board_square}}},
+          {"lighting",
+           {{"ambient", lighting.ambient},
+            {"diffuse", lighting.diffuse},
+            {"light_direction_in_world",
+             {lighting.light_direction_in_world.x(), lighting.light_direction_in_world.y(),
+              lighting.light_direction_in_world.z()}}}}};
+}
+
+Eigen::Vector3d EstimateHeadCenter(const TriangleMesh& mesh) {
+  const Eigen::AlignedBox3f box = mesh.BoundingBox();
+  const float top = box.max().y();
+  Eigen::AlignedBox3f head;
+  for (const auto& v : mesh.vertices) {
+    if (v.y() > top - 0.22f) head.extend(v);
+  }
+  const Eigen::Vector3f c = head.center();
+  return Eigen::Vector3d(c.x(), std::max<double>(top - 0.115, box.center().y()), c.z());
+}
+
+SynthSubject LoadMeshSubject(const std::string& path) {
+  SynthSubject subject;
+  subject.mesh = ReadMeshFile(path);
+  if (subject.mesh.faces.empty()) {
+    ThrowError("Mesh '", path, "' has no faces; synth needs a surface mesh.");
+  }
+  if (!subject.mesh.HasTexture() && !subject.mesh.HasColors()) {
+    ThrowError("Mesh '", path, "' has neither a texture (UVs and map_Kd) nor vertex colours; ",
+               "synth needs an appearance to render.");
+  }
+  subject.description = path;
+  subject.head_center = EstimateHeadCenter(subject.mesh);
+  return subject;
+}
+
+SynthSubject MakeBuiltinSubject() {
+  SynthSubject subject;
+  subject.mesh = MakeProceduralHead();
+  subject.description = "built-in procedural head";
+  subject.head_center = Eigen::Vector3d::Zero();
+  return subject;
+}
+
+SparseModel MakeArcCameras(const SynthOptions& o, const Eigen::Vector3d& head_center) {
+  SparseModel model;
+  const Camera camera = MakeCamera(o);
+  model.cameras[camera.camera_id] = camera;
+  std::mt19937 rng(o.seed);
+  std::uniform_real_distribution<double> jitter(-o.elevation_jitter_deg, o.elevation_jitter_deg);
+  for (int i = 0; i < o.views; ++i) {
+    const double azimuth =
+        (o.views == 1 ? 0.0 : -0.5 * o.arc_deg + o.arc_deg * i / (o.views - 1)) * kDegToRad;
+    const double elevation = jitter(rng) * kDegToRad;
+    const Eigen::Vector3d eye =
+        head_center + o.distance * Eigen::Vector3d(std::sin(azimuth) * std::cos(elevation),
+                                                   std::sin(elevation),
+                                                   std::cos(azimuth) * std::cos(elevation));
+    Image image;
+    image.image_id = i + 1;
+    image.camera_id = camera.camera_id;
+    image.name = ViewName(i);
+    image.cam_from_world = LookAt(eye, head_center, Eigen::Vector3d::UnitY());
+    model.images[image.image_id] = image;
+  }
+  return model;
+}
+
+SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
+  o.Check();
+  const auto start = std::chrono::steady_clock::now();
+  StagingDir out(o.out_dir);
+  for (const char* dir : {"images", "sparse", "truth", "truth/depth_maps", "truth/masks"}) {
+    CreateDirs(out.Path(dir));
+  }
+  const bool has_face_region = !subject.face_region.empty();
+  if (has_face_region) CreateDirs(out.Path("truth/face_masks"));
+
+  const SparseModel model = MakeArcCameras(o, subject.head_center);
+  const Camera& camera = model.cameras.begin()->second;
+  auto renderer = CreateRenderer(RendererType::kEmbree, subject.mesh, o.lighting);
+
+  Progress progress("synth views", model.images.size());
+  for (const auto& [id, image] : model.images) {
+    const RenderResult r = renderer->Render(camera, image.cam_from_world);
+    cv::Mat color = r.color.clone();
+    const Eigen::Matrix3d world_from_cam = image.cam_from_world.rotation.inverse().toRotationMatrix();
+    const Eigen::Vector3d eye = image.ProjectionCenter();
+    for (int y = 0; y < camera.height; ++y) {
+      for (int x = 0; x < camera.width; ++x) {
+        if (r.mask.at<uint8_t>(y, x)) continue;
+        const Eigen::Vector2d n = camera.CamFromImg({x + 0.5, y + 0.5});
+        const Eigen::Vector3f rgb = BackgroundColor(
+            o, eye, world_from_cam * Eigen::Vector3d(n.x(), n.y(), 1), subject.head_center);
+        color.at<cv::Vec3f>(y, x) = cv::Vec3f(rgb.z(), rgb.y(), rgb.x());
+      }
+    }
+    std::mt19937 rng(o.seed * 7919u + static_cast<uint32_t>(id));
+    WriteImage(out.Path("images/" + image.name), Develop(o, color, rng));
+    WriteDenseMapFile(r.depth, out.Path("truth/depth_maps/" + image.name + ".geometric.bin"));
+    WriteImage(out.Path("truth/masks/" + image.name), r.mask);
+    if (has_face_region) {
+      cv::Mat face(r.mask.size(), CV_8U, cv::Scalar(0));
+      for (int y = 0; y < camera.height; ++y) {
+        for (int x = 0; x < camera.width; ++x) {
+          const int f = r.face_id.at<int>(y, x);
+          if (f >= 0 && subject.face_region[f]) face.at<uint8_t>(y, x) = 255;
+        }
+      }
+      WriteImage(out.Path("truth/face_masks/" + image.name), face);
+    }
+    progress.Tick();
+  }
+  progress.Finish();
+  WriteSparseModelText(model, out.Path("sparse"));
+
+  TriangleMesh truth_mesh = subject.mesh;
+  if (truth_mesh.HasTexture() && truth_mesh.texture_name.empty()) truth_mesh.texture_name = "mesh.png";
+  WriteObjFile(truth_mesh, out.Path("truth/mesh.obj"));
+
+  nlohmann::json calibration = nlohmann::json::array();
+  if (o.calibration_views > 0) {
+    CreateDirs(out.Path("calibration"));
+    std::mt19937 rng(o.seed + 99991u);
+    Progress board_progress("synth boards", o.calibration_views);
+    for (int i = 0; i < o.calibration_views; ++i) {
+      BoardShot shot = RenderBoard(o, camera, rng);
+      char name[32];
+      std::snprintf(name, sizeof(name), "board_%02d.png", i);
+      std::mt19937 dev_rng(o.seed * 104729u + i);
+      SynthOptions develop = o;
+      develop.exposure_jitter = 0;
+      WriteImage(out.Path(std::string("calibration/") + name), Develop(develop, shot.image, dev_rng));
+      calibration.push_back({{"name", name}, {"cam_from_board", PoseJson(shot.cam_from_board)}});
+      board_progress.Tick();
+    }
+    board_progress.Finish();
+    nlohmann::json board = {{"inner_corners", {o.board_columns, o.board_rows}},
+                            {"square_m", o.board_square},
+                            {"origin", "first outer corner of the squares; board plane z = 0"},
+                            {"images", calibration}};
+    WriteFileAtomic(out.Path("calibration/board.json"), board.dump(2) + "\n");
+  }
+
+  const Intrinsics k = camera.GetIntrinsics();
+  nlohmann::json truth = {
+      {"units", "metres"},
+      {"subject", subject.description},
+      {"up", {0, 1, 0}},
+      {"forward", {0, 0, 1}},
+      {"head_center", {subject.head_center.x(), subject.head_center.y(), subject.head_center.z()}},
+      {"camera",
+       {{"model", CameraModelName(camera.model)},
+        {"width", camera.width},
+        {"height", camera.height},
+        {"fx", k.fx},
+        {"fy", k.fy},
+        {"cx", k.cx},
+        {"cy", k.cy},
+        {"k1", k.k1},
+        {"k2", k.k2}}},
+      {"options", o.ToJson()},
+      {"mesh", "mesh.obj"},
+      {"depth_maps", "depth_maps/NAME.geometric.bin (COLMAP dense format, z in metres, 0 = none)"},
+      {"masks", "masks/NAME.png (subject coverage)"},
+      {"subject_truth", subject.truth}};
+  if (has_face_region) truth["face_masks"] = "face_masks/NAME.png (model face region)";
+  WriteFileAtomic(out.Path("truth/truth.json"), truth.dump(2) + "\n");
+  out.Commit();
+
+  SynthSummary summary;
+  summary.views = o.views;
+  summary.calibration_views = o.calibration_views;
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return summary;
+}
+
+}  // namespace facemvs

@@ -1,0 +1,220 @@
+#include "facemvs/synth/synth.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "facemvs/core/dense_io.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/synth/procedural_head.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string TempDir(const std::string& name) {
+  const fs::path p = fs::temp_directory_path() / ("facemvs_synth_test_" + name);
+  fs::remove_all(p);
+  return p.string();
+}
+
+SynthOptions SmallOptions(const std::string& out) {
+  SynthOptions o;
+  o.out_dir = out;
+  o.views = 5;
+  o.width = 320;
+  o.height = 240;
+  o.calibration_views = 3;
+  return o;
+}
+
+TEST(Synth, BuiltinCaptureIsCompleteAndDeterministic) {
+  const SynthSubject subject = MakeBuiltinSubject();
+  const std::string a = TempDir("a"), b = TempDir("b"), c = TempDir("c");
+  SynthOptions o = SmallOptions(a);
+  o.noise_sigma = 0.01;
+  o.exposure_jitter = 0.1;
+  RunSynth(o, subject);
+  o.out_dir = b;
+  RunSynth(o, subject);
+  o.out_dir = c;
+  o.seed = 1;
+  RunSynth(o, subject);
+  for (int i = 0; i < 5; ++i) {
+    const std::string name = "images/view_00" + std::to_string(i) + ".png";
+    EXPECT_EQ(ReadFileToString(JoinPath(a, name)), ReadFileToString(JoinPath(b, name)));
+    EXPECT_NE(ReadFileToString(JoinPath(a, name)), ReadFileToString(JoinPath(c, name)));
+  }
+  const SparseModel model = ReadSparseModelText(JoinPath(a, "sparse"));
+  EXPECT_EQ(model.images.size(), 5u);
+  // Cameras on the arc look at the head centre from 0.6 m.
+  for (const auto& [id, image] : model.images) {
+    EXPECT_NEAR(image.ProjectionCenter().norm(), 0.6, 1e-9);
+    const Eigen::Vector3d center_in_cam = image.cam_from_world * Eigen::Vector3d::Zero();
+    EXPECT_NEAR(center_in_cam.head<2>().norm(), 0, 1e-9);
+  }
+  const nlohmann::json truth = nlohmann::json::parse(ReadFileToString(JoinPath(a, "truth/truth.json")));
+  EXPECT_EQ(truth["units"], "metres");
+  EXPECT_EQ(truth["options"]["seed"], 0);
+  EXPECT_TRUE(FileExists(JoinPath(a, "truth/mesh.obj")));
+  EXPECT_TRUE(FileExists(JoinPath(a, "calibration/board_02.png")));
+  // No staging folder is left behind.
+  for (const auto& entry : fs::directory_iterator(fs::path(a).parent_path())) {
+    EXPECT_EQ(entry.path().string().find("facemvs_synth_test_a.partial"), std::string::npos);
+  }
+}
+
+TEST(Synth, TrueDepthMatchesTheTruthMeshAlongRays) {
+  const std::string out = TempDir("depth");
+  SynthOptions o = SmallOptions(out);
+  o.k1 = -0.1;
+  o.calibration_views = 0;
+  RunSynth(o, MakeBuiltinSubject());
+  const SparseModel model = ReadSparseModelText(JoinPath(out, "sparse"));
+  const TriangleMesh mesh = ReadObjFile(JoinPath(out, "truth/mesh.obj"));
+  const Image& image = model.images.at(3);
+  const Camera& camera = model.CameraOf(image);
+  const cv::Mat depth =
+      ReadDenseMapFile(JoinPath(out, "truth/depth_maps/" + image.name + ".geometric.bin"));
+  const cv::Mat mask = ReadGrayImage(JoinPath(out, "truth/masks/" + image.name));
+  ASSERT_EQ(depth.size(), cv::Size(320, 240));
+  EXPECT_GT(cv::countNonZero(mask), 5000);
+  // Back-projected depths lie on the mesh: at the true vertices' projections the depth map
+  // equals the vertex depth (for vertices not hidden).
+  int checked = 0;
+  double worst = 0;
+  std::vector<double> errors;
+  for (size_t v = 0; v < mesh.vertices.size(); v += 37) {
+    const Eigen::Vector3d pc = image.cam_from_world * mesh.vertices[v].cast<double>();
+    if (pc.z() <= 0) continue;
+    const Eigen::Vector2d px = camera.Project(pc);
+    // Bilinear lookup at the projection (pixel centres at +0.5) where all four are valid.
+    const double fx = px.x() - 0.5, fy = px.y() - 0.5;
+    const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
+    if (x < 0 || y < 0 || x >= 319 || y >= 239) continue;
+    const float d00 = depth.at<float>(y, x), d01 = depth.at<float>(y, x + 1);
+    const float d10 = depth.at<float>(y + 1, x), d11 = depth.at<float>(y + 1, x + 1);
+    if (std::min({d00, d01, d10, d11}) <= 0) continue;
+    const double ax = fx - x, ay = fy - y;
+    const double d = (1 - ay) * ((1 - ax) * d00 + ax * d01) + ay * ((1 - ax) * d10 + ax * d11);
+    if (std::abs(d - pc.z()) > 0.005) continue;  // hidden from this view, or at an edge
+    errors.push_back(std::abs(d - pc.z()));
+    ++checked;
+  }
+  std::sort(errors.begin(), errors.end());
+  worst = errors[errors.size() * 95 / 100];
+  std::printf("depth check: %d vertices, median %.2e m, 95%% %.2e m, max %.2e m\n", checked,
+              errors[errors.size() / 2], worst, errors.back());
+  EXPECT_GT(checked, 200);
+  // A half-pixel convention error would give a median of about 0.5 mm here; bilinear
+  // interpolation over the curved surface alone gives tens of micrometres.
+  EXPECT_LT(errors[errors.size() / 2], 1e-4);
+  EXPECT_LT(worst, 1e-3);  // 95 % within 1 mm (the rest at occluding edges)
+}
+
+TEST(Synth, ChessboardPhotosAreDetectedWhereBoardJsonSays) {
+  const std::string out = TempDir("boards");
+  SynthOptions o = SmallOptions(out);
+  o.width = 800;
+  o.height = 600;
+  o.views = 3;
+  o.k1 = -0.1;
+  o.calibration_views = 4;
+  RunSynth(o, MakeBuiltinSubject());
+  const nlohmann::json board =
+      nlohmann::json::parse(ReadFileToString(JoinPath(out, "calibration/board.json")));
+  const Camera camera = ReadSparseModelText(JoinPath(out, "sparse")).cameras.at(1);
+  ASSERT_EQ(board["images"].size(), 4u);
+  for (const auto& shot : board["images"]) {
+    const cv::Mat gray = ReadGrayImage(JoinPath(out, "calibration/" + shot["name"].get<std::string>()));
+    std::vector<cv::Point2f> corners;
+    ASSERT_TRUE(cv::findChessboardCornersSB(gray, cv::Size(9, 6), corners))
+        << shot["name"];
+    const auto& p = shot["cam_from_board"];
+    Rigid3d cam_from_board(Eigen::Quaterniond(p["qw"], p["qx"], p["qy"], p["qz"]),
+                           Eigen::Vector3d(p["tx"], p["ty"], p["tz"]));
+    // Inner corner (i, j) is at ((i + 1) s, (j + 1) s) on the board; OpenCV's order may start
+    // at either end, so compare with the nearest true corner.
+    double worst = 0;
+    for (const auto& c : corners) {
+      double best = 1e9;
+      for (int j = 0; j < 6; ++j) {
+        for (int i = 0; i < 9; ++i) {
+          const Eigen::Vector3d pb((i + 1) * 0.024, (j + 1) * 0.024, 0);
+          // OpenCV: pixel centres at integers; ours at +0.5.
+          const Eigen::Vector2d px =
+              camera.Project(cam_from_board * pb) - Eigen::Vector2d(0.5, 0.5);
+          best = std::min(best, (px - Eigen::Vector2d(c.x, c.y)).norm());
+        }
+      }
+      worst = std::max(worst, best);
+    }
+    EXPECT_LT(worst, 0.3) << shot["name"];
+  }
+}
+
+TEST(Synth, ModelSubjectHasLandmarksAndFaceMasks) {
+  const std::string model = std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5";
+  if (!FileExists(model)) GTEST_SKIP() << "shared model not found at " << model;
+  ModelSubjectOptions mo;
+  mo.model_path = model;
+  mo.identity_seed = 5;
+  mo.expressions = {{"jawOpen", 0.3f}};
+  const SynthSubject subject = MakeModelSubject(mo);
+  EXPECT_TRUE(subject.mesh.HasColors());
+  ASSERT_EQ(subject.truth["landmarks3d"].size(), 68u);
+  EXPECT_EQ(subject.truth["identity_coefficients"].size(), 100u);
+  const std::string out = TempDir("model");
+  SynthOptions o = SmallOptions(out);
+  o.width = 640;
+  o.height = 480;
+  o.views = 3;
+  o.calibration_views = 0;
+  o.elevation_jitter_deg = 0;
+  RunSynth(o, subject);
+  const SparseModel sparse = ReadSparseModelText(JoinPath(out, "sparse"));
+  const Image& frontal = sparse.images.at(2);
+  const cv::Mat face = ReadGrayImage(JoinPath(out, "truth/face_masks/" + frontal.name));
+  const cv::Mat coverage = ReadGrayImage(JoinPath(out, "truth/masks/" + frontal.name));
+  EXPECT_GT(cv::countNonZero(face), 10000);
+  EXPECT_LT(cv::countNonZero(face), cv::countNonZero(coverage));
+  // Nose and outer-lip landmarks project into the rendered face region (eye landmarks may
+  // fall on the model's open eye holes).
+  int inside = 0, total = 0;
+  for (int i = 27; i < 60; ++i) {
+    if (i >= 36 && i < 48) continue;
+    const auto& l = subject.truth["landmarks3d"][i];
+    const Eigen::Vector2d px = sparse.CameraOf(frontal).Project(
+        frontal.cam_from_world * Eigen::Vector3d(l[0], l[1], l[2]));
+    inside += face.at<uint8_t>(static_cast<int>(px.y()), static_cast<int>(px.x())) > 0;
+    ++total;
+  }
+  EXPECT_EQ(inside, total);
+}
+
+TEST(Synth, BadOptionsAndSubjects) {
+  SynthOptions o = SmallOptions(TempDir("bad"));
+  o.views = 0;
+  EXPECT_THROW(o.Check(), Error);
+  o.views = 3;
+  o.width = 0;
+  EXPECT_THROW(o.Check(), Error);
+  const std::string dir = TempDir("bad_mesh");
+  CreateDirs(dir);
+  TriangleMesh plain;
+  plain.vertices = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}};
+  plain.faces = {{0, 1, 2}};
+  WriteObjFile(plain, JoinPath(dir, "plain.obj"));
+  EXPECT_THROW(LoadMeshSubject(JoinPath(dir, "plain.obj")), Error);
+  EXPECT_THROW(LoadMeshSubject(JoinPath(dir, "missing.obj")), Error);
+}
+
+}  // namespace
+}  // namespace facemvs
