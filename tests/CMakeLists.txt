@@ -1,1 +1,10 @@
+# Integration tests of the facemvs binary.
+facemvs_add_test(cli cli SOURCES cli_test.cc DEPS facemvs_core LABELS robustness)
 
+if(FACEMVS_PYTHON)
+  add_test(NAME eval/skimage_agreement
+           COMMAND ${FACEMVS_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/skimage_agreement.py
+                   $<TARGET_FILE:facemvs> ${FACEMVS_SHARED_DIR})
+  set_tests_properties(eval/skimage_agreement PROPERTIES LABELS "eval" SKIP_RETURN_CODE 77
+                       TIMEOUT 300)
+endif()

@@ -1,0 +1,220 @@
+// The facemvs binary as a user meets it: help, bad input, and a real COLMAP reading our model.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/core/sparse_model.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Result {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+std::string Quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+Result RunCommand(const std::string& command) {
+  const fs::path dir = fs::temp_directory_path() / "facemvs_cli_io";
+  fs::create_directories(dir);
+  const std::string out = (dir / "out.txt").string(), err = (dir / "err.txt").string();
+  const int status = std::system((command + " >" + out + " 2>" + err + " </dev/null").c_str());
+  Result r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.out = ReadFileToString(out);
+  r.err = ReadFileToString(err);
+  return r;
+}
+
+Result Facemvs(const std::string& args) { return RunCommand(Quote(FACEMVS_BINARY) + " " + args); }
+
+fs::path Scratch(const std::string& name) {
+  const fs::path p = fs::temp_directory_path() / "facemvs_cli_test" / name;
+  fs::remove_all(p);
+  fs::create_directories(p.parent_path());
+  return p;
+}
+
+// One clear sentence: one line on stderr, naming the command, ending with a full stop.
+void ExpectOneSentence(const Result& r, const std::string& needle) {
+  EXPECT_NE(r.exit_code, 0);
+  std::istringstream lines(r.err);
+  std::vector<std::string> non_empty;
+  for (std::string line; std::getline(lines, line);) {
+    if (!line.empty()) non_empty.push_back(line);
+  }
+  ASSERT_EQ(non_empty.size(), 1u) << r.err;
+  EXPECT_EQ(non_empty[0].rfind("facemvs", 0), 0u) << non_empty[0];
+  EXPECT_EQ(non_empty[0].back(), '.') << non_empty[0];
+  EXPECT_NE(non_empty[0].find(needle), std::string::npos) << non_empty[0];
+}
+
+void ExpectNothingWritten(const fs::path& out) {
+  EXPECT_FALSE(fs::exists(out)) << out;
+  if (fs::exists(out.parent_path())) {
+    for (const auto& e : fs::directory_iterator(out.parent_path())) {
+      EXPECT_EQ(e.path().filename().string().find(out.filename().string() + ".partial"),
+                std::string::npos)
+          << e.path();
+    }
+  }
+}
+
+TEST(Cli, HelpListsEveryCommandAndUnbuiltOnesSaySo) {
+  const Result help = Facemvs("--help");
+  EXPECT_EQ(help.exit_code, 0);
+  for (const char* c : {"calibrate", "sfm", "import", "export", "landmarks", "mask", "depth",
+                        "fuse", "fit", "mesh", "texture", "render", "eval", "run", "synth",
+                        "demo", "batch"}) {
+    EXPECT_NE(help.out.find(std::string("  ") + c + " "), std::string::npos) << c;
+  }
+  const Result depth = Facemvs("depth --workspace /tmp/x");
+  EXPECT_EQ(depth.exit_code, 3);
+  ExpectOneSentence(depth, "not built yet");
+  EXPECT_EQ(Facemvs("synth --help").exit_code, 0);
+  const Result bad = Facemvs("synth --no-such-option 3");
+  EXPECT_EQ(bad.exit_code, 2);
+}
+
+TEST(Cli, SynthBadInput) {
+  const fs::path dir = Scratch("inputs");
+  fs::create_directories(dir);
+  TriangleMesh plain;
+  plain.vertices = {{0, 0, 0}, {0.1f, 0, 0}, {0, 0.1f, 0}};
+  plain.faces = {{0, 1, 2}};
+  WriteObjFile(plain, (dir / "plain.obj").string());
+  std::ofstream((dir / "no_texture.obj").string())
+      << "mtllib no_texture.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n";
+  std::ofstream((dir / "no_texture.mtl").string()) << "newmtl m\nmap_Kd missing.png\n";
+  std::ofstream((dir / "bad_index.obj").string()) << "v 0 0 0\nv 1 0 0\nf 1 2 9\n";
+  const fs::path out = Scratch("out");
+  const std::string o = " --out " + Quote(out.string());
+
+  struct Case {
+    std::string args, needle;
+  };
+  const std::vector<Case> cases = {
+      {"synth --mesh /nonexistent/head.obj" + o, "/nonexistent/head.obj"},
+      {"synth --mesh " + Quote((dir / "plain.obj").string()) + o, "neither a texture"},
+      {"synth --mesh " + Quote((dir / "no_texture.obj").string()) + o, "missing.png"},
+      {"synth --mesh " + Quote((dir / "bad_index.obj").string()) + o, "line 3"},
+      {"synth --builtin --size 0x0" + o, "--size"},
+      {"synth --builtin --size 800by600" + o, "--size"},
+      {"synth --builtin --views 0" + o, "--views"},
+      {"synth --builtin --background neon" + o, "--background"},
+      {"synth" + o, "exactly one of"},
+      {"synth --model /nonexistent/model.h5" + o, "does not exist"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.args);
+    const Result r = Facemvs(c.args);
+    EXPECT_EQ(r.exit_code, 1);
+    ExpectOneSentence(r, c.needle);
+    ExpectNothingWritten(out);
+  }
+  // Unwritable output locations (root may write anywhere else, so use /proc and a file).
+  for (const std::string& target : {std::string("/proc/facemvs_out"),
+                                    (dir / "plain.obj" / "out").string()}) {
+    SCOPED_TRACE(target);
+    const Result r = Facemvs("synth --builtin --views 3 --size 64x48 --out " + Quote(target));
+    EXPECT_EQ(r.exit_code, 1);
+    ExpectOneSentence(r, "");
+  }
+  // An existing folder that is not a capture is never replaced.
+  const fs::path precious = Scratch("precious");
+  fs::create_directories(precious);
+  std::ofstream((precious / "keep.txt").string()) << "user data";
+  const Result r = Facemvs("synth --builtin --views 3 --size 64x48 --out " + Quote(precious.string()));
+  ExpectOneSentence(r, "not empty");
+  EXPECT_TRUE(fs::exists(precious / "keep.txt"));
+}
+
+TEST(Cli, SynthIntoPathWithSpacesAndNonAscii) {
+  const fs::path out = Scratch("capture with spaces é");
+  const Result r = Facemvs("-q synth --builtin --views 3 --size 96x72 --calibration-views 0 --out " +
+                           Quote(out.string()));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(fs::exists(out / "images" / "view_002.png"));
+  EXPECT_TRUE(fs::exists(out / "run.json"));
+  const nlohmann::json run = nlohmann::json::parse(ReadFileToString((out / "run.json").string()));
+  EXPECT_EQ(run["stages"][0]["name"], "synth");
+  EXPECT_GT(run["stages"][0]["peak_memory_mib"].get<double>(), 1.0);
+  EXPECT_TRUE(run["versions"].contains("opencv"));
+}
+
+TEST(Cli, RenderAndEvalBadInput) {
+  const fs::path out = Scratch("render_out");
+  ExpectOneSentence(Facemvs("render --mesh /nonexistent.obj --workspace /nonexistent --out " +
+                            Quote(out.string())),
+                    "cameras.txt");
+  ExpectOneSentence(Facemvs("render --mesh x.obj --workspace /tmp --renderer vulkan --out " +
+                            Quote(out.string())),
+                    "embree or osmesa");
+  ExpectOneSentence(Facemvs("eval --photos /nonexistent --renders /nonexistent --out " +
+                            Quote((out / "r.json").string())),
+                    "does not exist");
+  ExpectOneSentence(Facemvs("eval --reference /nonexistent.obj --out " +
+                            Quote((out / "r.json").string())),
+                    "--target");
+}
+
+// A real COLMAP reads our text model: model_converter to binary and back gives our cameras.
+TEST(Cli, ColmapReadsOurModel) {
+  if (RunCommand("command -v colmap").exit_code != 0) {
+    FAIL() << "colmap is not on PATH; scripts/setup.sh installs it (Debian package colmap).";
+  }
+  const fs::path capture = Scratch("colmap_capture");
+  ASSERT_EQ(Facemvs("-q synth --builtin --views 4 --size 160x120 --k1 -0.1 --k2 0.01 "
+                    "--calibration-views 0 --out " + Quote(capture.string()))
+                .exit_code,
+            0);
+  const fs::path bin = Scratch("colmap_bin"), txt = Scratch("colmap_txt");
+  fs::create_directories(bin);
+  fs::create_directories(txt);
+  const std::string env = "QT_QPA_PLATFORM=offscreen ";
+  const Result to_bin = RunCommand(env + "colmap model_converter --input_path " +
+                                   Quote((capture / "sparse").string()) + " --output_path " +
+                                   Quote(bin.string()) + " --output_type BIN");
+  ASSERT_EQ(to_bin.exit_code, 0) << to_bin.err;
+  EXPECT_TRUE(fs::exists(bin / "cameras.bin"));
+  const Result to_txt = RunCommand(env + "colmap model_converter --input_path " +
+                                   Quote(bin.string()) + " --output_path " + Quote(txt.string()) +
+                                   " --output_type TXT");
+  ASSERT_EQ(to_txt.exit_code, 0) << to_txt.err;
+  const SparseModel ours = ReadSparseModelText((capture / "sparse").string());
+  const SparseModel back = ReadSparseModelText(txt.string());
+  ASSERT_EQ(back.cameras.size(), ours.cameras.size());
+  for (const auto& [id, c] : ours.cameras) {
+    const Camera& b = back.cameras.at(id);
+    EXPECT_EQ(b.model, c.model);
+    EXPECT_EQ(b.width, c.width);
+    ASSERT_EQ(b.params.size(), c.params.size());
+    for (size_t i = 0; i < c.params.size(); ++i) {
+      EXPECT_NEAR(b.params[i], c.params[i], 1e-9 * std::max(1.0, std::abs(c.params[i])));
+    }
+  }
+  ASSERT_EQ(back.images.size(), ours.images.size());
+  for (const auto& [id, im] : ours.images) {
+    const Image& b = back.images.at(id);
+    EXPECT_EQ(b.name, im.name);
+    EXPECT_LT(b.cam_from_world.rotation.angularDistance(im.cam_from_world.rotation), 1e-9);
+    EXPECT_LT((b.cam_from_world.translation - im.cam_from_world.translation).norm(), 1e-9);
+  }
+}
+
+}  // namespace
+}  // namespace facemvs
