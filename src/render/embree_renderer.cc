@@ -27,10 +27,11 @@ class EmbreeRenderer : public Renderer {
     const Eigen::Matrix3d world_from_cam_r = cam_from_world.rotation.inverse().toRotationMatrix();
     const Eigen::Vector3f origin = cam_from_world.Inverse().translation.cast<float>();
     const TriangleMesh& mesh = scene_.mesh;
+    const std::vector<Eigen::Vector2d>& rays = ray_cache_.Get(camera);
 #pragma omp parallel for schedule(dynamic, 4)
     for (int y = 0; y < camera.height; ++y) {
       for (int x = 0; x < camera.width; ++x) {
-        const Eigen::Vector2d n = camera.CamFromImg(Eigen::Vector2d(x + 0.5, y + 0.5));
+        const Eigen::Vector2d& n = rays[static_cast<size_t>(y) * camera.width + x];
         // Direction with z = 1 in the camera: the hit distance is then the depth.
         const Eigen::Vector3f dir =
             (world_from_cam_r * Eigen::Vector3d(n.x(), n.y(), 1.0)).cast<float>();
@@ -69,6 +70,7 @@ class EmbreeRenderer : public Renderer {
   RenderOptions options_;
   Scene scene_;
   RayCaster caster_;
+  render_internal::PixelRayCache ray_cache_;
 };
 
 }  // namespace

@@ -135,9 +135,10 @@ class OSMesaRenderer : public Renderer {
     const RenderResult hi = RenderPinhole(pinhole, cam_from_world);
 
     cv::Mat map(camera.height, camera.width, CV_32FC2);
+    const std::vector<Eigen::Vector2d>& rays = ray_cache_.Get(camera);
     for (int y = 0; y < camera.height; ++y) {
       for (int x = 0; x < camera.width; ++x) {
-        const Eigen::Vector2d n = camera.CamFromImg({x + 0.5, y + 0.5});
+        const Eigen::Vector2d& n = rays[static_cast<size_t>(y) * camera.width + x];
         // OpenCV's remap puts pixel centres at integers.
         map.at<cv::Vec2f>(y, x) = cv::Vec2f(static_cast<float>(big.fx * n.x() + big.cx - 0.5),
                                             static_cast<float>(big.fy * n.y() + big.cy - 0.5));
@@ -347,6 +348,7 @@ class OSMesaRenderer : public Renderer {
 
   RenderOptions options_;
   render_internal::Scene scene_;
+  render_internal::PixelRayCache ray_cache_;
   OSMesaContext context_ = nullptr;
   std::array<unsigned char, 64> dummy_{};
   GLuint program_ = 0, vao_ = 0, vbo_ = 0, texture_ = 0;

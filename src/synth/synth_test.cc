@@ -199,6 +199,39 @@ TEST(Synth, ModelSubjectHasLandmarksAndFaceMasks) {
   EXPECT_EQ(inside, total);
 }
 
+// Issue 2's check on the real scan: in the cameras synth uses (24 views, 800x600), Embree and
+// OSMesa agree to PSNR >= 35 dB and mask IoU >= 0.995, with and without lens distortion.
+TEST(Synth, ScanCaptureEmbreeAndOSMesaAgree) {
+  const std::string path = std::string(FACEMVS_SHARED_DIR) + "/scans/lee_perry_smith/head.obj";
+  if (!FileExists(path)) GTEST_SKIP() << "shared scan not found at " << path;
+  const SynthSubject subject = LoadMeshSubject(path);
+  auto embree = CreateRenderer(RendererType::kEmbree, subject.mesh);
+  auto osmesa = CreateRenderer(RendererType::kOSMesa, subject.mesh);
+  for (double k1 : {0.0, -0.1}) {
+    SynthOptions o;
+    o.out_dir = "unused";
+    o.k1 = k1;
+    const SparseModel model = MakeArcCameras(o, subject.head_center);
+    double min_psnr = 1e9, min_iou = 1;
+    for (const auto& [id, image] : model.images) {
+      const Camera& camera = model.CameraOf(image);
+      const RenderResult a = embree->Render(camera, image.cam_from_world);
+      const RenderResult b = osmesa->Render(camera, image.cam_from_world);
+      cv::Mat diff;
+      cv::absdiff(a.color, b.color, diff);
+      const cv::Scalar mse = cv::mean(diff.mul(diff));
+      min_psnr = std::min(min_psnr, -10 * std::log10((mse[0] + mse[1] + mse[2]) / 3));
+      const double inter = cv::countNonZero(a.mask & b.mask);
+      const double uni = cv::countNonZero(a.mask | b.mask);
+      min_iou = std::min(min_iou, inter / uni);
+    }
+    std::printf("k1 %.2f: over %zu views, min PSNR %.2f dB, min mask IoU %.5f\n", k1,
+                model.images.size(), min_psnr, min_iou);
+    EXPECT_GE(min_psnr, 35.0);
+    EXPECT_GE(min_iou, 0.995);
+  }
+}
+
 TEST(Synth, BadOptionsAndSubjects) {
   SynthOptions o = SmallOptions(TempDir("bad"));
   o.views = 0;
