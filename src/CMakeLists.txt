@@ -1,5 +1,7 @@
 add_subdirectory(core)
 add_subdirectory(render)
+add_subdirectory(calib)
+add_subdirectory(sfm)
 add_subdirectory(morph)
 add_subdirectory(synth)
 add_subdirectory(eval)

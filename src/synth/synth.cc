@@ -99,14 +99,18 @@ BoardShot RenderBoard(const SynthOptions& o, const Camera& camera, std::mt19937&
   std::uniform_real_distribution<double> uni(-1, 1);
   BoardShot shot;
   for (int attempt = 0; attempt < 1000; ++attempt) {
-    const double distance = 0.45 + 0.25 * (uni(rng) + 1) / 2 + 0.2 * std::max(0.0, uni(rng));
+    // Boards near the camera and spread over the whole frame, corners included, so that
+    // the distortion is constrained where it is strongest.
+    const double distance = 0.35 + 0.3 * (uni(rng) + 1) / 2;
     const Eigen::Vector3d axis = Eigen::Vector3d(uni(rng), uni(rng), 0.3 * uni(rng)).normalized();
     const double tilt = (10 + 30 * (uni(rng) + 1) / 2) * kDegToRad;
     const Eigen::Quaterniond rotation =
         Eigen::Quaterniond(Eigen::AngleAxisd(tilt, axis)) *
         Eigen::Quaterniond(Eigen::AngleAxisd(0.25 * uni(rng), Eigen::Vector3d::UnitZ()));
-    const double span = distance * std::tan(0.5 * o.hfov_deg * kDegToRad);
-    const Eigen::Vector3d center(0.45 * span * uni(rng), 0.3 * span * uni(rng), distance);
+    const Eigen::Vector2d target(camera.width * (0.5 + 0.42 * uni(rng)),
+                                 camera.height * (0.5 + 0.42 * uni(rng)));
+    const Eigen::Vector2d ray = camera.CamFromImg(target);
+    const Eigen::Vector3d center = distance * Eigen::Vector3d(ray.x(), ray.y(), 1.0);
     shot.cam_from_board.rotation = rotation;
     shot.cam_from_board.translation = center - rotation * Eigen::Vector3d(w / 2, h / 2, 0);
     bool inside = true;

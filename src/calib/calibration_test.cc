@@ -1,0 +1,118 @@
+#include "facemvs/calib/calibration.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/synth/synth.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+// OpenCV's own calibration of its 13 sample photos (aspect ratio fixed), in OpenCV's
+// convention; ours is +0.5 px in the principal point.
+TEST(Calibration, MatchesOpenCVReferenceOnRealPhotos) {
+  const std::string dir = std::string(FACEMVS_SHARED_DIR) + "/calibration/opencv_left";
+  if (!DirExists(dir)) GTEST_SKIP() << "shared chessboard photos not found at " << dir;
+  CalibrationOptions o;
+  o.images_dir = dir;
+  o.square_m = 0.025;
+  o.fix_aspect = true;
+  o.model = CalibrationModel::kOpenCV;
+  const CalibrationResult r = RunCalibration(o);
+  const Intrinsics k = r.camera.GetIntrinsics();
+  std::printf("fx %.3f fy %.3f cx %.3f cy %.3f (OpenCV convention %.3f %.3f) k1 %.4f RMS %.4f px, "
+              "%zu used, %zu rejected\n",
+              k.fx, k.fy, k.cx, k.cy, k.cx - 0.5, k.cy - 0.5, k.k1, r.rms_px, r.used.size(),
+              r.rejected.size());
+  EXPECT_EQ(r.camera.width, 640);
+  EXPECT_NEAR(k.fx, 535.9, 0.01 * 535.9);
+  EXPECT_NEAR(k.fy, 535.9, 0.01 * 535.9);
+  EXPECT_DOUBLE_EQ(k.fx, k.fy);
+  EXPECT_NEAR(k.cx - 0.5, 342.3, 0.01 * 342.3);
+  EXPECT_NEAR(k.cy - 0.5, 235.6, 0.01 * 235.6);
+  EXPECT_LE(r.rms_px, 0.45);
+  EXPECT_GE(r.used.size(), 10u);
+}
+
+// On synthetic boards with a known lens the intrinsics come back within 0.3 % and the whole
+// image reprojects within 0.2 px of the true lens.
+TEST(Calibration, RecoversSynthLensWithDistortion) {
+  const fs::path out = fs::temp_directory_path() / "facemvs_calib_synth";
+  SynthOptions s;
+  s.out_dir = out.string();
+  s.views = 1;
+  s.k1 = -0.1;
+  s.calibration_views = 15;
+  s.noise_sigma = 0.004;
+  RunSynth(s, MakeBuiltinSubject());
+  const Camera truth = ReadSparseModelText((out / "sparse").string()).cameras.at(1);
+  for (CalibrationModel model : {CalibrationModel::kRadial, CalibrationModel::kOpenCV}) {
+    CalibrationOptions o;
+    o.images_dir = (out / "calibration").string();
+    o.square_m = 0.024;
+    o.model = model;
+    const CalibrationResult r = RunCalibration(o);
+    const Intrinsics k = r.camera.GetIntrinsics(), t = truth.GetIntrinsics();
+    // Over the whole image: the distortion alone (estimated vs true coefficients on the true
+    // rays, in pixels), and the full pixel mapping (which adds focal and principal point).
+    double worst = 0, worst_full = 0;
+    for (int y = 0; y <= truth.height; y += 20) {
+      for (int x = 0; x <= truth.width; x += 20) {
+        const Eigen::Vector2d p(x, y);
+        const Eigen::Vector2d ray = truth.CamFromImg(p);
+        worst = std::max(worst, t.fx * (Distort(k, ray) - Distort(t, ray)).norm());
+        worst_full = std::max(worst_full, (r.camera.ImgFromCam(ray) - p).norm());
+      }
+    }
+    std::printf("model %d: fx %.3f (%.3f) fy %.3f cx %.3f (%.1f) cy %.3f (%.1f) k1 %.4f k2 %.4f, "
+                "RMS %.3f px; over the image: distortion within %.3f px, full mapping within "
+                "%.3f px\n",
+                static_cast<int>(model), k.fx, t.fx, k.fy, k.cx, t.cx, k.cy, t.cy, k.k1, k.k2,
+                r.rms_px, worst, worst_full);
+    EXPECT_NEAR(k.fx, t.fx, 0.003 * t.fx);
+    EXPECT_NEAR(k.fy, t.fy, 0.003 * t.fy);
+    EXPECT_NEAR(k.cx, t.cx, 0.003 * t.cx);
+    EXPECT_NEAR(k.cy, t.cy, 0.003 * t.cy);
+    EXPECT_EQ(r.used.size(), 15u);
+    if (model == CalibrationModel::kOpenCV) continue;  // k3 is poorly constrained at the corners
+    EXPECT_LT(worst, 0.2);
+    EXPECT_LT(worst_full, 1.0);
+  }
+  fs::remove_all(out);
+}
+
+TEST(Calibration, ClearErrors) {
+  CalibrationOptions o;
+  o.images_dir = "/nonexistent";
+  EXPECT_THROW(RunCalibration(o), Error);
+  int c = 0, r = 0;
+  EXPECT_THROW(ParseBoardSize("9by6", &c, &r), Error);
+  ParseBoardSize("9x6", &c, &r);
+  EXPECT_EQ(c, 9);
+  EXPECT_EQ(r, 6);
+  // Photos without a board.
+  const fs::path out = fs::temp_directory_path() / "facemvs_calib_noboard";
+  SynthOptions s;
+  s.out_dir = out.string();
+  s.views = 4;
+  s.width = 160, s.height = 120;
+  s.calibration_views = 0;
+  RunSynth(s, MakeBuiltinSubject());
+  o.images_dir = (out / "images").string();
+  try {
+    RunCalibration(o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("found in only 0 of 4"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace facemvs
