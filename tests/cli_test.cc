@@ -82,7 +82,7 @@ TEST(Cli, HelpListsEveryCommandAndUnbuiltOnesSaySo) {
                         "demo", "batch"}) {
     EXPECT_NE(help.out.find(std::string("  ") + c + " "), std::string::npos) << c;
   }
-  const Result depth = Facemvs("depth --workspace /tmp/x");
+  const Result depth = Facemvs("depth --workspace /tmp/x");  // not built yet
   EXPECT_EQ(depth.exit_code, 3);
   ExpectOneSentence(depth, "not built yet");
   EXPECT_EQ(Facemvs("synth --help").exit_code, 0);

@@ -2,17 +2,21 @@
 // RunX(). Exit status: 0 success, 1 bad input or failure (one sentence on stderr), 2 usage
 // error, 3 command not built yet.
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <cstdio>
 #include <functional>
 #include <string>
 #include <vector>
 
+#include "facemvs/calib/calibration.h"
+#include "facemvs/core/camera_json.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/logging.h"
 #include "facemvs/core/run_record.h"
 #include "facemvs/pipeline/commands.h"
 #include "facemvs/pipeline/versions.h"
+#include "facemvs/sfm/sfm.h"
 #include "facemvs/synth/synth.h"
 #include "facemvs/version.h"
 
@@ -191,7 +195,8 @@ void AddEval(CLI::App& app) {
   cmd->add_option("--cameras", o->cameras_dir, "True cameras (COLMAP text) defining the face region");
   cmd->add_option("--align", o->align, "none or cameras")->capture_default_str();
   cmd->add_option("--estimated-cameras", o->estimated_cameras_dir,
-                  "The cameras the target was reconstructed in (for --align cameras)");
+                  "Estimated cameras: compared with --cameras, and the frame of --target for "
+                  "--align cameras");
   cmd->add_option("--spacing", o->geometry.sample_spacing_m, "Surface sampling, metres")
       ->capture_default_str();
   cmd->add_option("--out", o->out_json, "report.json path (an .html is written beside it)");
@@ -214,6 +219,80 @@ void AddEval(CLI::App& app) {
             {"align", o->align}},
            timer);
     std::printf("%s\n", report.dump(2).c_str());
+  });
+}
+
+void AddCalibrate(CLI::App& app) {
+  auto* cmd = app.add_subcommand("calibrate", "Chessboard calibration of the camera (OpenCV)");
+  auto o = std::make_shared<CalibrationOptions>();
+  auto board = std::make_shared<std::string>("9x6");
+  auto model = std::make_shared<std::string>("radial");
+  auto out = std::make_shared<std::string>();
+  cmd->add_option("--images", o->images_dir, "Folder of chessboard photos")->required();
+  cmd->add_option("--board", *board, "Inner corners, COLUMNSxROWS")->capture_default_str();
+  cmd->add_option("--square", o->square_m, "Square size, metres")->capture_default_str();
+  cmd->add_option("--model", *model, "pinhole, radial (k1 k2) or opencv (k1 k2 p1 p2 k3)")
+      ->capture_default_str();
+  cmd->add_flag("--fix-aspect", o->fix_aspect, "Hold fx = fy");
+  cmd->add_option("--out", *out, "camera.json to write")->required();
+  cmd->callback([=]() {
+    StageTimer timer("calibrate");
+    ParseBoardSize(*board, &o->board_columns, &o->board_rows);
+    o->model = CalibrationModelFromName(*model);
+    const CalibrationResult r = RunCalibration(*o);
+    const std::string parent = ParentPath(*out);
+    if (!parent.empty()) EnsureWritableDir(parent);
+    WriteFileAtomic(*out, r.ToJson(*o).dump(2) + "\n");
+    for (const auto& [name, rms] : r.image_rms_px) {
+      const bool rejected =
+          std::find(r.rejected.begin(), r.rejected.end(), name) != r.rejected.end();
+      std::printf("  %-24s %.3f px%s\n", name.c_str(), rms, rejected ? "  (dropped)" : "");
+    }
+    for (const auto& name : r.not_found) std::printf("  %-24s no board found\n", name.c_str());
+    const Intrinsics k = r.camera.GetIntrinsics();
+    std::printf("calibrate: %s %dx%d fx %.2f fy %.2f cx %.2f cy %.2f k1 %.4f k2 %.4f; RMS %.3f px "
+                "over %zu images -> %s\n",
+                CameraModelName(r.camera.model).c_str(), r.camera.width, r.camera.height, k.fx,
+                k.fy, k.cx, k.cy, k.k1, k.k2, r.rms_px, r.used.size(), out->c_str());
+    Record(parent.empty() ? "." : parent, {{"images", o->images_dir}, {"board", *board},
+                                           {"square_m", o->square_m}, {"model", *model}},
+           timer);
+  });
+}
+
+void AddSfm(CLI::App& app) {
+  auto* cmd = app.add_subcommand("sfm", "Structure from motion with COLMAP (CPU)");
+  auto o = std::make_shared<SfmOptions>();
+  cmd->add_option("--images", o->images_dir, "Folder of photos")->required();
+  cmd->add_option("--workspace", o->workspace, "Workspace folder")->required();
+  cmd->add_option("--camera", o->camera_json, "camera.json from calibrate (intrinsics fixed)");
+  cmd->add_option("--matcher", o->matcher, "exhaustive or sequential")->capture_default_str();
+  cmd->add_option("--mask-dir", o->mask_dir, "Masks NAME.png: features only where non-zero");
+  cmd->add_option("--max-image-size", o->max_image_size, "Longer image side, pixels")
+      ->capture_default_str();
+  cmd->add_option("--sift-peak-threshold", o->sift_peak_threshold,
+                  "SIFT detection threshold (COLMAP's default 0.0067 is too high for skin)")
+      ->capture_default_str();
+  cmd->add_option("--init-min-inliers", o->init_min_num_inliers,
+                  "Mapper: inliers of the initial pair")->capture_default_str();
+  cmd->add_option("--init-min-tri-angle", o->init_min_tri_angle_deg,
+                  "Mapper: triangulation angle of the initial pair, degrees")->capture_default_str();
+  cmd->add_option("--threads", o->num_threads, "Threads (-1: all)")->capture_default_str();
+  cmd->callback([=]() {
+    StageTimer timer("sfm");
+    const SfmSummary s = RunSfm(*o);
+    Record(o->workspace,
+           {{"images", o->images_dir}, {"camera", o->camera_json}, {"matcher", o->matcher},
+            {"mask_dir", o->mask_dir}, {"max_image_size", o->max_image_size},
+            {"sift_peak_threshold", o->sift_peak_threshold},
+            {"init_min_inliers", o->init_min_num_inliers},
+            {"init_min_tri_angle", o->init_min_tri_angle_deg},
+            {"registered", s.registered}, {"images_total", s.images}},
+           timer);
+    std::printf("sfm: %d of %d images registered, %d points, mean reprojection error %.3f px, "
+                "mean track length %.2f, %.1f s -> %s/sparse\n",
+                s.registered, s.images, s.points, s.mean_reprojection_error_px,
+                s.mean_track_length, s.seconds, o->workspace.c_str());
   });
 }
 
@@ -244,8 +323,8 @@ int Main(int argc, char** argv) {
   app.parse_complete_callback([&]() {
     SetLogLevel(verbose ? LogLevel::kDebug : quiet ? LogLevel::kWarning : LogLevel::kInfo);
   });
-  AddNotBuilt(app, "calibrate", "Chessboard calibration of the camera", "#3");
-  AddNotBuilt(app, "sfm", "COLMAP structure from motion", "#3");
+  AddCalibrate(app);
+  AddSfm(app);
   AddNotBuilt(app, "import", "Import known cameras (COLMAP model, transforms.json)", "#3");
   AddNotBuilt(app, "export", "Export cameras (COLMAP model, transforms.json)", "#3");
   AddNotBuilt(app, "landmarks", "68 face landmarks per view and in 3D", "#4");

@@ -1,5 +1,5 @@
 facemvs_add_library(eval
-  SOURCES image_metrics.cc geometry_metrics.cc report.cc
+  SOURCES image_metrics.cc geometry_metrics.cc camera_metrics.cc report.cc
   DEPS facemvs_core facemvs_render
   PRIVATE_DEPS CGAL::CGAL OpenMP::OpenMP_CXX)
 

@@ -68,6 +68,10 @@ std::string ReportHtml(const nlohmann::json& report) {
     html << "<h2>Geometry</h2>\n";
     Table(html, report["geometry"]);
   }
+  if (report.contains("cameras")) {
+    html << "<h2>Cameras</h2>\n";
+    Table(html, report["cameras"]);
+  }
   if (report.contains("figures")) {
     html << "<h2>Figures</h2>\n";
     for (const auto& f : report["figures"]) {

@@ -9,6 +9,7 @@
 #include "facemvs/core/logging.h"
 #include "facemvs/core/mesh_io.h"
 #include "facemvs/core/sparse_model.h"
+#include "facemvs/eval/camera_metrics.h"
 #include "facemvs/eval/image_metrics.h"
 #include "facemvs/eval/report.h"
 #include "facemvs/pipeline/commands.h"
@@ -122,7 +123,8 @@ nlohmann::json EvaluateGeometryCommand(const EvalCommandOptions& o) {
 void EvalCommandOptions::Check() const {
   const bool images = !photos_dir.empty() || !renders_dir.empty();
   const bool wants_geometry = !reference_mesh.empty() || !target.empty();
-  if (!images && !wants_geometry && workspace.empty()) {
+  const bool wants_cameras = !cameras_dir.empty() && !estimated_cameras_dir.empty();
+  if (!images && !wants_geometry && !wants_cameras && workspace.empty()) {
     ThrowError("eval needs --photos and --renders, or --reference and --target, or --workspace.");
   }
   if (wants_geometry && (reference_mesh.empty() || target.empty())) {
@@ -139,9 +141,17 @@ nlohmann::json RunEval(const EvalCommandOptions& o) {
   const bool geometry = !o.reference_mesh.empty();
   const bool images = !o.photos_dir.empty() || !o.renders_dir.empty() ||
                       (!o.workspace.empty() && DirExists(JoinPath(o.workspace, "eval/renders")));
+  const bool cameras = !o.cameras_dir.empty() && !o.estimated_cameras_dir.empty();
   if (images) report["images"] = EvaluateImages(o);
   if (geometry) report["geometry"] = EvaluateGeometryCommand(o);
-  if (!images && !geometry) ThrowError("Nothing to evaluate: no renders and no --reference.");
+  if (cameras) {
+    report["cameras"] = CompareCameras(ReadSparseModelText(o.estimated_cameras_dir),
+                                       ReadSparseModelText(o.cameras_dir))
+                            .ToJson();
+  }
+  if (!images && !geometry && !cameras) {
+    ThrowError("Nothing to evaluate: no renders, no --reference and no --estimated-cameras.");
+  }
   const std::string json_path =
       o.out_json.empty() ? JoinPath(o.workspace, "eval/report.json") : o.out_json;
   std::string html_path = o.out_html;

@@ -1,0 +1,63 @@
+// Structure from motion with the COLMAP 3.8 command line (Schoenberger & Frahm,
+// "Structure-from-Motion Revisited", CVPR 2016): SIFT features on the CPU, matching, the
+// incremental mapper, and the largest model converted to text in WORKSPACE/sparse.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <opencv2/core/mat.hpp>
+
+#include "facemvs/core/camera.h"
+
+namespace facemvs {
+
+struct SfmOptions {
+  std::string images_dir;
+  std::string workspace;
+  // A calibration (camera.json); its intrinsics are held fixed. Empty: COLMAP estimates one
+  // SIMPLE_RADIAL camera shared by all images.
+  std::string camera_json;
+  std::string matcher = "exhaustive";  // exhaustive | sequential
+  std::string mask_dir;                // 8-bit masks (NAME.png): features only where non-zero
+  int max_image_size = 1600;           // longer side; larger photos are resized (intrinsics too)
+  // COLMAP's default SIFT peak threshold (0.0067) finds 60-100 features on smooth skin at
+  // 800x600; 0.001 finds about 1,000.
+  double sift_peak_threshold = 0.001;
+  // Mapper initialization: COLMAP's defaults (100 inliers, 16 degrees) reject the sparse
+  // matches faces give.
+  int init_min_num_inliers = 50;
+  double init_min_tri_angle_deg = 8;
+  // Gaussian blur (pixels) of the copies SIFT sees; the photos themselves stay as they are.
+  // -1: automatic, 1 px when the estimated noise exceeds feature_noise_threshold (a blur of
+  // 1 px on 2/255 noise cut the scan capture's rotation error from 0.34 to 0.10 degrees).
+  double feature_blur_px = -1;
+  double feature_noise_threshold = 0.8 / 255;
+  int num_threads = -1;
+  std::string colmap = "colmap";
+  void Check() const;
+};
+
+struct SfmSummary {
+  int images = 0;
+  int registered = 0;
+  std::vector<std::string> unregistered;
+  int models = 0;
+  int points = 0;
+  double mean_reprojection_error_px = 0;
+  double mean_track_length = 0;
+  double estimated_noise = 0;  // median over images, [0, 1] units
+  double feature_blur_px = 0;  // what was applied
+  double seconds = 0;
+};
+
+// Noise standard deviation of an image in [0, 1] units (Immerkaer, "Fast Noise Variance
+// Estimation", CVIU 1996), on the grey image.
+double EstimateImageNoise(const cv::Mat& image);
+
+SfmSummary RunSfm(const SfmOptions& options);
+
+// Lists the photos of a folder (sorted by name): .jpg .jpeg .png .tif .tiff .bmp.
+std::vector<std::string> ListImages(const std::string& dir);
+
+}  // namespace facemvs

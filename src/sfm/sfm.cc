@@ -1,0 +1,299 @@
+#include "facemvs/sfm/sfm.h"
+
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <map>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "facemvs/core/camera_json.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/process.h"
+#include "facemvs/core/progress.h"
+#include "facemvs/core/sparse_model.h"
+
+namespace facemvs {
+namespace fs = std::filesystem;
+namespace {
+
+std::string Join(const std::vector<double>& values) {
+  std::ostringstream s;
+  s.imbue(std::locale::classic());
+  s.precision(17);
+  for (size_t i = 0; i < values.size(); ++i) s << (i ? "," : "") << values[i];
+  return s.str();
+}
+
+// Copies photos into WORKSPACE/images, resized to max_image_size; returns the common size.
+cv::Size PrepareImages(const SfmOptions& o, const std::vector<std::string>& photos,
+                       const std::string& out_dir, bool same_size_required, double* scale) {
+  CreateDirs(out_dir);
+  cv::Size size;
+  std::string first;
+  *scale = 1;
+  Progress progress("sfm images", photos.size());
+  for (const std::string& photo : photos) {
+    const cv::Mat image = ReadImage(photo);
+    if (size.area() == 0) size = image.size(), first = photo;
+    if (image.size() != size && same_size_required) {
+      ThrowError("Image '", photo, "' is ", image.cols, "x", image.rows, " but '", first, "' is ",
+                 size.width, "x", size.height,
+                 "; one calibration needs photos of one size (crop or resize them alike).");
+    }
+    const int long_side = std::max(image.cols, image.rows);
+    const std::string target = JoinPath(out_dir, fs::path(photo).filename().string());
+    if (long_side > o.max_image_size) {
+      const double s = static_cast<double>(o.max_image_size) / long_side;
+      cv::Mat resized;
+      cv::resize(image, resized,
+                 cv::Size(static_cast<int>(std::lround(image.cols * s)),
+                          static_cast<int>(std::lround(image.rows * s))),
+                 0, 0, cv::INTER_AREA);
+      WriteImage(target, resized);
+      if (image.size() == size) *scale = s;
+    } else {
+      WriteImage(target, image);
+    }
+    progress.Tick();
+  }
+  return size;
+}
+
+// Copies SIFT reads: blurred when the photos are noisy.
+std::string PrepareFeatureImages(const SfmOptions& o, const std::vector<std::string>& photos,
+                                 const std::string& images, const std::string& work,
+                                 SfmSummary* summary) {
+  std::vector<double> noise;
+  for (size_t i = 0; i < photos.size(); i += std::max<size_t>(1, photos.size() / 8)) {
+    noise.push_back(EstimateImageNoise(
+        ReadImage(JoinPath(images, fs::path(photos[i]).filename().string()))));
+  }
+  std::sort(noise.begin(), noise.end());
+  summary->estimated_noise = noise[noise.size() / 2];
+  double blur = o.feature_blur_px;
+  if (blur < 0) blur = summary->estimated_noise > o.feature_noise_threshold ? 1.0 : 0.0;
+  summary->feature_blur_px = blur;
+  if (blur <= 0) return images;
+  LogInfo("sfm: estimated noise ", summary->estimated_noise * 255, "/255; SIFT sees a ", blur,
+          " px Gaussian blur of the photos");
+  const std::string dir = JoinPath(work, "feature_images");
+  CreateDirs(dir);
+  for (const std::string& photo : photos) {
+    const std::string name = fs::path(photo).filename().string();
+    cv::Mat image = ReadImage(JoinPath(images, name));
+    cv::GaussianBlur(image, image, cv::Size(0, 0), blur);
+    WriteImage(JoinPath(dir, name), image);
+  }
+  return dir;
+}
+
+std::string MapperHint(const std::string& log) {
+  const std::string text = FileExists(log) ? ReadFileToString(log) : "";
+  if (text.find("No good initial image pair") != std::string::npos) {
+    return "COLMAP found no good initial image pair";
+  }
+  return "COLMAP registered no images";
+}
+
+}  // namespace
+
+double EstimateImageNoise(const cv::Mat& image) {
+  cv::Mat gray;
+  if (image.channels() == 3) {
+    cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
+  } else {
+    gray = image;
+  }
+  gray.convertTo(gray, CV_64F, image.depth() == CV_8U ? 1.0 / 255 : 1.0);
+  if (gray.rows < 3 || gray.cols < 3) return 0;
+  const cv::Mat kernel = (cv::Mat_<double>(3, 3) << 1, -2, 1, -2, 4, -2, 1, -2, 1);
+  cv::Mat response;
+  cv::filter2D(gray, response, CV_64F, kernel);
+  const cv::Rect inner(1, 1, gray.cols - 2, gray.rows - 2);
+  const double sum = cv::sum(cv::abs(response(inner)))[0];
+  return std::sqrt(M_PI / 2) * sum / (6.0 * inner.area());
+}
+
+std::vector<std::string> ListImages(const std::string& dir) {
+  if (!DirExists(dir)) ThrowError("Image folder '", dir, "' does not exist.");
+  std::vector<std::string> paths;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    const std::string ext = FileExtensionLower(entry.path().string());
+    if (entry.is_regular_file() && (ext == ".jpg" || ext == ".jpeg" || ext == ".png" ||
+                                    ext == ".tif" || ext == ".tiff" || ext == ".bmp")) {
+      paths.push_back(entry.path().string());
+    }
+  }
+  std::sort(paths.begin(), paths.end());
+  return paths;
+}
+
+void SfmOptions::Check() const {
+  if (images_dir.empty()) ThrowError("sfm needs --images.");
+  if (workspace.empty()) ThrowError("sfm needs --workspace.");
+  if (matcher != "exhaustive" && matcher != "sequential") {
+    ThrowError("--matcher must be exhaustive or sequential (got '", matcher, "').");
+  }
+  if (max_image_size < 64) ThrowError("--max-image-size must be at least 64 pixels.");
+  if (!(sift_peak_threshold > 0)) ThrowError("The SIFT peak threshold must be positive.");
+}
+
+SfmSummary RunSfm(const SfmOptions& o) {
+  o.Check();
+  const auto start = std::chrono::steady_clock::now();
+  if (FindOnPath(o.colmap).empty()) {
+    ThrowError("sfm: COLMAP ('", o.colmap, "') is not on PATH; install the Debian package colmap ",
+               "(scripts/setup.sh) or import known cameras with 'facemvs import'.");
+  }
+  const std::vector<std::string> photos = ListImages(o.images_dir);
+  if (photos.size() < 3) {
+    ThrowError("sfm: '", o.images_dir, "' holds ", photos.size(),
+               " images; structure from motion needs at least 3 overlapping photos (40-60 are "
+               "best).");
+  }
+  const bool calibrated = !o.camera_json.empty();
+  Camera camera;
+  if (calibrated) camera = ReadCameraJson(o.camera_json);
+
+  EnsureWritableDir(o.workspace);
+  const std::string images = JoinPath(o.workspace, "images");
+  const std::string logs = JoinPath(o.workspace, "logs");
+  const std::string work = JoinPath(o.workspace, "colmap");
+  std::error_code ec;
+  fs::remove_all(work, ec);
+  CreateDirs(logs);
+  CreateDirs(JoinPath(work, "models"));
+  double scale = 1;
+  const cv::Size size = PrepareImages(o, photos, images, calibrated, &scale);
+  if (calibrated) {
+    if (camera.width != size.width || camera.height != size.height) {
+      ThrowError("sfm: the calibration '", o.camera_json, "' is for ", camera.width, "x",
+                 camera.height, " images but the photos are ", size.width, "x", size.height,
+                 "; calibrate with photos of the same size.");
+    }
+    if (scale != 1) {
+      const cv::Mat first = ReadImage(JoinPath(images, fs::path(photos[0]).filename().string()));
+      camera = ResizeCamera(camera, first.cols, first.rows);
+    }
+  }
+
+  SfmSummary summary;
+  const std::string feature_images = PrepareFeatureImages(o, photos, images, work, &summary);
+  const std::string database = JoinPath(work, "database.db");
+  const auto run = [&](const std::string& step, std::vector<std::string> args) {
+    const std::string log = JoinPath(logs, "colmap_" + step + ".log");
+    fs::remove(log, ec);
+    LogInfo("sfm: colmap ", step, " (log: ", log, ")");
+    args.insert(args.begin(), {o.colmap, step});
+    const int status = RunProcess(args, {log, {}});
+    if (status != 0) {
+      ThrowError("sfm: 'colmap ", step, "' failed with status ", status, "; see ", log, ".");
+    }
+    return log;
+  };
+  const std::string threads = std::to_string(o.num_threads);
+  std::vector<std::string> extract = {
+      "--database_path", database, "--image_path", feature_images, "--ImageReader.single_camera", "1",
+      "--SiftExtraction.use_gpu", "0", "--SiftExtraction.num_threads", threads,
+      "--SiftExtraction.max_image_size", std::to_string(o.max_image_size),
+      "--SiftExtraction.peak_threshold", std::to_string(o.sift_peak_threshold)};
+  if (calibrated) {
+    extract.insert(extract.end(), {"--ImageReader.camera_model", CameraModelName(camera.model),
+                                   "--ImageReader.camera_params", Join(camera.params)});
+  } else {
+    extract.insert(extract.end(), {"--ImageReader.camera_model", "SIMPLE_RADIAL"});
+  }
+  if (!o.mask_dir.empty()) {
+    // COLMAP wants NAME.ext.png beside each image name, at the images' size.
+    const std::string masks = JoinPath(work, "masks");
+    CreateDirs(masks);
+    for (const std::string& photo : photos) {
+      const std::string name = fs::path(photo).filename().string();
+      std::string mask_path = JoinPath(o.mask_dir, FileStem(name) + ".png");
+      if (!FileExists(mask_path)) mask_path = JoinPath(o.mask_dir, name + ".png");
+      if (!FileExists(mask_path)) {
+        ThrowError("sfm: no mask for '", name, "' in '", o.mask_dir, "' (expected ",
+                   FileStem(name), ".png).");
+      }
+      cv::Mat mask = ReadGrayImage(mask_path);
+      const cv::Mat image = ReadImage(JoinPath(feature_images, name));
+      if (mask.size() != image.size()) {
+        cv::resize(mask, mask, image.size(), 0, 0, cv::INTER_NEAREST);
+      }
+      WriteImage(JoinPath(masks, name + ".png"), mask);
+    }
+    extract.insert(extract.end(), {"--ImageReader.mask_path", masks});
+  }
+  run("feature_extractor", extract);
+  run(o.matcher + "_matcher", {"--database_path", database, "--SiftMatching.use_gpu", "0",
+                               "--SiftMatching.num_threads", threads});
+  std::vector<std::string> mapper = {
+      "--database_path", database, "--image_path", images, "--output_path",
+      JoinPath(work, "models"), "--Mapper.num_threads", threads,
+      "--Mapper.init_min_num_inliers", std::to_string(o.init_min_num_inliers),
+      "--Mapper.init_min_tri_angle", std::to_string(o.init_min_tri_angle_deg)};
+  if (calibrated) {
+    mapper.insert(mapper.end(), {"--Mapper.ba_refine_focal_length", "0",
+                                 "--Mapper.ba_refine_principal_point", "0",
+                                 "--Mapper.ba_refine_extra_params", "0"});
+  }
+  const std::string mapper_log = run("mapper", mapper);
+
+  // The largest model, as text.
+  summary.images = static_cast<int>(photos.size());
+  SparseModel best;
+  for (const auto& entry : fs::directory_iterator(JoinPath(work, "models"))) {
+    if (!entry.is_directory()) continue;
+    const std::string text = JoinPath(work, "text_" + entry.path().filename().string());
+    CreateDirs(text);
+    run("model_converter", {"--input_path", entry.path().string(), "--output_path", text,
+                            "--output_type", "TXT"});
+    SparseModel model = ReadSparseModelText(text);
+    ++summary.models;
+    if (model.images.size() > best.images.size()) best = std::move(model);
+  }
+  if (best.images.empty()) {
+    ThrowError("sfm: ", MapperHint(mapper_log), " for the ", photos.size(), " photos in '",
+               o.images_dir, "' (log: ", mapper_log,
+               "); try more overlapping views (every 10-15 degrees), a calibration (--camera), "
+               "diffuse light, or a textured background.");
+  }
+  if (summary.models > 1) {
+    LogWarning("sfm: COLMAP produced ", summary.models, " separate models; kept the largest (",
+               best.images.size(), " images)");
+  }
+  std::map<std::string, bool> registered;
+  for (const auto& [id, image] : best.images) registered[image.name] = true;
+  for (const std::string& photo : photos) {
+    const std::string name = fs::path(photo).filename().string();
+    if (!registered.count(name)) summary.unregistered.push_back(name);
+  }
+  summary.registered = static_cast<int>(best.images.size());
+  double error = 0, track = 0;
+  for (const auto& [id, p] : best.points3D) {
+    error += p.error;
+    track += static_cast<double>(p.track.size());
+  }
+  summary.points = static_cast<int>(best.points3D.size());
+  if (summary.points > 0) {
+    summary.mean_reprojection_error_px = error / summary.points;
+    summary.mean_track_length = track / summary.points;
+  }
+  WriteSparseModelText(best, JoinPath(o.workspace, "sparse"));
+  if (!summary.unregistered.empty()) {
+    std::string names;
+    for (const auto& n : summary.unregistered) names += (names.empty() ? "" : ", ") + n;
+    LogWarning("sfm: ", summary.unregistered.size(), " of ", photos.size(),
+               " images did not register: ", names, " (log: ", mapper_log, ")");
+  }
+  summary.seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return summary;
+}
+
+}  // namespace facemvs

@@ -1,0 +1,164 @@
+#include "facemvs/sfm/sfm.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "facemvs/core/camera_json.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/eval/camera_metrics.h"
+#include "facemvs/synth/synth.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Capture {
+  fs::path dir;
+  SparseModel truth;
+};
+
+Capture Synthesize(const std::string& name, const SynthSubject& subject, SynthOptions o) {
+  Capture c;
+  c.dir = fs::temp_directory_path() / ("facemvs_sfm_" + name);
+  o.out_dir = c.dir.string();
+  o.calibration_views = 0;
+  RunSynth(o, subject);
+  c.truth = ReadSparseModelText((c.dir / "sparse").string());
+  WriteFileAtomic((c.dir / "camera.json").string(),
+                  CameraToJson(c.truth.cameras.at(1)).dump(2));
+  return c;
+}
+
+SfmSummary Reconstruct(const Capture& c, const std::string& workspace) {
+  SfmOptions o;
+  o.images_dir = (c.dir / "images").string();
+  o.workspace = (c.dir / workspace).string();
+  o.camera_json = (c.dir / "camera.json").string();
+  return RunSfm(o);
+}
+
+class SfmScan : public ::testing::TestWithParam<bool> {};
+
+// Issue 3: every view of the scan's 24-view capture registers; after the aligning
+// similarity, median rotation error <= 0.1 degree and centre error <= 1 mm at 0.6 m.
+TEST_P(SfmScan, RegistersEveryViewAccurately) {
+  const std::string path = std::string(FACEMVS_SHARED_DIR) + "/scans/lee_perry_smith/head.obj";
+  if (!FileExists(path)) GTEST_SKIP() << "shared scan not found at " << path;
+  SynthOptions o;
+  if (GetParam()) {
+    o.noise_sigma = 2.0 / 255;
+    o.exposure_jitter = 0.05;
+  }
+  const Capture c = Synthesize(GetParam() ? "scan_noisy" : "scan", LoadMeshSubject(path), o);
+  const SfmSummary s = Reconstruct(c, "ws");
+  const SparseModel estimated = ReadSparseModelText((c.dir / "ws/sparse").string());
+  const CameraErrors e = CompareCameras(estimated, c.truth);
+  std::printf("noise %d: %d/%d registered, %d points, reprojection %.3f px, track %.2f, %.1f s; "
+              "rotation median %.4f deg (max %.4f), centre median %.3f mm (max %.3f)\n",
+              GetParam(), s.registered, s.images, s.points, s.mean_reprojection_error_px,
+              s.mean_track_length, s.seconds, e.rotation_median_deg, e.rotation_max_deg,
+              1000 * e.center_median_m, 1000 * e.center_max_m);
+  std::printf("relative rotation median %.4f deg, rotation median after centre+axis alignment "
+              "%.4f deg\n", e.relative_rotation_median_deg, e.rotation_median_deg_axes_aligned);
+  EXPECT_EQ(s.registered, 24);
+  EXPECT_TRUE(s.unregistered.empty());
+  EXPECT_EQ(e.matched, 24);
+  EXPECT_LE(e.rotation_median_deg, 0.1);
+  EXPECT_LE(e.center_median_m, 0.001);
+  fs::remove_all(c.dir);
+}
+
+INSTANTIATE_TEST_SUITE_P(CleanAndNoisy, SfmScan, ::testing::Bool());
+
+TEST(Sfm, BuiltinHeadWithoutShared) {
+  SynthOptions o;
+  const Capture c = Synthesize("builtin", MakeBuiltinSubject(), o);
+  const SfmSummary s = Reconstruct(c, "ws");
+  const CameraErrors e =
+      CompareCameras(ReadSparseModelText((c.dir / "ws/sparse").string()), c.truth);
+  std::printf("built-in head: %d/%d registered, rotation median %.4f deg, centre median %.3f mm, "
+              "relative rotation median %.4f deg\n",
+              s.registered, s.images, e.rotation_median_deg, 1000 * e.center_median_m,
+              e.relative_rotation_median_deg);
+  EXPECT_EQ(s.registered, 24);
+  EXPECT_LE(e.rotation_median_deg, 0.1);
+  EXPECT_LE(e.center_median_m, 0.001);
+  fs::remove_all(c.dir);
+}
+
+TEST(Sfm, ClearErrors) {
+  const fs::path dir = fs::temp_directory_path() / "facemvs_sfm_errors";
+  fs::remove_all(dir);
+  SynthOptions o;
+  o.views = 3;
+  o.width = 200, o.height = 150;
+  const Capture c = Synthesize("errors", MakeBuiltinSubject(), o);
+  SfmOptions s;
+  s.workspace = (dir / "ws").string();
+  // Fewer than 3 images.
+  fs::create_directories(dir / "two");
+  fs::copy_file(c.dir / "images/view_000.png", dir / "two/a.png");
+  fs::copy_file(c.dir / "images/view_001.png", dir / "two/b.png");
+  s.images_dir = (dir / "two").string();
+  try {
+    RunSfm(s);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("at least 3"), std::string::npos) << e.what();
+  }
+  // COLMAP missing.
+  s.images_dir = (c.dir / "images").string();
+  s.colmap = "/nonexistent/colmap";
+  try {
+    RunSfm(s);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("not on PATH"), std::string::npos) << e.what();
+  }
+  s.colmap = "colmap";
+  // A calibration for another image size.
+  s.camera_json = (c.dir / "camera.json").string();
+  fs::create_directories(dir / "mixed");
+  for (const char* n : {"view_000.png", "view_001.png", "view_002.png"}) {
+    fs::copy_file(c.dir / "images" / n, dir / "mixed" / n);
+  }
+  Synthesize("errors_big", MakeBuiltinSubject(), [] {
+    SynthOptions big;
+    big.views = 1;
+    big.width = 300, big.height = 150;
+    return big;
+  }());
+  fs::copy_file(fs::temp_directory_path() / "facemvs_sfm_errors_big/images/view_000.png",
+                dir / "mixed/view_003.png");
+  s.images_dir = (dir / "mixed").string();
+  try {
+    RunSfm(s);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("one size"), std::string::npos) << e.what();
+  }
+  // Nothing registers: three unrelated noise images.
+  fs::create_directories(dir / "noise");
+  for (int i = 0; i < 3; ++i) {
+    cv::Mat noise(150, 200, CV_8UC3);
+    cv::randu(noise, 0, 255);
+    cv::imwrite((dir / "noise" / ("n" + std::to_string(i) + ".png")).string(), noise);
+  }
+  s.images_dir = (dir / "noise").string();
+  s.camera_json = "";
+  try {
+    RunSfm(s);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("colmap_mapper.log"), std::string::npos) << e.what();
+  }
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace facemvs
