@@ -172,6 +172,90 @@ TEST(Cli, RenderAndEvalBadInput) {
                     "--target");
 }
 
+TEST(Cli, CalibrateWritesCameraJson) {
+  const std::string photos = std::string(FACEMVS_SHARED_DIR) + "/calibration/opencv_left";
+  if (!fs::exists(photos)) GTEST_SKIP() << "shared chessboard photos not found at " << photos;
+  const fs::path out = Scratch("calib") / "camera.json";
+  const Result r = Facemvs("-q calibrate --images " + Quote(photos) +
+                           " --board 9x6 --square 0.025 --model opencv --fix-aspect --out " +
+                           Quote(out.string()));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("left02.jpg"), std::string::npos);
+  EXPECT_NE(r.out.find("RMS"), std::string::npos);
+  const nlohmann::json j = nlohmann::json::parse(ReadFileToString(out.string()));
+  EXPECT_EQ(j["model"], "FULL_OPENCV");
+  EXPECT_EQ(j["width"], 640);
+  EXPECT_LT(j["rms_px"].get<double>(), 0.45);
+  EXPECT_GE(j["images_used"].size(), 10u);
+  ExpectOneSentence(Facemvs("calibrate --images " + Quote(photos) + " --board 9x9 --out " +
+                            Quote(out.string())),
+                    "square board");
+  ExpectOneSentence(Facemvs("calibrate --images /nonexistent --out " + Quote(out.string())),
+                    "does not exist");
+}
+
+TEST(Cli, SfmAndImportBadInput) {
+  const fs::path capture = Scratch("sfm_bad_capture");
+  ASSERT_EQ(Facemvs("-q synth --builtin --views 3 --size 160x120 --calibration-views 0 --out " +
+                    Quote(capture.string()))
+                .exit_code,
+            0);
+  const fs::path two = Scratch("two_images");
+  fs::create_directories(two);
+  fs::copy_file(capture / "images/view_000.png", two / "a.png");
+  fs::copy_file(capture / "images/view_001.png", two / "b.png");
+  const std::string ws = " --workspace " + Quote(Scratch("sfm_ws").string());
+  ExpectOneSentence(Facemvs("sfm --images " + Quote(two.string()) + ws), "at least 3");
+  ExpectOneSentence(RunCommand("env PATH=/nonexistent " + Quote(FACEMVS_BINARY) + " sfm --images " +
+                               Quote((capture / "images").string()) + ws),
+                    "not on PATH");
+  ExpectOneSentence(Facemvs("sfm --images " + Quote((capture / "images").string()) +
+                            " --matcher spatial" + ws),
+                    "--matcher");
+
+  const fs::path bad = Scratch("bad_models");
+  fs::create_directories(bad / "model");
+  std::ofstream((bad / "model/cameras.txt").string()) << "1 PINHOLE 800 600 500 500 400 300\n";
+  std::ofstream((bad / "model/images.txt").string())
+      << "# header\n1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 zero 0 0 0 1 b.png\n\n";
+  ExpectOneSentence(Facemvs("import --colmap " + Quote((bad / "model").string()) + ws),
+                    "images.txt line 4");
+  std::ofstream((bad / "missing.json").string())
+      << R"({"fl_x": 500, "cx": 320, "cy": 240, "w": 640, "h": 480, "frames": [{"file_path": "a.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,1],[0,0,0,1]]}]})";
+  ExpectOneSentence(Facemvs("import --transforms " + Quote((bad / "missing.json").string()) + ws),
+                    "fl_y");
+  std::ofstream((bad / "nan.json").string())
+      << R"({"fl_x": NaN, "fl_y": 500, "cx": 320, "cy": 240, "w": 640, "h": 480, "frames": []})";
+  ExpectOneSentence(Facemvs("import --transforms " + Quote((bad / "nan.json").string()) + ws),
+                    "not valid JSON");
+  ExpectOneSentence(Facemvs("import --colmap a --transforms b" + ws), "exactly one");
+}
+
+TEST(Cli, ExportImportRoundTrip) {
+  const fs::path capture = Scratch("export_capture");
+  ASSERT_EQ(Facemvs("-q synth --builtin --views 4 --size 160x120 --k1 -0.05 --calibration-views 0 "
+                    "--out " + Quote(capture.string()))
+                .exit_code,
+            0);
+  const fs::path t = Scratch("export_t") / "transforms.json";
+  ASSERT_EQ(Facemvs("-q export --workspace " + Quote(capture.string()) + " --transforms " +
+                    Quote(t.string()))
+                .exit_code,
+            0);
+  const fs::path ws = Scratch("import_ws");
+  ASSERT_EQ(Facemvs("-q import --workspace " + Quote(ws.string()) + " --transforms " +
+                    Quote(t.string()) + " --images " + Quote((capture / "images").string()))
+                .exit_code,
+            0);
+  EXPECT_TRUE(fs::exists(ws / "images/view_003.png"));
+  const SparseModel a = ReadSparseModelText((capture / "sparse").string());
+  const SparseModel b = ReadSparseModelText((ws / "sparse").string());
+  ASSERT_EQ(a.images.size(), b.images.size());
+  for (const auto& [id, image] : a.images) {
+    EXPECT_LT((b.images.at(id).ProjectionCenter() - image.ProjectionCenter()).norm(), 1e-9);
+  }
+}
+
 // A real COLMAP reads our text model: model_converter to binary and back gives our cameras.
 TEST(Cli, ColmapReadsOurModel) {
   if (RunCommand("command -v colmap").exit_code != 0) {

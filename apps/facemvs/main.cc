@@ -296,6 +296,37 @@ void AddSfm(CLI::App& app) {
   });
 }
 
+void AddImport(CLI::App& app) {
+  auto* cmd = app.add_subcommand("import", "Import known cameras (COLMAP model, transforms.json)");
+  auto o = std::make_shared<ImportOptions>();
+  cmd->add_option("--workspace", o->workspace, "Workspace to write sparse/ into")->required();
+  cmd->add_option("--colmap", o->colmap_dir, "A COLMAP model folder (text or binary)");
+  cmd->add_option("--transforms", o->transforms_path, "A nerfstudio transforms.json");
+  cmd->add_option("--images", o->images_dir, "Folder of the photos (copied into the workspace)");
+  cmd->callback([=]() {
+    StageTimer timer("import");
+    const int n = RunImport(*o);
+    Record(o->workspace, {{"colmap", o->colmap_dir}, {"transforms", o->transforms_path}}, timer);
+    std::printf("import: %d images -> %s/sparse\n", n, o->workspace.c_str());
+  });
+}
+
+void AddExport(CLI::App& app) {
+  auto* cmd = app.add_subcommand("export", "Export cameras (COLMAP model, transforms.json)");
+  auto o = std::make_shared<ExportOptions>();
+  cmd->add_option("--workspace", o->workspace, "Workspace whose sparse/ is exported")->required();
+  cmd->add_option("--colmap", o->colmap_dir, "Write a COLMAP model into this folder");
+  cmd->add_flag("--binary", o->binary, "COLMAP binary format instead of text");
+  cmd->add_option("--transforms", o->transforms_path,
+                  "Write a nerfstudio transforms.json (frames point to images/NAME)");
+  cmd->callback([=]() {
+    StageTimer timer("export");
+    const int n = RunExport(*o);
+    Record(o->workspace, {{"colmap", o->colmap_dir}, {"transforms", o->transforms_path}}, timer);
+    std::printf("export: %d images\n", n);
+  });
+}
+
 void AddDemo(CLI::App& app) {
   auto* cmd = app.add_subcommand("demo", "Synthesize the built-in head and measure it end to end");
   auto o = std::make_shared<DemoOptions>();
@@ -325,8 +356,8 @@ int Main(int argc, char** argv) {
   });
   AddCalibrate(app);
   AddSfm(app);
-  AddNotBuilt(app, "import", "Import known cameras (COLMAP model, transforms.json)", "#3");
-  AddNotBuilt(app, "export", "Export cameras (COLMAP model, transforms.json)", "#3");
+  AddImport(app);
+  AddExport(app);
   AddNotBuilt(app, "landmarks", "68 face landmarks per view and in 3D", "#4");
   AddNotBuilt(app, "mask", "Skin and face masks per view", "#4");
   AddNotBuilt(app, "depth", "Plane-sweep depth maps on reference views", "#5");

@@ -4,6 +4,11 @@
 
 #include <cmath>
 #include <filesystem>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "facemvs/core/camera_json.h"
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
@@ -84,6 +89,62 @@ TEST(Calibration, RecoversSynthLensWithDistortion) {
     if (model == CalibrationModel::kOpenCV) continue;  // k3 is poorly constrained at the corners
     EXPECT_LT(worst, 0.2);
     EXPECT_LT(worst_full, 1.0);
+  }
+  fs::remove_all(out);
+}
+
+// The content check of crops and resizes: chessboard corners detected in a resized and
+// cropped photo are where the adjusted camera projects the true board corners.
+TEST(CropResize, DetectedCornersMatchAdjustedCamera) {
+  const fs::path out = fs::temp_directory_path() / "facemvs_crop_resize";
+  SynthOptions s;
+  s.out_dir = out.string();
+  s.views = 1;
+  s.width = 1600, s.height = 1200;
+  s.calibration_views = 2;
+  RunSynth(s, MakeBuiltinSubject());
+  const Camera camera = ReadSparseModelText((out / "sparse").string()).cameras.at(1);
+  const nlohmann::json board =
+      nlohmann::json::parse(ReadFileToString((out / "calibration/board.json").string()));
+  for (const auto& shot : board["images"]) {
+    const cv::Mat full = cv::imread((out / "calibration" / shot["name"].get<std::string>()).string(),
+                                    cv::IMREAD_GRAYSCALE);
+    cv::Mat small;
+    cv::resize(full, small, cv::Size(800, 600), 0, 0, cv::INTER_AREA);
+    const cv::Rect crop(60, 40, 700, 540);
+    const cv::Mat image = small(crop).clone();
+    const Camera adjusted = CropCamera(ResizeCamera(camera, 800, 600), 60, 40, 700, 540);
+    Intrinsics wrong_k = adjusted.GetIntrinsics();
+    wrong_k.cx = 350, wrong_k.cy = 270;  // principal point moved to the crop's centre
+    const Camera wrong = Camera::Create(adjusted.model, 700, 540, wrong_k);
+    std::vector<cv::Point2f> corners;
+    ASSERT_TRUE(cv::findChessboardCorners(image, cv::Size(9, 6), corners));
+    cv::cornerSubPix(image, corners, cv::Size(7, 7), cv::Size(-1, -1),
+                     cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 1e-4));
+    const auto& p = shot["cam_from_board"];
+    const Rigid3d cam_from_board(Eigen::Quaterniond(p["qw"], p["qx"], p["qy"], p["qz"]),
+                                 Eigen::Vector3d(p["tx"], p["ty"], p["tz"]));
+    const auto worst_error = [&](const Camera& c) {
+      double worst = 0;
+      for (const auto& corner : corners) {
+        double best = 1e9;
+        for (int j = 0; j < 6; ++j) {
+          for (int i = 0; i < 9; ++i) {
+            const Eigen::Vector2d px = c.Project(cam_from_board * Eigen::Vector3d(
+                                                                      (i + 1) * 0.024, (j + 1) * 0.024, 0)) -
+                                       Eigen::Vector2d(0.5, 0.5);  // to OpenCV's convention
+            best = std::min(best, (px - Eigen::Vector2d(corner.x, corner.y)).norm());
+          }
+        }
+        worst = std::max(worst, best);
+      }
+      return worst;
+    };
+    const double good = worst_error(adjusted), bad = worst_error(wrong);
+    std::printf("%s: corners within %.3f px of the adjusted camera (%.1f px with the centred "
+                "principal point)\n", shot["name"].get<std::string>().c_str(), good, bad);
+    EXPECT_LT(good, 0.2);
+    EXPECT_GT(bad, 5);
   }
   fs::remove_all(out);
 }

@@ -1,5 +1,5 @@
 facemvs_add_library(pipeline
-  SOURCES versions.cc render_command.cc eval_command.cc demo.cc
+  SOURCES versions.cc render_command.cc eval_command.cc camera_commands.cc demo.cc
   DEPS facemvs_core facemvs_render facemvs_morph facemvs_synth facemvs_eval
   PRIVATE_DEPS embree CGAL::CGAL ${HDF5_C_LIBRARIES})
 target_include_directories(facemvs_pipeline PRIVATE ${HDF5_C_INCLUDE_DIRS})

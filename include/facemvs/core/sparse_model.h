@@ -71,4 +71,17 @@ SparseModel ReadSparseModelText(const std::string& dir);
 // Writes the three files atomically, creating `dir`.
 void WriteSparseModelText(const SparseModel& model, const std::string& dir);
 
+// COLMAP binary format (cameras.bin, images.bin, points3D.bin), little-endian.
+void ReadCamerasBinary(std::istream& in, SparseModel* model, const std::string& source);
+void ReadImagesBinary(std::istream& in, SparseModel* model, const std::string& source);
+void ReadPoints3DBinary(std::istream& in, SparseModel* model, const std::string& source);
+void WriteCamerasBinary(const SparseModel& model, std::ostream& out);
+void WriteImagesBinary(const SparseModel& model, std::ostream& out);
+void WritePoints3DBinary(const SparseModel& model, std::ostream& out);
+SparseModel ReadSparseModelBinary(const std::string& dir);
+void WriteSparseModelBinary(const SparseModel& model, const std::string& dir);
+
+// Text or binary, whichever the folder holds (text first).
+SparseModel ReadSparseModel(const std::string& dir);
+
 }  // namespace facemvs

@@ -41,6 +41,25 @@ struct EvalCommandOptions {
 // Returns the report (also written to out_json / out_html).
 nlohmann::json RunEval(const EvalCommandOptions& options);
 
+struct ImportOptions {
+  std::string workspace;
+  std::string colmap_dir;       // a COLMAP model, text or binary
+  std::string transforms_path;  // or a nerfstudio transforms.json
+  std::string images_dir;       // optional: photos copied into WORKSPACE/images
+  void Check() const;
+};
+// Writes WORKSPACE/sparse (text); returns the number of images.
+int RunImport(const ImportOptions& options);
+
+struct ExportOptions {
+  std::string workspace;
+  std::string colmap_dir;       // writes a COLMAP model here
+  bool binary = false;          // .bin instead of .txt
+  std::string transforms_path;  // or a transforms.json (file_path "images/NAME")
+  void Check() const;
+};
+int RunExport(const ExportOptions& options);
+
 struct DemoOptions {
   std::string out_dir = "facemvs-demo";
   int views = 12;

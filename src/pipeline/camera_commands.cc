@@ -1,0 +1,88 @@
+#include <filesystem>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/core/transforms_io.h"
+#include "facemvs/pipeline/commands.h"
+
+namespace facemvs {
+namespace fs = std::filesystem;
+
+void ImportOptions::Check() const {
+  if (workspace.empty()) ThrowError("import needs --workspace.");
+  if (colmap_dir.empty() == transforms_path.empty()) {
+    ThrowError("import needs exactly one of --colmap DIR or --transforms FILE.");
+  }
+}
+
+int RunImport(const ImportOptions& o) {
+  o.Check();
+  SparseModel model;
+  std::vector<std::string> sources;  // where each image's photo is
+  if (!o.colmap_dir.empty()) {
+    model = ReadSparseModel(o.colmap_dir);
+    for (const auto& [id, image] : model.images) {
+      sources.push_back(o.images_dir.empty() ? "" : JoinPath(o.images_dir, image.name));
+    }
+  } else {
+    std::vector<std::string> paths;
+    model = ReadTransformsJson(o.transforms_path, &paths);
+    const std::string base = ParentPath(o.transforms_path);
+    for (const std::string& p : paths) {
+      sources.push_back(o.images_dir.empty()
+                            ? (fs::path(p).is_absolute() ? p : JoinPath(base, p))
+                            : JoinPath(o.images_dir, fs::path(p).filename().string()));
+    }
+  }
+  if (model.images.empty()) ThrowError("The imported model has no images.");
+  EnsureWritableDir(o.workspace);
+  // Photos are copied when found; a model without photos is still useful (render, eval).
+  int copied = 0;
+  const std::string images = JoinPath(o.workspace, "images");
+  size_t i = 0;
+  for (const auto& [id, image] : model.images) {
+    const std::string& src = sources[i++];
+    if (src.empty() || !FileExists(src)) continue;
+    CreateDirs(images);
+    const std::string dst = JoinPath(images, image.name);
+    if (fs::absolute(src) != fs::absolute(dst)) {
+      WriteFileAtomic(dst, ReadFileToString(src));
+    }
+    ++copied;
+  }
+  if (copied > 0 && copied < static_cast<int>(model.images.size())) {
+    LogWarning("import: only ", copied, " of ", model.images.size(), " photos were found");
+  }
+  WriteSparseModelText(model, JoinPath(o.workspace, "sparse"));
+  return static_cast<int>(model.images.size());
+}
+
+void ExportOptions::Check() const {
+  if (workspace.empty()) ThrowError("export needs --workspace.");
+  if (colmap_dir.empty() == transforms_path.empty()) {
+    ThrowError("export needs exactly one of --colmap DIR or --transforms FILE.");
+  }
+}
+
+int RunExport(const ExportOptions& o) {
+  o.Check();
+  const SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
+  if (!o.colmap_dir.empty()) {
+    EnsureWritableDir(o.colmap_dir);
+    if (o.binary) {
+      WriteSparseModelBinary(model, o.colmap_dir);
+    } else {
+      WriteSparseModelText(model, o.colmap_dir);
+    }
+  } else {
+    const std::string parent = ParentPath(o.transforms_path);
+    if (!parent.empty()) EnsureWritableDir(parent);
+    WriteTransformsJson(model, o.transforms_path);
+  }
+  return static_cast<int>(model.images.size());
+}
+
+}  // namespace facemvs
