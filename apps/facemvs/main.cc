@@ -371,7 +371,10 @@ int Main(int argc, char** argv) {
   AddSynth(app);
   AddDemo(app);
   AddNotBuilt(app, "batch", "Many captures, one summary table", "#8");
-  const std::string command = argc > 1 ? argv[1] : "";
+  std::string command;
+  for (int i = 1; i < argc && command.empty(); ++i) {
+    if (argv[i][0] != '-') command = argv[i];
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -382,7 +385,7 @@ int Main(int argc, char** argv) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
     std::fprintf(stderr, "facemvs: %s (see 'facemvs %s--help').\n", e.what(),
-                 command.empty() || command[0] == '-' ? "" : (command + " ").c_str());
+                 command.empty() ? "" : (command + " ").c_str());
     return 2;
   } catch (const NotBuilt& e) {
     std::fprintf(stderr,
@@ -391,7 +394,13 @@ int Main(int argc, char** argv) {
                  e.command.c_str(), e.issue.c_str());
     return kExitNotBuilt;
   } catch (const Error& e) {
-    std::fprintf(stderr, "facemvs %s: %s\n", command.c_str(), e.what());
+    // Stage messages may already name their stage ("sfm: ...").
+    const std::string message = e.what();
+    if (!command.empty() && message.rfind(command + ": ", 0) == 0) {
+      std::fprintf(stderr, "facemvs %s\n", message.c_str());
+    } else {
+      std::fprintf(stderr, "facemvs %s: %s\n", command.c_str(), message.c_str());
+    }
     return 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "facemvs %s: unexpected failure: %s\n", command.c_str(), e.what());

@@ -191,6 +191,12 @@ SfmSummary RunSfm(const SfmOptions& o) {
     LogInfo("sfm: colmap ", step, " (log: ", log, ")");
     args.insert(args.begin(), {o.colmap, step});
     const int status = RunProcess(args, {log, {}});
+    if (status != 0 && step == "mapper") {
+      ThrowError("sfm: ", MapperHint(log), "; none of the ", photos.size(), " photos in '",
+                 o.images_dir, "' registered (log: ", log,
+                 "); try more overlapping views (every 10-15 degrees), a calibration (--camera), "
+                 "diffuse light, or a textured background.");
+    }
     if (status != 0) {
       ThrowError("sfm: 'colmap ", step, "' failed with status ", status, "; see ", log, ".");
     }
