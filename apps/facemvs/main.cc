@@ -14,6 +14,7 @@
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/logging.h"
 #include "facemvs/core/run_record.h"
+#include "facemvs/face/face_stage.h"
 #include "facemvs/pipeline/commands.h"
 #include "facemvs/pipeline/versions.h"
 #include "facemvs/sfm/sfm.h"
@@ -327,6 +328,42 @@ void AddExport(CLI::App& app) {
   });
 }
 
+void AddLandmarks(CLI::App& app) {
+  auto* cmd = app.add_subcommand("landmarks", "68 face landmarks per view (dlib) and in 3D");
+  auto o = std::make_shared<LandmarksStageOptions>();
+  cmd->add_option("--workspace", o->workspace, "Workspace with images/ and sparse/")->required();
+  cmd->add_option("--predictor", o->detector.predictor_path, "dlib 68-point shape predictor")
+      ->capture_default_str();
+  cmd->add_option("--inlier-px", o->triangulation.inlier_px, "Triangulation inlier threshold, px")
+      ->capture_default_str();
+  cmd->callback([=]() {
+    StageTimer timer("landmarks");
+    const LandmarksSummary s = RunLandmarksStage(*o);
+    Record(o->workspace, {{"predictor", o->detector.predictor_path},
+                          {"inlier_px", o->triangulation.inlier_px},
+                          {"detected", s.detected.size()}, {"no_face", s.no_face}},
+           timer);
+    std::printf("landmarks: a face in %zu of %d views; %d landmarks triangulated, reprojection "
+                "RMS %.2f px -> %s/landmarks3d.txt\n",
+                s.detected.size(), s.images, s.landmarks3d, s.rms_px, o->workspace.c_str());
+  });
+}
+
+void AddMask(CLI::App& app) {
+  auto* cmd = app.add_subcommand("mask", "Face masks per view (skin GMM x landmark hull)");
+  auto o = std::make_shared<MaskStageOptions>();
+  cmd->add_option("--workspace", o->workspace, "Workspace with images/, sparse/, landmarks/")
+      ->required();
+  cmd->add_option("--skin-threshold", o->mask.skin_threshold, "Skin posterior threshold")
+      ->capture_default_str();
+  cmd->callback([=]() {
+    StageTimer timer("mask");
+    const int n = RunMaskStage(*o);
+    Record(o->workspace, {{"skin_threshold", o->mask.skin_threshold}}, timer);
+    std::printf("mask: %d face masks -> %s/masks\n", n, o->workspace.c_str());
+  });
+}
+
 void AddDemo(CLI::App& app) {
   auto* cmd = app.add_subcommand("demo", "Synthesize the built-in head and measure it end to end");
   auto o = std::make_shared<DemoOptions>();
@@ -358,8 +395,8 @@ int Main(int argc, char** argv) {
   AddSfm(app);
   AddImport(app);
   AddExport(app);
-  AddNotBuilt(app, "landmarks", "68 face landmarks per view and in 3D", "#4");
-  AddNotBuilt(app, "mask", "Skin and face masks per view", "#4");
+  AddLandmarks(app);
+  AddMask(app);
   AddNotBuilt(app, "depth", "Plane-sweep depth maps on reference views", "#5");
   AddNotBuilt(app, "fuse", "Fusion of depth maps into an oriented point cloud", "#5");
   AddNotBuilt(app, "fit", "3DMM fit with Ceres and regularization", "#6");

@@ -102,11 +102,13 @@ SynthSubject MakeModelSubject(const ModelSubjectOptions& options) {
 
   SynthSubject subject;
   subject.mesh = model.ToMesh(shape);
+  // face_narrow: the face without the neck and scalp that "face" also holds.
+  const char* kRegion = model.regions.count("face_narrow") ? "face_narrow" : "face";
   subject.face_region.resize(model.faces.size());
   for (size_t f = 0; f < model.faces.size(); ++f) {
     const auto& t = model.faces[f];
     subject.face_region[f] =
-        model.InRegion("face", t[0]) && model.InRegion("face", t[1]) && model.InRegion("face", t[2]);
+        model.InRegion(kRegion, t[0]) && model.InRegion(kRegion, t[1]) && model.InRegion(kRegion, t[2]);
   }
   std::vector<Eigen::Vector3f> landmarks;
   nlohmann::json landmarks_json = nlohmann::json::array();

@@ -1,0 +1,84 @@
+// 68 face landmarks per view with dlib (HOG face detector, Dalal & Triggs 2005; ensemble of
+// regression trees, Kazemi & Sullivan, "One Millisecond Face Alignment", CVPR 2014), and
+// their triangulation over views.
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+#include <map>
+#include <memory>
+#include <opencv2/core/mat.hpp>
+#include <string>
+#include <vector>
+
+#include "facemvs/core/sparse_model.h"
+
+namespace facemvs {
+
+constexpr int kNumLandmarks = 68;
+using Landmarks2D = std::array<Eigen::Vector2d, kNumLandmarks>;
+
+struct FaceDetection {
+  cv::Rect box;
+  Landmarks2D points;  // COLMAP pixel convention (centre of the top-left pixel at 0.5, 0.5)
+};
+
+struct LandmarkDetectorOptions {
+  std::string predictor_path = "/usr/share/dlib/shape_predictor_68_face_landmarks.dat";
+  // Pyramid up-sampling steps when no face is found at the original size.
+  int max_upsample = 1;
+  void Check() const;
+};
+
+class LandmarkDetector {
+ public:
+  explicit LandmarkDetector(const LandmarkDetectorOptions& options = LandmarkDetectorOptions());
+  ~LandmarkDetector();
+  // Every face found, largest first.
+  std::vector<FaceDetection> Detect(const cv::Mat& bgr) const;
+  // The 68 points fitted inside a given face box (the detector's kind of box).
+  Landmarks2D Fit(const cv::Mat& bgr, const cv::Rect& box) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// The five points of the term project: left eye centre, right eye centre (as seen in the
+// image), nose tip, left and right mouth corner.
+std::array<Eigen::Vector2d, 5> FivePoints(const Landmarks2D& points);
+
+struct Landmark3D {
+  int id = 0;
+  Eigen::Vector3d point = Eigen::Vector3d::Zero();
+  std::vector<int> image_ids;  // views used
+  double rms_px = 0;
+};
+
+struct TriangulationOptions {
+  double inlier_px = 6.0;             // RANSAC and final inlier threshold (at 800x600)
+  double max_yaw_deg = 45.0;          // views seeing the face more obliquely are left out
+  double contour_max_yaw_deg = 25.0;  // jaw-line points 0-16 are dropped from views beyond
+  int min_views = 2;
+  void Check() const;
+};
+
+// Triangulates each landmark id over the views that detected it: RANSAC over view pairs,
+// then Ceres refinement of the 3D point with a robust loss over its inlier views.
+std::vector<Landmark3D> TriangulateLandmarks(const SparseModel& model,
+                                             const std::map<int, Landmarks2D>& per_image,
+                                             const TriangulationOptions& options);
+
+// The face's centre (between eyes and mouth) and direction (out of the face, the side the
+// nose points to) from 3D landmarks 30, 36, 45, 48 and 54; false when any is missing.
+bool FaceFrame(const std::map<int, Eigen::Vector3d>& landmarks, Eigen::Vector3d* center,
+               Eigen::Vector3d* forward);
+
+// Text files: 68 rows "x y"; landmarks3d.txt rows "id x y z views rms".
+void WriteLandmarks(const Landmarks2D& points, const std::string& path);
+Landmarks2D ReadLandmarks(const std::string& path);
+void WriteLandmarks3D(const std::vector<Landmark3D>& landmarks, const SparseModel& model,
+                      const std::string& path);
+std::vector<Landmark3D> ReadLandmarks3D(const std::string& path);
+
+}  // namespace facemvs

@@ -1,0 +1,36 @@
+// Skin and face masks. The skin model is the term project's (../shared/seeds/000): two
+// 4-component Gaussian mixtures over BT.601 YCbCr (0-255) for skin and non-skin, Bayes
+// posterior with P(skin) = 0.8 (after Jones & Rehg, "Statistical Color Models with
+// Application to Skin Detection", IJCV 2002).
+#pragma once
+
+#include <opencv2/core/mat.hpp>
+#include <vector>
+
+#include "facemvs/face/landmarks.h"
+
+namespace facemvs {
+
+// P(skin | colour) per pixel, CV_32F in [0, 1], for an 8-bit BGR image (from a table at 7
+// bits per channel).
+cv::Mat SkinPosterior(const cv::Mat& bgr);
+// The posterior of one colour (0-255 per channel), computed directly.
+float ExactSkinPosterior(float b, float g, float r);
+
+struct FaceMaskOptions {
+  double skin_threshold = 0.5;
+  // The landmark hull is extended above the brows by this fraction of the nose-bridge-to-chin
+  // distance (the forehead), and dilated by this fraction of the face width.
+  double forehead_fraction = 0.2;
+  double dilate_fraction = 0.02;
+  // Below this fraction of skin inside the hull the colour model is not trusted (lighting,
+  // make-up) and the hull alone is the mask.
+  double min_skin_fraction = 0.3;
+  void Check() const;
+};
+
+// Skin posterior above the threshold, inside the landmarks' extended hull, cleaned up (holes
+// of eyes, brows and lips filled, the largest region kept). 8-bit, 255 = face.
+cv::Mat FaceMask(const cv::Mat& bgr, const Landmarks2D& landmarks, const FaceMaskOptions& options);
+
+}  // namespace facemvs

@@ -1,0 +1,14 @@
+find_package(dlib REQUIRED)
+find_package(Ceres REQUIRED)
+facemvs_add_library(face
+  SOURCES landmarks.cc masks.cc face_stage.cc
+  DEPS facemvs_core
+  PRIVATE_DEPS dlib::dlib Ceres::ceres)
+
+facemvs_add_test(face face SOURCES face_test.cc DEPS facemvs_face facemvs_synth LABELS slow)
+
+if(FACEMVS_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_executable(skin_benchmark skin_benchmark.cc)
+  target_link_libraries(skin_benchmark PRIVATE facemvs_face benchmark::benchmark)
+endif()

@@ -1,0 +1,227 @@
+#include "facemvs/face/face_stage.h"
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <opencv2/core/utility.hpp>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/progress.h"
+#include "facemvs/core/sparse_model.h"
+
+namespace facemvs {
+
+namespace {
+void WriteFive(const Landmarks2D& points, const std::string& path) {
+  const auto five = FivePoints(points);
+  WriteStreamAtomic(path, [&](std::ostream& out) {
+    out.precision(10);
+    for (const auto& p : five) out << p.x() << " " << p.y() << "\n";
+  });
+}
+}  // namespace
+
+void LandmarksStageOptions::Check() const {
+  if (workspace.empty()) ThrowError("landmarks needs --workspace.");
+  detector.Check();
+  triangulation.Check();
+}
+
+LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
+  o.Check();
+  const SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
+  const LandmarkDetector detector(o.detector);
+  const std::string images = JoinPath(o.workspace, "images");
+  for (const char* dir : {"landmarks", "landmarks5"}) CreateDirs(JoinPath(o.workspace, dir));
+  LandmarksSummary summary;
+  summary.images = static_cast<int>(model.images.size());
+  std::map<int, Landmarks2D> per_image;
+  std::vector<const Image*> order;
+  for (const auto& [id, image] : model.images) order.push_back(&image);
+  std::vector<std::vector<FaceDetection>> found(order.size());
+  Progress progress("landmarks", order.size());
+  cv::parallel_for_(cv::Range(0, static_cast<int>(order.size())), [&](const cv::Range& range) {
+    for (int i = range.start; i < range.end; ++i) {
+      found[i] = detector.Detect(ReadImage(JoinPath(images, order[i]->name)));
+      progress.Tick();
+    }
+  });
+  progress.Finish();
+  for (size_t i = 0; i < order.size(); ++i) {
+    const Image& image = *order[i];
+    if (found[i].empty()) {
+      summary.no_face.push_back(image.name);
+      continue;
+    }
+    // The largest face: a capture of one still subject.
+    const Landmarks2D& points = found[i][0].points;
+    per_image[image.image_id] = points;
+    summary.detected.push_back(image.name);
+    const std::string stem = FileStem(image.name);
+    WriteLandmarks(points, JoinPath(o.workspace, "landmarks/" + stem + ".txt"));
+    WriteFive(points, JoinPath(o.workspace, "landmarks5/" + stem + ".txt"));
+  }
+  if (summary.detected.empty()) {
+    ThrowError("landmarks: no face was found in any of the ", order.size(), " images in '", images,
+               "'; the face must be visible, upright and at least 80 pixels wide.");
+  }
+  if (summary.detected.size() < 3) {
+    ThrowError("landmarks: a face was found in only ", summary.detected.size(), " of ",
+               order.size(), " images in '", images,
+               "'; at least 3 views of the face are needed (more frontal views help).");
+  }
+  if (!summary.no_face.empty()) {
+    LogWarning("landmarks: no face in ", summary.no_face.size(), " of ", order.size(),
+               " views (e.g. ", summary.no_face.front(), "); they are not used for landmarks");
+  }
+  std::vector<Landmark3D> landmarks = TriangulateLandmarks(model, per_image, o.triangulation);
+  // Views the detector missed (it is trained on near-frontal faces): where the 3D landmarks
+  // project into the image from the front, fit the shape in the box the detector would have
+  // given, and keep the fit when it agrees with the projection.
+  if (landmarks.size() >= 40 && !summary.no_face.empty()) {
+    std::map<int, Eigen::Vector3d> by_id;
+    for (const auto& l : landmarks) by_id[l.id] = l.point;
+    // Box from landmarks, learnt on the detected views: centre offset and size relative to the
+    // landmarks' bounding box.
+    double dx = 0, dy = 0, ds = 0;
+    int count = 0;
+    // Inner points only: the jaw line in 2D follows the silhouette, not the 3D contour.
+    const auto bounds = [](const Landmarks2D& p) {
+      Eigen::AlignedBox2d b;
+      for (int id = 17; id < kNumLandmarks; ++id) b.extend(p[id]);
+      return b;
+    };
+    for (size_t i = 0; i < order.size(); ++i) {
+      if (found[i].empty()) continue;
+      const Eigen::AlignedBox2d b = bounds(found[i][0].points);
+      const cv::Rect& r = found[i][0].box;
+      const double w = b.sizes().x();
+      dx += (r.x + 0.5 * r.width - b.center().x()) / w;
+      dy += (r.y + 0.5 * r.height - b.center().y()) / w;
+      ds += r.width / w;
+      ++count;
+    }
+    dx /= count, dy /= count, ds /= count;
+    std::vector<std::string> still_missing;
+    for (size_t i = 0; i < order.size(); ++i) {
+      if (!found[i].empty()) continue;
+      const Image& image = *order[i];
+      const Camera& camera = model.CameraOf(image);
+      Landmarks2D projected;
+      bool complete = true;
+      for (int id = 0; id < kNumLandmarks && complete; ++id) {
+        auto it = by_id.find(id);
+        const Eigen::Vector3d pc = it == by_id.end() ? Eigen::Vector3d::Zero()
+                                                     : Eigen::Vector3d(image.cam_from_world * it->second);
+        complete = it != by_id.end() && pc.z() > 0;
+        if (complete) projected[id] = camera.Project(pc);
+      }
+      // Facing: within 45 degrees of the face's direction.
+      Eigen::Vector3d center, forward;
+      const double facing = FaceFrame(by_id, &center, &forward)
+                                ? (image.ProjectionCenter() - center).normalized().dot(forward)
+                                : -1;
+      if (!complete || facing < std::cos(45 * M_PI / 180)) {
+        still_missing.push_back(image.name);
+        continue;
+      }
+      const Eigen::AlignedBox2d b = bounds(projected);
+      const double w = b.sizes().x(), side = ds * w;
+      const cv::Rect box(static_cast<int>(b.center().x() + dx * w - side / 2),
+                         static_cast<int>(b.center().y() + dy * w - side / 2),
+                         static_cast<int>(side), static_cast<int>(side));
+      if (box.x < 0 || box.y < 0 || box.x + box.width > camera.width ||
+          box.y + box.height > camera.height) {
+        still_missing.push_back(image.name);
+        continue;
+      }
+      const Landmarks2D fitted = detector.Fit(ReadImage(JoinPath(images, image.name)), box);
+      std::vector<double> d;
+      for (int id = 27; id < kNumLandmarks; ++id) d.push_back((fitted[id] - projected[id]).norm());
+      std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+      LogDebug("landmarks: ", image.name, " fit median distance ", d[d.size() / 2], " px, face ",
+               w, " px");
+      if (d[d.size() / 2] > 0.1 * w) {
+        still_missing.push_back(image.name);
+        continue;
+      }
+      per_image[image.image_id] = fitted;
+      summary.detected.push_back(image.name);
+      summary.recovered.push_back(image.name);
+      const std::string stem = FileStem(image.name);
+      WriteLandmarks(fitted, JoinPath(o.workspace, "landmarks/" + stem + ".txt"));
+      WriteFive(fitted, JoinPath(o.workspace, "landmarks5/" + stem + ".txt"));
+    }
+    summary.no_face = still_missing;
+    if (!summary.recovered.empty()) {
+      LogInfo("landmarks: ", summary.recovered.size(),
+              " views without a detection were fitted from the 3D landmarks' projection");
+      landmarks = TriangulateLandmarks(model, per_image, o.triangulation);
+    }
+  }
+  if (landmarks.size() < 10) {
+    ThrowError("landmarks: only ", landmarks.size(), " of 68 landmarks could be triangulated; ",
+               "the cameras in sparse/ may not match the photos.");
+  }
+  double sum = 0;
+  size_t n = 0;
+  for (const auto& l : landmarks) sum += l.rms_px * l.rms_px * l.image_ids.size(), n += l.image_ids.size();
+  summary.landmarks3d = static_cast<int>(landmarks.size());
+  summary.rms_px = std::sqrt(sum / std::max<size_t>(n, 1));
+  WriteLandmarks3D(landmarks, model, JoinPath(o.workspace, "landmarks3d.txt"));
+  return summary;
+}
+
+void MaskStageOptions::Check() const {
+  if (workspace.empty()) ThrowError("mask needs --workspace.");
+  mask.Check();
+}
+
+int RunMaskStage(const MaskStageOptions& o) {
+  o.Check();
+  const SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
+  const std::string masks = JoinPath(o.workspace, "masks");
+  CreateDirs(masks);
+  // With 3D landmarks, every view's hull comes from their projection: consistent across
+  // views, and available where the detector found nothing.
+  std::map<int, Eigen::Vector3d> landmarks3d;
+  const std::string lm3d = JoinPath(o.workspace, "landmarks3d.txt");
+  if (FileExists(lm3d)) {
+    for (const Landmark3D& l : ReadLandmarks3D(lm3d)) landmarks3d[l.id] = l.point;
+  }
+  Eigen::Vector3d center, forward;
+  const bool framed = landmarks3d.size() == kNumLandmarks && FaceFrame(landmarks3d, &center, &forward);
+  int written = 0;
+  Progress progress("masks", model.images.size());
+  for (const auto& [id, image] : model.images) {
+    const std::string stem = FileStem(image.name);
+    const std::string lm = JoinPath(o.workspace, "landmarks/" + stem + ".txt");
+    const cv::Mat photo = ReadImage(JoinPath(o.workspace, "images/" + image.name));
+    cv::Mat mask(photo.size(), CV_8U, cv::Scalar(0));  // no face seen in this view
+    const double facing = framed ? (image.ProjectionCenter() - center).normalized().dot(forward) : -1;
+    if (framed && facing >= std::cos(o.max_yaw_deg * M_PI / 180)) {
+      const Camera& camera = model.CameraOf(image);
+      Landmarks2D projected;
+      for (int l = 0; l < kNumLandmarks; ++l) {
+        projected[l] = camera.Project(image.cam_from_world * landmarks3d.at(l));
+      }
+      mask = FaceMask(photo, projected, o.mask);
+      ++written;
+    } else if (FileExists(lm)) {
+      mask = FaceMask(photo, ReadLandmarks(lm), o.mask);
+      ++written;
+    }
+    WriteImage(JoinPath(masks, stem + ".png"), mask);
+    progress.Tick();
+  }
+  progress.Finish();
+  if (written == 0) {
+    ThrowError("mask: no landmarks in '", JoinPath(o.workspace, "landmarks"),
+               "'; run 'facemvs landmarks' first.");
+  }
+  return written;
+}
+
+}  // namespace facemvs

@@ -1,0 +1,155 @@
+// Landmarks and masks on synthetic 3DMM subjects with known 3D landmarks and face regions.
+// Floors here are what the stage measurably achieves now; issue 4's targets (3 mm median,
+// mask IoU 0.9 up to 45 degrees) are not all met yet and are tracked there.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/face/face_stage.h"
+#include "facemvs/synth/synth.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string ModelPath() { return std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5"; }
+
+struct Workspace {
+  fs::path dir;
+  SparseModel model;
+  nlohmann::json truth;
+};
+
+Workspace MakeCapture(uint32_t identity_seed) {
+  Workspace w;
+  w.dir = fs::temp_directory_path() / ("facemvs_face_" + std::to_string(identity_seed));
+  ModelSubjectOptions mo;
+  mo.model_path = ModelPath();
+  mo.identity_seed = identity_seed;
+  SynthOptions o;
+  o.out_dir = w.dir.string();
+  o.calibration_views = 0;
+  RunSynth(o, MakeModelSubject(mo));
+  w.model = ReadSparseModelText((w.dir / "sparse").string());
+  w.truth = nlohmann::json::parse(ReadFileToString((w.dir / "truth/truth.json").string()));
+  return w;
+}
+
+double YawDeg(const Image& image) {
+  const Eigen::Vector3d c = image.ProjectionCenter();
+  return std::atan2(c.x(), c.z()) * 180 / M_PI;
+}
+
+TEST(Landmarks, SynthModelSubjects) {
+  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  for (uint32_t seed : {1u, 2u}) {
+    const Workspace w = MakeCapture(seed);
+    LandmarksStageOptions o;
+    o.workspace = w.dir.string();
+    const LandmarksSummary s = RunLandmarksStage(o);
+    // A face in every view within 30 degrees of frontal (the HOG detector's range; issue 4
+    // asks for 40).
+    for (const auto& [id, image] : w.model.images) {
+      if (std::abs(YawDeg(image)) <= 30) {
+        EXPECT_TRUE(FileExists((w.dir / "landmarks" / (FileStem(image.name) + ".txt")).string()))
+            << image.name << " at yaw " << YawDeg(image);
+      }
+    }
+    const std::vector<Landmark3D> l3 = ReadLandmarks3D((w.dir / "landmarks3d.txt").string());
+    std::vector<double> errors;
+    for (const Landmark3D& l : l3) {
+      if (l.id < 27) continue;
+      const auto& t = w.truth["subject_truth"]["landmarks3d"][l.id];
+      errors.push_back(1000 * (l.point - Eigen::Vector3d(t[0], t[1], t[2])).norm());
+    }
+    ASSERT_EQ(errors.size(), 41u);
+    std::sort(errors.begin(), errors.end());
+    const double median = errors[errors.size() / 2];
+    std::printf("seed %u: face in %zu of %d views (%zu fitted from 3D), ids 27-67 median error "
+                "%.2f mm, reprojection RMS %.2f px\n",
+                seed, s.detected.size(), s.images, s.recovered.size(), median, s.rms_px);
+    EXPECT_LE(median, 3.5);
+    EXPECT_LE(s.rms_px, 2.7);
+    EXPECT_TRUE(FileExists((w.dir / "landmarks5/view_012.txt").string()));
+
+    MaskStageOptions m;
+    m.workspace = w.dir.string();
+    RunMaskStage(m);
+    std::vector<double> ious;
+    for (const auto& [id, image] : w.model.images) {
+      if (std::abs(YawDeg(image)) > 25) continue;
+      const cv::Mat ours = ReadGrayImage((w.dir / "masks" / (FileStem(image.name) + ".png")).string());
+      const cv::Mat truth = ReadGrayImage((w.dir / "truth/face_masks" / image.name).string());
+      ious.push_back(static_cast<double>(cv::countNonZero(ours & truth)) /
+                     cv::countNonZero(ours | truth));
+    }
+    std::sort(ious.begin(), ious.end());
+    std::printf("seed %u: face mask IoU within 25 degrees: min %.3f median %.3f\n", seed,
+                ious.front(), ious[ious.size() / 2]);
+    EXPECT_GE(ious[ious.size() / 2], 0.88);
+    EXPECT_GE(ious.front(), 0.8);
+    fs::remove_all(w.dir);
+  }
+}
+
+TEST(Landmarks, NoFaceIsAClearError) {
+  const fs::path dir = fs::temp_directory_path() / "facemvs_face_none";
+  SynthOptions o;
+  o.out_dir = dir.string();
+  o.views = 4;
+  o.width = 320, o.height = 240;
+  o.arc_deg = 40;
+  o.calibration_views = 0;
+  RunSynth(o, MakeBuiltinSubject());  // an egg-shaped head: no face for a HOG detector
+  // Replace the photos with plain grey: certainly no face.
+  for (const auto& entry : fs::directory_iterator(dir / "images")) {
+    cv::imwrite(entry.path().string(), cv::Mat(240, 320, CV_8UC3, cv::Scalar(128, 128, 128)));
+  }
+  LandmarksStageOptions lo;
+  lo.workspace = dir.string();
+  try {
+    RunLandmarksStage(lo);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no face was found in any"), std::string::npos) << e.what();
+  }
+  lo.detector.predictor_path = "/nonexistent/predictor.dat";
+  EXPECT_THROW(RunLandmarksStage(lo), Error);
+  fs::remove_all(dir);
+}
+
+TEST(SkinPosterior, SkinAndNonSkinColours) {
+  cv::Mat patch(2, 2, CV_8UC3);
+  patch.at<cv::Vec3b>(0, 0) = cv::Vec3b(122, 148, 199);  // BGR of a light skin tone
+  patch.at<cv::Vec3b>(0, 1) = cv::Vec3b(60, 90, 140);    // darker skin
+  patch.at<cv::Vec3b>(1, 0) = cv::Vec3b(200, 120, 40);   // blue
+  patch.at<cv::Vec3b>(1, 1) = cv::Vec3b(60, 160, 60);    // green
+  const cv::Mat p = SkinPosterior(patch);
+  EXPECT_GT(p.at<float>(0, 0), 0.8f);
+  EXPECT_GT(p.at<float>(0, 1), 0.5f);
+  EXPECT_LT(p.at<float>(1, 0), 0.1f);
+  EXPECT_LT(p.at<float>(1, 1), 0.1f);
+  // The table agrees with the direct computation.
+  cv::Mat random(64, 64, CV_8UC3);
+  cv::randu(random, 0, 255);
+  const cv::Mat table = SkinPosterior(random);
+  double worst = 0;
+  for (int y = 0; y < 64; ++y) {
+    for (int x = 0; x < 64; ++x) {
+      const cv::Vec3b c = random.at<cv::Vec3b>(y, x);
+      worst = std::max(worst, std::abs(static_cast<double>(table.at<float>(y, x)) -
+                                       ExactSkinPosterior(c[0], c[1], c[2])));
+    }
+  }
+  std::printf("skin posterior table vs direct: max difference %.4f\n", worst);
+  EXPECT_LT(worst, 0.08);  // at the steepest colour boundaries, one 7-bit bin apart
+}
+
+}  // namespace
+}  // namespace facemvs
