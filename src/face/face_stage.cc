@@ -2,6 +2,7 @@
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <filesystem>
 #include <opencv2/core/utility.hpp>
 
 #include "facemvs/core/error.h"
@@ -34,7 +35,12 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
   const SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
   const LandmarkDetector detector(o.detector);
   const std::string images = JoinPath(o.workspace, "images");
-  for (const char* dir : {"landmarks", "landmarks5"}) CreateDirs(JoinPath(o.workspace, dir));
+  // The stage owns these folders: files of an earlier run must not outlive it.
+  for (const char* dir : {"landmarks", "landmarks5"}) {
+    std::error_code ec;
+    std::filesystem::remove_all(JoinPath(o.workspace, dir), ec);
+    CreateDirs(JoinPath(o.workspace, dir));
+  }
   LandmarksSummary summary;
   summary.images = static_cast<int>(model.images.size());
   std::map<int, Landmarks2D> per_image;
@@ -71,10 +77,6 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
     ThrowError("landmarks: a face was found in only ", summary.detected.size(), " of ",
                order.size(), " images in '", images,
                "'; at least 3 views of the face are needed (more frontal views help).");
-  }
-  if (!summary.no_face.empty()) {
-    LogWarning("landmarks: no face in ", summary.no_face.size(), " of ", order.size(),
-               " views (e.g. ", summary.no_face.front(), "); they are not used for landmarks");
   }
   std::vector<Landmark3D> landmarks = TriangulateLandmarks(model, per_image, o.triangulation);
   // Views the detector missed (it is trained on near-frontal faces): where the 3D landmarks
@@ -118,12 +120,13 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
         complete = it != by_id.end() && pc.z() > 0;
         if (complete) projected[id] = camera.Project(pc);
       }
-      // Facing: within 45 degrees of the face's direction.
+      // Facing: within 55 degrees of the face direction (a rough estimate from eyes and
+      // mouth); the fit-against-projection check below decides.
       Eigen::Vector3d center, forward;
       const double facing = FaceFrame(by_id, &center, &forward)
                                 ? (image.ProjectionCenter() - center).normalized().dot(forward)
                                 : -1;
-      if (!complete || facing < std::cos(45 * M_PI / 180)) {
+      if (!complete || facing < std::cos(55 * M_PI / 180)) {
         still_missing.push_back(image.name);
         continue;
       }
@@ -160,6 +163,10 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
               " views without a detection were fitted from the 3D landmarks' projection");
       landmarks = TriangulateLandmarks(model, per_image, o.triangulation);
     }
+  }
+  if (!summary.no_face.empty()) {
+    LogWarning("landmarks: no face in ", summary.no_face.size(), " of ", order.size(),
+               " views (e.g. ", summary.no_face.front(), "); they are not used for landmarks");
   }
   if (landmarks.size() < 10) {
     ThrowError("landmarks: only ", landmarks.size(), " of 68 landmarks could be triangulated; ",

@@ -53,10 +53,10 @@ TEST(Landmarks, SynthModelSubjects) {
     LandmarksStageOptions o;
     o.workspace = w.dir.string();
     const LandmarksSummary s = RunLandmarksStage(o);
-    // A face in every view within 30 degrees of frontal (the HOG detector's range; issue 4
-    // asks for 40).
+    // A face in every view within 40 degrees of frontal (the HOG detector finds about 35;
+    // the rest are fitted where the 3D landmarks project).
     for (const auto& [id, image] : w.model.images) {
-      if (std::abs(YawDeg(image)) <= 30) {
+      if (std::abs(YawDeg(image)) <= 40) {
         EXPECT_TRUE(FileExists((w.dir / "landmarks" / (FileStem(image.name) + ".txt")).string()))
             << image.name << " at yaw " << YawDeg(image);
       }
@@ -96,6 +96,35 @@ TEST(Landmarks, SynthModelSubjects) {
     EXPECT_GE(ious.front(), 0.8);
     fs::remove_all(w.dir);
   }
+}
+
+// The real scan: the same detection range and reprojection RMS as the 3DMM subjects.
+TEST(Landmarks, SharedScanCapture) {
+  const std::string path = std::string(FACEMVS_SHARED_DIR) + "/scans/lee_perry_smith/head.obj";
+  if (!FileExists(path)) GTEST_SKIP() << "shared scan not found at " << path;
+  const fs::path dir = fs::temp_directory_path() / "facemvs_face_scan";
+  SynthOptions o;
+  o.out_dir = dir.string();
+  o.calibration_views = 0;
+  RunSynth(o, LoadMeshSubject(path));
+  const SparseModel model = ReadSparseModelText((dir / "sparse").string());
+  LandmarksStageOptions lo;
+  lo.workspace = dir.string();
+  const LandmarksSummary s = RunLandmarksStage(lo);
+  std::printf("scan: face in %zu of %d views, %d landmarks, reprojection RMS %.2f px\n",
+              s.detected.size(), s.images, s.landmarks3d, s.rms_px);
+  for (const auto& [id, image] : model.images) {
+    if (std::abs(YawDeg(image)) <= 40) {
+      EXPECT_TRUE(FileExists((dir / "landmarks" / (FileStem(image.name) + ".txt")).string()))
+          << image.name;
+    }
+  }
+  EXPECT_EQ(s.landmarks3d, 68);
+  EXPECT_LE(s.rms_px, 2.5);
+  MaskStageOptions m;
+  m.workspace = dir.string();
+  EXPECT_GE(RunMaskStage(m), 10);
+  fs::remove_all(dir);
 }
 
 TEST(Landmarks, NoFaceIsAClearError) {
