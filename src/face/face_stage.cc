@@ -215,6 +215,9 @@ int RunMaskStage(const MaskStageOptions& o) {
         projected[l] = camera.Project(image.cam_from_world * landmarks3d.at(l));
       }
       mask = FaceMask(photo, projected, o.mask);
+      // In oblique views the detected jaw line follows the visible silhouette, which the
+      // projected 3D contour (seen from the front) falls short of.
+      if (FileExists(lm)) mask |= FaceMask(photo, ReadLandmarks(lm), o.mask);
       ++written;
     } else if (FileExists(lm)) {
       mask = FaceMask(photo, ReadLandmarks(lm), o.mask);
