@@ -26,6 +26,10 @@ function(facemvs_add_test module name)
   if(ARG_TIMEOUT)
     set(timeout ${ARG_TIMEOUT})
   endif()
+  # Each test writes its scratch files in its own folder of this build tree, so that builds,
+  # checkouts and parallel test runs never share them.
+  set(scratch ${PROJECT_BINARY_DIR}/test_tmp/${module}_${name})
+  file(MAKE_DIRECTORY ${scratch})
   set_tests_properties(${module}/${name} PROPERTIES LABELS "${labels}" TIMEOUT ${timeout}
-    SKIP_RETURN_CODE 77)
+    SKIP_RETURN_CODE 77 ENVIRONMENT "TMPDIR=${scratch}")
 endfunction()

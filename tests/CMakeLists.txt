@@ -5,6 +5,8 @@ if(FACEMVS_PYTHON)
   add_test(NAME eval/skimage_agreement
            COMMAND ${FACEMVS_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/skimage_agreement.py
                    $<TARGET_FILE:facemvs> ${FACEMVS_SHARED_DIR})
+  file(MAKE_DIRECTORY ${PROJECT_BINARY_DIR}/test_tmp/eval_skimage_agreement)
   set_tests_properties(eval/skimage_agreement PROPERTIES LABELS "eval" SKIP_RETURN_CODE 77
-                       TIMEOUT 300)
+                       TIMEOUT 300
+                       ENVIRONMENT "TMPDIR=${PROJECT_BINARY_DIR}/test_tmp/eval_skimage_agreement")
 endif()

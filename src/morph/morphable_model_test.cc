@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 
@@ -40,7 +42,8 @@ TEST(MorphableModel, LoadsIctFaceModelLight) {
 
 TEST(MorphableModel, ClearErrors) {
   EXPECT_THROW(LoadMorphableModel("/nonexistent/model.h5"), Error);
-  const std::string not_h5 = "/tmp/facemvs_not_a_model.h5";
+  const std::string not_h5 =
+      (std::filesystem::temp_directory_path() / "facemvs_not_a_model.h5").string();
   WriteFileAtomic(not_h5, "hello");
   try {
     LoadMorphableModel(not_h5);
