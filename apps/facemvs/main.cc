@@ -2,6 +2,7 @@
 // RunX(). Exit status: 0 success, 1 bad input or failure (one sentence on stderr), 2 usage
 // error, 3 command not built yet.
 #include <CLI/CLI.hpp>
+#include <opencv2/core/utility.hpp>
 #include <algorithm>
 #include <cstdio>
 #include <functional>
@@ -15,6 +16,7 @@
 #include "facemvs/core/logging.h"
 #include "facemvs/core/run_record.h"
 #include "facemvs/face/face_stage.h"
+#include "facemvs/mvs/depth_stage.h"
 #include "facemvs/pipeline/commands.h"
 #include "facemvs/pipeline/versions.h"
 #include "facemvs/sfm/sfm.h"
@@ -364,6 +366,40 @@ void AddMask(CLI::App& app) {
   });
 }
 
+void AddDepth(CLI::App& app) {
+  auto* cmd = app.add_subcommand("depth", "Plane-sweep depth maps on every view (CPU)");
+  auto o = std::make_shared<DepthStageOptions>();
+  auto bench = std::make_shared<bool>(false);
+  cmd->add_option("--workspace", o->workspace, "Workspace with images/ and sparse/")->required();
+  cmd->add_option("--max-image-size", o->max_image_size, "Longer image side for stereo, px")
+      ->capture_default_str();
+  cmd->add_option("--views", o->sweep.num_sources, "Source views per reference view")
+      ->capture_default_str();
+  cmd->add_option("--planes", o->sweep.num_planes, "Depth planes")->capture_default_str();
+  cmd->add_option("--window", o->sweep.window, "ZNCC window side, px (odd)")->capture_default_str();
+  cmd->add_option("--best-k", o->sweep.best_k, "Costs averaged over the best k sources")
+      ->capture_default_str();
+  cmd->add_option("--max-cost", o->sweep.max_cost, "Largest 1 - ZNCC accepted")->capture_default_str();
+  cmd->add_flag("!--no-masks", o->use_masks, "Ignore WS/masks");
+  cmd->add_flag("--bench", *bench, "Print pixel x plane x view evaluations per second");
+  cmd->callback([=]() {
+    StageTimer timer("depth");
+    const DepthStageSummary s = RunDepthStage(*o);
+    Record(o->workspace, {{"max_image_size", o->max_image_size}, {"views", o->sweep.num_sources},
+                          {"planes", o->sweep.num_planes}, {"window", o->sweep.window},
+                          {"best_k", o->sweep.best_k}, {"range", s.range_source},
+                          {"skipped", s.skipped}},
+           timer);
+    std::printf("depth: %d depth maps (%zu views skipped), range from %s, %.1f s -> %s/dense/stereo\n",
+                s.views, s.skipped.size(), s.range_source.c_str(), s.seconds, o->workspace.c_str());
+    if (*bench) {
+      std::printf("depth --bench: %.1f M pixel x plane x view evaluations per second (window %d, "
+                  "both passes, %d threads)\n",
+                  s.evaluations_per_second / 1e6, o->sweep.window, cv::getNumThreads());
+    }
+  });
+}
+
 void AddDemo(CLI::App& app) {
   auto* cmd = app.add_subcommand("demo", "Synthesize the built-in head and measure it end to end");
   auto o = std::make_shared<DemoOptions>();
@@ -397,7 +433,7 @@ int Main(int argc, char** argv) {
   AddExport(app);
   AddLandmarks(app);
   AddMask(app);
-  AddNotBuilt(app, "depth", "Plane-sweep depth maps on reference views", "#5");
+  AddDepth(app);
   AddNotBuilt(app, "fuse", "Fusion of depth maps into an oriented point cloud", "#5");
   AddNotBuilt(app, "fit", "3DMM fit with Ceres and regularization", "#6");
   AddNotBuilt(app, "mesh", "CGAL surface reconstruction and clean-up", "#7");

@@ -1,0 +1,235 @@
+#include "facemvs/mvs/depth_stage.h"
+
+#include <algorithm>
+#include <chrono>
+#include <Eigen/Dense>
+#include <fstream>
+#include <sstream>
+#include <opencv2/imgproc.hpp>
+
+#include "facemvs/core/camera_json.h"
+#include "facemvs/core/dense_io.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/progress.h"
+#include "facemvs/core/sparse_model.h"
+
+namespace facemvs {
+namespace {
+
+// An undistorted, possibly smaller, copy of each photo and its pinhole camera.
+SparseModel Undistort(const SparseModel& model, const std::string& workspace, int max_size,
+                      std::map<int, cv::Mat>* images) {
+  SparseModel out = model;
+  out.points3D.clear();
+  for (auto& [id, image] : out.images) image.points2D.clear();
+  std::map<int, Camera> pinholes;
+  std::map<int, std::pair<cv::Mat, cv::Mat>> maps;
+  for (const auto& [id, camera] : model.cameras) {
+    Camera pinhole = camera.Undistorted();
+    const int long_side = std::max(camera.width, camera.height);
+    if (long_side > max_size) {
+      const double s = static_cast<double>(max_size) / long_side;
+      pinhole = ResizeCamera(pinhole, static_cast<int>(std::lround(camera.width * s)),
+                             static_cast<int>(std::lround(camera.height * s)));
+    }
+    pinhole.camera_id = id;
+    cv::Mat mx(pinhole.height, pinhole.width, CV_32F), my(pinhole.height, pinhole.width, CV_32F);
+    for (int y = 0; y < pinhole.height; ++y) {
+      for (int x = 0; x < pinhole.width; ++x) {
+        const Eigen::Vector2d p = camera.ImgFromCam(pinhole.CamFromImg({x + 0.5, y + 0.5}));
+        mx.at<float>(y, x) = static_cast<float>(p.x() - 0.5);
+        my.at<float>(y, x) = static_cast<float>(p.y() - 0.5);
+      }
+    }
+    maps[id] = {mx, my};
+    pinholes[id] = pinhole;
+  }
+  out.cameras = pinholes;
+  const std::string dir = JoinPath(workspace, "dense/images");
+  CreateDirs(dir);
+  for (const auto& [id, image] : model.images) {
+    const std::string path = JoinPath(workspace, "images/" + image.name);
+    if (!FileExists(path)) {
+      ThrowError("depth: image '", path, "' listed in sparse/images.txt is missing; put the photo ",
+                 "there or re-run sfm/import.");
+    }
+    const cv::Mat photo = ReadImage(path);
+    const Camera& camera = model.CameraOf(image);
+    if (photo.cols != camera.width || photo.rows != camera.height) {
+      ThrowError("depth: image '", path, "' is ", photo.cols, "x", photo.rows, " but its camera is ",
+                 camera.width, "x", camera.height, ".");
+    }
+    cv::Mat undistorted;
+    const auto& m = maps.at(image.camera_id);
+    // INTER_AREA is not available in remap: pre-blur when shrinking to limit aliasing.
+    cv::Mat source = photo;
+    const double shrink = static_cast<double>(camera.width) / out.cameras.at(image.camera_id).width;
+    if (shrink > 1.2) cv::GaussianBlur(photo, source, cv::Size(0, 0), 0.5 * shrink);
+    cv::remap(source, undistorted, m.first, m.second, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    WriteImage(JoinPath(dir, image.name), undistorted);
+    (*images)[id] = undistorted;
+  }
+  WriteSparseModelText(out, JoinPath(workspace, "dense/sparse"));
+  return out;
+}
+
+DepthRange RangeFor(const SparseModel& model, const Image& image, const std::string& workspace,
+                    double margin, std::string* source) {
+  std::vector<double> depths;
+  for (const auto& [pid, p] : model.points3D) {
+    const double z = (image.cam_from_world * p.xyz).z();
+    if (z > 0) depths.push_back(z);
+  }
+  if (depths.size() < 20) {
+    const std::string lm = JoinPath(workspace, "landmarks3d.txt");
+    if (FileExists(lm)) {
+      std::ifstream in(lm);
+      std::string line;
+      while (std::getline(in, line)) {
+        if (line.empty() || line[0] == '#') continue;
+        std::istringstream s(line);
+        int id;
+        Eigen::Vector3d x;
+        if (s >> id >> x.x() >> x.y() >> x.z()) {
+          const double z = (image.cam_from_world * x).z();
+          if (z > 0) depths.push_back(z);
+        }
+      }
+      if (depths.size() >= 20) {
+        // Landmarks span the face; the head reaches a little further.
+        std::sort(depths.begin(), depths.end());
+        *source = "3D landmarks";
+        return {std::max(0.01, depths.front() - 0.05) * (1 - margin),
+                (depths.back() + 0.08) * (1 + margin)};
+      }
+      depths.clear();
+    }
+  } else {
+    std::sort(depths.begin(), depths.end());
+    *source = "sparse points";
+    const double lo = depths[depths.size() / 100], hi = depths[depths.size() * 99 / 100];
+    return {lo * (1 - margin), hi * (1 + margin)};
+  }
+  // The camera arrangement: the point nearest to all optical axes is the head; a head is
+  // within 0.2 m of its centre.
+  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  for (const auto& [id, im] : model.images) {
+    const Eigen::Vector3d c = im.ProjectionCenter(), d = im.ViewingDirection();
+    const Eigen::Matrix3d p = Eigen::Matrix3d::Identity() - d * d.transpose();
+    a += p;
+    b += p * c;
+  }
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(a, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  if (model.images.size() < 2 || svd.singularValues()(2) < 1e-6 * svd.singularValues()(0)) {
+    ThrowError("depth: no depth range can be found for '", image.name,
+               "': the model has no sparse points or 3D landmarks and the cameras do not look at a ",
+               "common point; run sfm or landmarks first.");
+  }
+  const Eigen::Vector3d center = svd.solve(b);
+  const double z = (image.cam_from_world * center).z();
+  if (z <= 0.2) {
+    ThrowError("depth: the scene centre lies behind or too close to camera of '", image.name,
+               "'; no depth range can be found.");
+  }
+  *source = "camera arrangement";
+  return {(z - 0.2) * (1 - margin), (z + 0.2) * (1 + margin)};
+}
+
+}  // namespace
+
+void DepthStageOptions::Check() const {
+  if (workspace.empty()) ThrowError("depth needs --workspace.");
+  if (max_image_size < 64) ThrowError("--max-image-size must be at least 64.");
+  sweep.Check();
+  consistency.Check();
+}
+
+DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
+  o.Check();
+  const auto start = std::chrono::steady_clock::now();
+  const std::string sparse = JoinPath(o.workspace, "sparse");
+  if (!FileExists(JoinPath(sparse, "cameras.txt")) && !FileExists(JoinPath(sparse, "cameras.bin"))) {
+    ThrowError("depth: workspace '", o.workspace, "' has no cameras (sparse/cameras.txt); run sfm ",
+               "or import first.");
+  }
+  const SparseModel original = ReadSparseModel(sparse);
+  if (original.images.size() < 2) ThrowError("depth: the workspace needs at least 2 posed images.");
+  std::map<int, cv::Mat> images;
+  const SparseModel model = Undistort(original, o.workspace, o.max_image_size, &images);
+  const std::string stereo = JoinPath(o.workspace, "dense/stereo");
+  for (const char* d : {"depth_maps", "normal_maps", "confidence_maps"}) {
+    CreateDirs(JoinPath(stereo, d));
+  }
+
+  DepthStageSummary summary;
+  std::map<int, cv::Mat> photometric;
+  std::map<int, std::vector<int>> sources;
+  double evaluations = 0, sweep_seconds = 0;
+  Progress progress("depth", model.images.size());
+  for (const auto& [id, image] : model.images) {
+    const std::vector<int> src = SelectSourceViews(model, id, o.sweep);
+    if (src.empty()) {
+      LogWarning("depth: ", image.name, " has no source view within ", o.sweep.min_angle_deg, "-",
+                 o.sweep.max_angle_deg, " degrees; skipped");
+      summary.skipped.push_back(image.name);
+      progress.Tick();
+      continue;
+    }
+    std::string range_source;
+    const DepthRange range = RangeFor(original, image, o.workspace, o.range_margin,
+                                      &range_source);
+    summary.range_source = range_source;
+    const auto t0 = std::chrono::steady_clock::now();
+    DepthMapResult r = ComputeDepthMap(model, images, id, src, range, o.sweep);
+    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    sweep_seconds += dt;
+    evaluations += static_cast<double>(r.depth.total()) * o.sweep.num_planes * src.size();
+    const std::string mask_path = JoinPath(o.workspace, "masks/" + FileStem(image.name) + ".png");
+    if (o.use_masks && FileExists(mask_path)) {
+      cv::Mat mask = ReadGrayImage(mask_path);
+      if (mask.size() != r.depth.size()) {
+        cv::resize(mask, mask, r.depth.size(), 0, 0, cv::INTER_NEAREST);
+      }
+      r.depth.setTo(0, mask == 0);
+    }
+    WriteDenseMapFile(r.depth, JoinPath(stereo, "depth_maps/" + image.name + ".photometric.bin"));
+    cv::Mat confidence = 1.0f - cv::min(r.cost, 1.0f);
+    confidence.setTo(0, r.depth == 0);
+    WriteDenseMapFile(confidence, JoinPath(stereo, "confidence_maps/" + image.name + ".bin"));
+    photometric[id] = r.depth;
+    sources[id] = src;
+    progress.Tick();
+  }
+  progress.Finish();
+  if (photometric.empty()) {
+    ThrowError("depth: no view has a neighbour within ", o.sweep.min_angle_deg, "-",
+               o.sweep.max_angle_deg, " degrees; the capture needs overlapping views.");
+  }
+  std::string patch_text, fusion_text;
+  for (const auto& [id, depth] : photometric) {
+    const Image& image = model.images.at(id);
+    const cv::Mat geometric = FilterConsistent(model, photometric, id, sources[id], o.consistency);
+    WriteDenseMapFile(geometric, JoinPath(stereo, "depth_maps/" + image.name + ".geometric.bin"));
+    const cv::Mat normals = NormalsFromDepth(model.CameraOf(image), geometric);
+    WriteDenseMapFile(normals, JoinPath(stereo, "normal_maps/" + image.name + ".geometric.bin"));
+    WriteDenseMapFile(NormalsFromDepth(model.CameraOf(image), depth),
+                      JoinPath(stereo, "normal_maps/" + image.name + ".photometric.bin"));
+    patch_text += image.name + "\n";
+    std::string names;
+    for (int s : sources[id]) names += (names.empty() ? "" : ", ") + model.images.at(s).name;
+    patch_text += names + "\n";
+    fusion_text += image.name + "\n";
+  }
+  WriteFileAtomic(JoinPath(stereo, "patch-match.cfg"), patch_text);
+  WriteFileAtomic(JoinPath(stereo, "fusion.cfg"), fusion_text);
+  summary.views = static_cast<int>(photometric.size());
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  summary.evaluations_per_second = sweep_seconds > 0 ? evaluations / sweep_seconds : 0;
+  return summary;
+}
+
+}  // namespace facemvs

@@ -1,0 +1,105 @@
+#include "facemvs/mvs/depth_stage.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "facemvs/core/dense_io.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/synth/synth.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path Capture(const std::string& name, int views, double arc) {
+  const fs::path dir = fs::temp_directory_path() / name;
+  SynthOptions o;
+  o.out_dir = dir.string();
+  o.views = views;
+  o.arc_deg = arc;
+  o.width = 400, o.height = 300;
+  o.calibration_views = 0;
+  RunSynth(o, MakeBuiltinSubject());
+  return dir;
+}
+
+// The built-in head from true cameras: geometric depth maps against the true ones.
+TEST(DepthStage, BuiltinHeadDepthMapsAgainstTruth) {
+  const fs::path dir = Capture("depth_builtin", 8, 70);
+  DepthStageOptions o;
+  o.workspace = dir.string();
+  const DepthStageSummary s = RunDepthStage(o);
+  EXPECT_EQ(s.views, 8);
+  EXPECT_EQ(s.range_source, "camera arrangement");
+  std::vector<double> errors;
+  double coverage = 0;
+  const SparseModel model = ReadSparseModelText((dir / "dense/sparse").string());
+  for (const auto& [id, image] : model.images) {
+    const cv::Mat truth =
+        ReadDenseMapFile((dir / "truth/depth_maps" / (image.name + ".geometric.bin")).string());
+    const cv::Mat depth = ReadDenseMapFile(
+        (dir / "dense/stereo/depth_maps" / (image.name + ".geometric.bin")).string());
+    ASSERT_EQ(depth.size(), truth.size());
+    int covered = 0, with_truth = 0;
+    for (int y = 0; y < truth.rows; ++y) {
+      for (int x = 0; x < truth.cols; ++x) {
+        const float t = truth.at<float>(y, x), d = depth.at<float>(y, x);
+        if (t <= 0) continue;
+        ++with_truth;
+        if (d <= 0) continue;
+        ++covered;
+        errors.push_back(1000 * std::abs(d - t));
+      }
+    }
+    coverage += static_cast<double>(covered) / with_truth / model.images.size();
+    EXPECT_TRUE(FileExists((dir / "dense/stereo/normal_maps" / (image.name + ".geometric.bin")).string()));
+  }
+  std::sort(errors.begin(), errors.end());
+  const double median = errors[errors.size() / 2];
+  std::printf("built-in head, 8 views 400x300: median |depth error| %.3f mm, 90%% %.3f mm, "
+              "coverage %.2f, %.1f M evaluations/s\n",
+              median, errors[errors.size() * 9 / 10], coverage, s.evaluations_per_second / 1e6);
+  EXPECT_LE(median, 0.3);
+  EXPECT_GE(coverage, 0.6);
+  const std::string cfg = ReadFileToString((dir / "dense/stereo/patch-match.cfg").string());
+  EXPECT_NE(cfg.find("view_000.png\n"), std::string::npos);
+  fs::remove_all(dir);
+}
+
+TEST(DepthStage, BadWorkspaces) {
+  DepthStageOptions o;
+  o.workspace = (fs::temp_directory_path() / "depth_empty").string();
+  fs::create_directories(o.workspace);
+  try {
+    RunDepthStage(o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no cameras"), std::string::npos) << e.what();
+  }
+  const fs::path dir = Capture("depth_bad", 3, 30);
+  fs::remove(dir / "images/view_001.png");
+  o.workspace = dir.string();
+  try {
+    RunDepthStage(o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("view_001.png"), std::string::npos) << e.what();
+  }
+  // No source view within the angle limits: every view is skipped, which is an error.
+  const fs::path far = Capture("depth_far", 3, 179);
+  o.workspace = far.string();
+  o.sweep.max_angle_deg = 45;
+  try {
+    RunDepthStage(o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("neighbour"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace facemvs
