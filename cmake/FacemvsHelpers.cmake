@@ -17,6 +17,7 @@ function(facemvs_add_test module name)
   set(target ${module}_${name}_test)
   add_executable(${target} ${ARG_SOURCES})
   target_link_libraries(${target} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
+  target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   target_compile_definitions(${target} PRIVATE
     FACEMVS_SHARED_DIR="${FACEMVS_SHARED_DIR}"
     FACEMVS_BINARY="$<TARGET_FILE:facemvs>")

@@ -14,6 +14,7 @@
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/synth/synth.h"
+#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -167,12 +168,7 @@ TEST(Calibration, ClearErrors) {
   s.calibration_views = 0;
   RunSynth(s, MakeBuiltinSubject());
   o.images_dir = (out / "images").string();
-  try {
-    RunCalibration(o);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("found in only 0 of 4"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { RunCalibration(o); }, "found in only 0 of 4");
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 #include "facemvs/core/error.h"
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/core/transforms_io.h"
+#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -122,12 +123,7 @@ TEST(Transforms, OpenGLAxesProjectKnownPoints) {
 
 TEST(Transforms, MissingKeysAndBadMatricesAreErrors) {
   const auto expect_error = [](const nlohmann::json& t, const std::string& needle) {
-    try {
-      TransformsToModel(t, "t.json");
-      FAIL() << t.dump();
-    } catch (const Error& e) {
-      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
-    }
+    ExpectErrorContaining([&] { TransformsToModel(t, "t.json"); }, needle);
   };
   const nlohmann::json frame = {{"file_path", "a.png"},
                                 {"transform_matrix", {{1, 0, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 1}, {0, 0, 0, 1}}}};

@@ -4,6 +4,7 @@
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/sparse_model.h"
+#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -86,17 +87,12 @@ TEST(ColmapText, RoundTripIsExact) {
   EXPECT_EQ(p.track.size(), 1u);
 }
 
-void ExpectErrorMentions(const std::string& text, void (*reader)(std::istream&, SparseModel*,
-                                                                  const std::string&),
+void ExpectErrorMentions(const std::string& text,
+                         void (*reader)(std::istream&, SparseModel*, const std::string&),
                          const std::string& needle) {
   std::istringstream in(text);
   SparseModel model;
-  try {
-    reader(in, &model, "test.txt");
-    FAIL() << "no error for: " << text;
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { reader(in, &model, "test.txt"); }, needle);
 }
 
 TEST(ColmapText, MalformedInputNamesTheLine) {

@@ -8,6 +8,7 @@
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/mesh_io.h"
+#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -61,12 +62,7 @@ TEST(Obj, ParsesFansNegativeIndicesAndTexcoords) {
 
 TEST(Obj, OutOfRangeIndexIsAnError) {
   std::istringstream in("v 0 0 0\nv 1 0 0\nf 1 2 3\n");
-  try {
-    ReadObj(in, "bad.obj", nullptr);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("line 3"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { ReadObj(in, "bad.obj", nullptr); }, "line 3");
 }
 
 TEST(Obj, FileRoundTripWithTexture) {

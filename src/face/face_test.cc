@@ -12,6 +12,7 @@
 #include "facemvs/core/image_io.h"
 #include "facemvs/face/face_stage.h"
 #include "facemvs/synth/synth.h"
+#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -142,12 +143,7 @@ TEST(Landmarks, NoFaceIsAClearError) {
   }
   LandmarksStageOptions lo;
   lo.workspace = dir.string();
-  try {
-    RunLandmarksStage(lo);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("no face was found in any"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { RunLandmarksStage(lo); }, "no face was found in any");
   lo.detector.predictor_path = "/nonexistent/predictor.dat";
   EXPECT_THROW(RunLandmarksStage(lo), Error);
   fs::remove_all(dir);

@@ -6,6 +6,7 @@
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
+#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -45,12 +46,7 @@ TEST(MorphableModel, ClearErrors) {
   const std::string not_h5 =
       (std::filesystem::temp_directory_path() / "facemvs_not_a_model.h5").string();
   WriteFileAtomic(not_h5, "hello");
-  try {
-    LoadMorphableModel(not_h5);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("not an HDF5 file"), std::string::npos);
-  }
+  ExpectErrorContaining([&] { LoadMorphableModel(not_h5); }, "not an HDF5 file");
 }
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/synth/synth.h"
+#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -74,31 +75,16 @@ TEST(DepthStage, BadWorkspaces) {
   DepthStageOptions o;
   o.workspace = (fs::temp_directory_path() / "depth_empty").string();
   fs::create_directories(o.workspace);
-  try {
-    RunDepthStage(o);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("no cameras"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { RunDepthStage(o); }, "no cameras");
   const fs::path dir = Capture("depth_bad", 3, 30);
   fs::remove(dir / "images/view_001.png");
   o.workspace = dir.string();
-  try {
-    RunDepthStage(o);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("view_001.png"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { RunDepthStage(o); }, "view_001.png");
   // No source view within the angle limits: every view is skipped, which is an error.
   const fs::path far = Capture("depth_far", 3, 179);
   o.workspace = far.string();
   o.sweep.max_angle_deg = 45;
-  try {
-    RunDepthStage(o);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("neighbour"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { RunDepthStage(o); }, "neighbour");
 }
 
 }  // namespace

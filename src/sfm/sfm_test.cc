@@ -11,6 +11,7 @@
 #include "facemvs/core/file_util.h"
 #include "facemvs/eval/camera_metrics.h"
 #include "facemvs/synth/synth.h"
+#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -105,21 +106,11 @@ TEST(Sfm, ClearErrors) {
   fs::copy_file(c.dir / "images/view_000.png", dir / "two/a.png");
   fs::copy_file(c.dir / "images/view_001.png", dir / "two/b.png");
   s.images_dir = (dir / "two").string();
-  try {
-    RunSfm(s);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("at least 3"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { RunSfm(s); }, "at least 3");
   // COLMAP missing.
   s.images_dir = (c.dir / "images").string();
   s.colmap = "/nonexistent/colmap";
-  try {
-    RunSfm(s);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("not on PATH"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { RunSfm(s); }, "not on PATH");
   s.colmap = "colmap";
   // A calibration for another image size.
   s.camera_json = (c.dir / "camera.json").string();
@@ -136,12 +127,7 @@ TEST(Sfm, ClearErrors) {
   fs::copy_file(fs::temp_directory_path() / "facemvs_sfm_errors_big/images/view_000.png",
                 dir / "mixed/view_003.png");
   s.images_dir = (dir / "mixed").string();
-  try {
-    RunSfm(s);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("one size"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { RunSfm(s); }, "one size");
   // Nothing registers: three unrelated noise images.
   fs::create_directories(dir / "noise");
   for (int i = 0; i < 3; ++i) {
@@ -151,12 +137,7 @@ TEST(Sfm, ClearErrors) {
   }
   s.images_dir = (dir / "noise").string();
   s.camera_json = "";
-  try {
-    RunSfm(s);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("colmap_mapper.log"), std::string::npos) << e.what();
-  }
+  ExpectErrorContaining([&] { RunSfm(s); }, "colmap_mapper.log");
   fs::remove_all(dir);
 }
 
