@@ -170,26 +170,29 @@ DepthMapResult ComputeDepthMap(const SparseModel& model, const std::map<int, cv:
   from_cv(0, 2) = from_cv(1, 2) = 0.5;
   for (int p = 0; p < o.num_planes; ++p) {
     const double d = 1 / inverse_depth(p);
-    std::vector<cv::Mat> costs;
-    for (size_t s = 0; s < sources.size(); ++s) {
-      const Image& src = model.images.at(sources[s]);
-      const Rigid3d src_from_ref = src.cam_from_world * ref.cam_from_world.Inverse();
-      const Eigen::Matrix3d h =
-          to_cv * K(model.CameraOf(src)) *
-          (src_from_ref.rotation.toRotationMatrix() +
-           src_from_ref.translation * Eigen::RowVector3d(0, 0, 1) / d) *
-          kr_inv * from_cv;
-      cv::Mat hm(3, 3, CV_64F);
-      for (int r = 0; r < 3; ++r) {
-        for (int c = 0; c < 3; ++c) hm.at<double>(r, c) = h(r, c);
+    // Sources in parallel (OpenCV runs the calls nested inside serially).
+    std::vector<cv::Mat> costs(sources.size());
+    cv::parallel_for_(cv::Range(0, static_cast<int>(sources.size())), [&](const cv::Range& r) {
+      for (int s = r.start; s < r.end; ++s) {
+        const Image& src = model.images.at(sources[s]);
+        const Rigid3d src_from_ref = src.cam_from_world * ref.cam_from_world.Inverse();
+        const Eigen::Matrix3d h =
+            to_cv * K(model.CameraOf(src)) *
+            (src_from_ref.rotation.toRotationMatrix() +
+             src_from_ref.translation * Eigen::RowVector3d(0, 0, 1) / d) *
+            kr_inv * from_cv;
+        cv::Mat hm(3, 3, CV_64F);
+        for (int i = 0; i < 3; ++i) {
+          for (int j = 0; j < 3; ++j) hm.at<double>(i, j) = h(i, j);
+        }
+        cv::Mat warped, valid;
+        cv::warpPerspective(src_gray[s], warped, hm, size, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                            cv::BORDER_CONSTANT, cv::Scalar(0));
+        cv::warpPerspective(ones, valid, hm, size, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                            cv::BORDER_CONSTANT, cv::Scalar(0));
+        costs[s] = ZnccCost(ref_gray, ref_stats, warped, valid, o.window);
       }
-      cv::Mat warped, valid;
-      cv::warpPerspective(src_gray[s], warped, hm, size, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
-                          cv::BORDER_CONSTANT, cv::Scalar(0));
-      cv::warpPerspective(ones, valid, hm, size, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
-                          cv::BORDER_CONSTANT, cv::Scalar(0));
-      costs.push_back(ZnccCost(ref_gray, ref_stats, warped, valid, o.window));
-    }
+    });
     const cv::Mat cost = BestK(costs, o.best_k);
     for (int y = 0; y < size.height; ++y) {
       const float* c = cost.ptr<float>(y);
@@ -253,16 +256,18 @@ DepthMapResult ComputeDepthMap(const SparseModel& model, const std::map<int, cv:
                   : static_cast<float>(range.max_depth);
       }
     }
-    std::vector<cv::Mat> costs;
-    for (size_t s = 0; s < sources.size(); ++s) {
-      const Image& src = model.images.at(sources[s]);
-      cv::Mat mx, my, warped, valid;
-      DepthWarpMaps(ref_cam, ref.cam_from_world, model.CameraOf(src), src.cam_from_world, depth_k,
-                    &mx, &my);
-      cv::remap(src_gray[s], warped, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
-      cv::remap(ones, valid, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
-      costs.push_back(ZnccCost(ref_gray, ref_stats, warped, valid, o.window));
-    }
+    std::vector<cv::Mat> costs(sources.size());
+    cv::parallel_for_(cv::Range(0, static_cast<int>(sources.size())), [&](const cv::Range& r) {
+      for (int s = r.start; s < r.end; ++s) {
+        const Image& src = model.images.at(sources[s]);
+        cv::Mat mx, my, warped, valid;
+        DepthWarpMaps(ref_cam, ref.cam_from_world, model.CameraOf(src), src.cam_from_world,
+                      depth_k, &mx, &my);
+        cv::remap(src_gray[s], warped, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+        cv::remap(ones, valid, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+        costs[s] = ZnccCost(ref_gray, ref_stats, warped, valid, o.window);
+      }
+    });
     step_costs.push_back(BestK(costs, o.best_k));
   }
   for (int y = 0; y < size.height; ++y) {
