@@ -82,9 +82,9 @@ TEST(Cli, HelpListsEveryCommandAndUnbuiltOnesSaySo) {
                         "demo", "batch"}) {
     EXPECT_NE(help.out.find(std::string("  ") + c + " "), std::string::npos) << c;
   }
-  const Result fuse = Facemvs("fuse --workspace /tmp/x");  // not built yet
-  EXPECT_EQ(fuse.exit_code, 3);
-  ExpectOneSentence(fuse, "not built yet");
+  const Result fit = Facemvs("fit --workspace /tmp/x");  // not built yet
+  EXPECT_EQ(fit.exit_code, 3);
+  ExpectOneSentence(fit, "not built yet");
   EXPECT_EQ(Facemvs("synth --help").exit_code, 0);
   const Result bad = Facemvs("synth --no-such-option 3");
   EXPECT_EQ(bad.exit_code, 2);

@@ -17,6 +17,7 @@
 #include "facemvs/core/run_record.h"
 #include "facemvs/face/face_stage.h"
 #include "facemvs/mvs/depth_stage.h"
+#include "facemvs/mvs/fusion.h"
 #include "facemvs/pipeline/commands.h"
 #include "facemvs/pipeline/versions.h"
 #include "facemvs/sfm/sfm.h"
@@ -400,6 +401,28 @@ void AddDepth(CLI::App& app) {
   });
 }
 
+void AddFuse(CLI::App& app) {
+  auto* cmd = app.add_subcommand("fuse", "Fuse depth maps into an oriented, coloured point cloud");
+  auto o = std::make_shared<FusionOptions>();
+  cmd->add_option("--workspace", o->workspace, "Workspace with dense/ from depth")->required();
+  cmd->add_option("--depth-type", o->depth_type, "geometric or photometric")->capture_default_str();
+  cmd->add_option("--min-views", o->min_views, "Views that must agree on a point")
+      ->capture_default_str();
+  cmd->add_option("--max-reprojection", o->max_reprojection_px, "Pixels")->capture_default_str();
+  cmd->add_option("--max-relative-depth", o->max_relative_depth, "Fraction of the depth")
+      ->capture_default_str();
+  cmd->add_option("--max-normal-angle", o->max_normal_deg, "Degrees")->capture_default_str();
+  cmd->callback([=]() {
+    StageTimer timer("fuse");
+    const FusionSummary s = RunFusion(*o);
+    Record(o->workspace, {{"depth_type", o->depth_type}, {"min_views", o->min_views},
+                          {"points", s.points}},
+           timer);
+    std::printf("fuse: %ld points from %d depth maps in %.1f s -> %s/fused.ply\n",
+                static_cast<long>(s.points), s.views, s.seconds, o->workspace.c_str());
+  });
+}
+
 void AddDemo(CLI::App& app) {
   auto* cmd = app.add_subcommand("demo", "Synthesize the built-in head and measure it end to end");
   auto o = std::make_shared<DemoOptions>();
@@ -434,7 +457,7 @@ int Main(int argc, char** argv) {
   AddLandmarks(app);
   AddMask(app);
   AddDepth(app);
-  AddNotBuilt(app, "fuse", "Fusion of depth maps into an oriented point cloud", "#5");
+  AddFuse(app);
   AddNotBuilt(app, "fit", "3DMM fit with Ceres and regularization", "#6");
   AddNotBuilt(app, "mesh", "CGAL surface reconstruction and clean-up", "#7");
   AddNotBuilt(app, "texture", "Multi-view texture atlas", "#7");

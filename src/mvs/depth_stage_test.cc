@@ -7,6 +7,9 @@
 
 #include "facemvs/core/dense_io.h"
 #include "facemvs/core/error.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/eval/geometry_metrics.h"
+#include "facemvs/mvs/fusion.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/synth/synth.h"
 #include "expect_error.h"
@@ -68,6 +71,24 @@ TEST(DepthStage, BuiltinHeadDepthMapsAgainstTruth) {
   EXPECT_GE(coverage, 0.6);
   const std::string cfg = ReadFileToString((dir / "dense/stereo/patch-match.cfg").string());
   EXPECT_NE(cfg.find("view_000.png\n"), std::string::npos);
+
+  // Fusion of the same maps, measured against the true mesh in the face region.
+  FusionOptions f;
+  f.workspace = dir.string();
+  TriangleMesh cloud;
+  const FusionSummary fs_summary = RunFusion(f, &cloud);
+  EXPECT_TRUE(cloud.HasNormals() && cloud.HasColors());
+  const TriangleMesh written = ReadPlyFile((dir / "fused.ply").string());
+  EXPECT_EQ(written.vertices.size(), cloud.vertices.size());
+  const GeometryMetrics g = EvaluateGeometry(ReadObjFile((dir / "truth/mesh.obj").string()), cloud,
+                                             &model, GeometryEvalOptions());
+  std::printf("fused: %ld points; accuracy median %.3f mm, mean %.3f mm; completeness median "
+              "%.3f mm; precision %.3f recall %.3f F %.3f at 1 mm\n",
+              static_cast<long>(fs_summary.points), g.accuracy_median_mm, g.accuracy_mean_mm,
+              g.completeness_median_mm, g.precision, g.recall, g.fscore);
+  EXPECT_LE(g.accuracy_median_mm, 0.3);
+  EXPECT_LE(g.accuracy_mean_mm, 0.5);
+  EXPECT_GE(g.precision, 0.9);
   fs::remove_all(dir);
 }
 

@@ -1,0 +1,150 @@
+#include "facemvs/mvs/fusion.h"
+
+#include <Eigen/Dense>
+#include <chrono>
+#include <cmath>
+
+#include "facemvs/core/dense_io.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/core/progress.h"
+#include "facemvs/core/sparse_model.h"
+
+namespace facemvs {
+namespace {
+
+struct View {
+  const Image* image;
+  Eigen::Matrix3d k, k_inv, r;  // r: cam_from_world rotation
+  Eigen::Vector3d t;
+  cv::Mat depth, normals, color;
+  cv::Mat used;  // CV_8U: pixel already merged into a point
+};
+
+}  // namespace
+
+void FusionOptions::Check() const {
+  if (workspace.empty()) ThrowError("fuse needs --workspace.");
+  if (depth_type != "geometric" && depth_type != "photometric") {
+    ThrowError("--depth-type must be geometric or photometric.");
+  }
+  if (min_views < 1 || !(max_reprojection_px > 0) || !(max_relative_depth > 0) ||
+      !(max_normal_deg > 0)) {
+    ThrowError("Fusion tolerances must be positive.");
+  }
+}
+
+FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
+  o.Check();
+  const auto start = std::chrono::steady_clock::now();
+  const std::string dense = JoinPath(o.workspace, "dense");
+  if (!FileExists(JoinPath(dense, "sparse/cameras.txt"))) {
+    ThrowError("fuse: '", dense, "' has no undistorted cameras; run 'facemvs depth' first.");
+  }
+  const SparseModel model = ReadSparseModelText(JoinPath(dense, "sparse"));
+  std::vector<View> views;
+  for (const auto& [id, image] : model.images) {
+    const std::string depth_path =
+        JoinPath(dense, "stereo/depth_maps/" + image.name + "." + o.depth_type + ".bin");
+    if (!FileExists(depth_path)) continue;
+    View v;
+    v.image = &image;
+    const Intrinsics k = model.CameraOf(image).GetIntrinsics();
+    v.k << k.fx, 0, k.cx, 0, k.fy, k.cy, 0, 0, 1;
+    v.k_inv = v.k.inverse();
+    v.r = image.cam_from_world.rotation.toRotationMatrix();
+    v.t = image.cam_from_world.translation;
+    v.depth = ReadDenseMapFile(depth_path);
+    const std::string normal_path =
+        JoinPath(dense, "stereo/normal_maps/" + image.name + "." + o.depth_type + ".bin");
+    v.normals = FileExists(normal_path) ? ReadDenseMapFile(normal_path) : cv::Mat();
+    v.color = ReadImage(JoinPath(dense, "images/" + image.name));
+    if (v.color.size() != v.depth.size()) {
+      ThrowError("fuse: depth map '", depth_path, "' does not match the size of its image.");
+    }
+    v.used = cv::Mat::zeros(v.depth.size(), CV_8U);
+    views.push_back(std::move(v));
+  }
+  if (views.empty()) {
+    ThrowError("fuse: no ", o.depth_type, " depth maps in '", JoinPath(dense, "stereo/depth_maps"),
+               "'; run 'facemvs depth' first.");
+  }
+  const double cos_normal = std::cos(o.max_normal_deg * M_PI / 180);
+  TriangleMesh cloud;
+  Progress progress("fuse", views.size());
+  for (size_t vi = 0; vi < views.size(); ++vi) {
+    View& ref = views[vi];
+    for (int y = 0; y < ref.depth.rows; ++y) {
+      for (int x = 0; x < ref.depth.cols; ++x) {
+        const float d = ref.depth.at<float>(y, x);
+        if (d <= 0 || ref.used.at<uint8_t>(y, x)) continue;
+        const Eigen::Vector3d p_cam = d * (ref.k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1));
+        const Eigen::Vector3d p = ref.r.transpose() * (p_cam - ref.t);
+        Eigen::Vector3d n = Eigen::Vector3d::Zero();
+        if (!ref.normals.empty()) {
+          const cv::Vec3f nc = ref.normals.at<cv::Vec3f>(y, x);
+          n = ref.r.transpose() * Eigen::Vector3d(nc[0], nc[1], nc[2]);
+        }
+        Eigen::Vector3d sum_p = p, sum_n = n, sum_c = Eigen::Vector3d::Zero();
+        const cv::Vec3b c0 = ref.color.at<cv::Vec3b>(y, x);
+        sum_c += Eigen::Vector3d(c0[2], c0[1], c0[0]);
+        int count = 1;
+        std::vector<std::pair<size_t, cv::Point>> members = {{vi, cv::Point(x, y)}};
+        for (size_t vj = 0; vj < views.size(); ++vj) {
+          if (vj == vi) continue;
+          View& other = views[vj];
+          const Eigen::Vector3d q = other.r * p + other.t;
+          if (q.z() <= 0) continue;
+          const Eigen::Vector3d px = other.k * q / q.z();
+          const int ox = static_cast<int>(std::floor(px.x())), oy = static_cast<int>(std::floor(px.y()));
+          if (ox < 0 || oy < 0 || ox >= other.depth.cols || oy >= other.depth.rows) continue;
+          if (other.used.at<uint8_t>(oy, ox)) continue;
+          const float od = other.depth.at<float>(oy, ox);
+          if (od <= 0 || std::abs(od - q.z()) > o.max_relative_depth * q.z()) continue;
+          const Eigen::Vector3d oq = od * (other.k_inv * Eigen::Vector3d(ox + 0.5, oy + 0.5, 1));
+          const Eigen::Vector3d op = other.r.transpose() * (oq - other.t);
+          const Eigen::Vector3d back = ref.k * (ref.r * op + ref.t);
+          if ((back.head<2>() / back.z() - Eigen::Vector2d(x + 0.5, y + 0.5)).norm() >
+              o.max_reprojection_px) {
+            continue;
+          }
+          Eigen::Vector3d on = Eigen::Vector3d::Zero();
+          if (!other.normals.empty()) {
+            const cv::Vec3f nc = other.normals.at<cv::Vec3f>(oy, ox);
+            on = other.r.transpose() * Eigen::Vector3d(nc[0], nc[1], nc[2]);
+            if (n.norm() > 0 && on.norm() > 0 && n.dot(on) < cos_normal) continue;
+          }
+          sum_p += op;
+          sum_n += on;
+          const cv::Vec3b c = other.color.at<cv::Vec3b>(oy, ox);
+          sum_c += Eigen::Vector3d(c[2], c[1], c[0]);
+          ++count;
+          members.emplace_back(vj, cv::Point(ox, oy));
+        }
+        if (count < o.min_views) continue;
+        for (const auto& [v, pt] : members) views[v].used.at<uint8_t>(pt) = 1;
+        cloud.vertices.push_back((sum_p / count).cast<float>());
+        const Eigen::Vector3d mean_n = sum_n.norm() > 0 ? sum_n.normalized() : Eigen::Vector3d(0, 0, 1);
+        cloud.normals.push_back(mean_n.cast<float>());
+        cloud.colors.push_back((sum_c / (255.0 * count)).cast<float>());
+      }
+    }
+    progress.Tick();
+  }
+  progress.Finish();
+  if (cloud.vertices.empty()) {
+    ThrowError("fuse: no point is seen consistently in ", o.min_views,
+               " views; check the depth maps or lower --min-views.");
+  }
+  WritePlyFile(cloud, JoinPath(o.workspace, "fused.ply"));
+  FusionSummary s;
+  s.views = static_cast<int>(views.size());
+  s.points = static_cast<int64_t>(cloud.vertices.size());
+  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (cloud_out) *cloud_out = std::move(cloud);
+  return s;
+}
+
+}  // namespace facemvs
