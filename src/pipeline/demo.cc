@@ -62,8 +62,9 @@ std::string RunDemo(const DemoOptions& options) {
   }
   report["images"] = report["images_embree"];
   report["note"] =
-      "Photos of the built-in head against renders of its true mesh. The reconstruction "
-      "stages (sfm, depth, fuse, fit, mesh, texture) are not built yet.";
+      "Photos of the built-in head against renders of its true mesh. The demo does not run "
+      "the reconstruction yet: sfm, landmarks, depth and fuse exist as commands; fit, mesh "
+      "and texture are not built.";
   report["figures"] = {{{"title", "photo view_000"}, {"path", "capture/images/view_000.png"}},
                        {{"title", "Embree render"}, {"path", "renders_embree/view_000.png"}},
                        {{"title", "OSMesa render"}, {"path", "renders_osmesa/view_000.png"}}};
