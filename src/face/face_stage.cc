@@ -79,6 +79,44 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
                "'; at least 3 views of the face are needed (more frontal views help).");
   }
   std::vector<Landmark3D> landmarks = TriangulateLandmarks(model, per_image, o.triangulation);
+  // Several faces in a view (a poster, a bystander): keep the one where the 3D landmarks,
+  // triangulated over all views with RANSAC, project.
+  bool reselected = false;
+  if (landmarks.size() >= 40) {
+    std::map<int, Eigen::Vector3d> by_id;
+    for (const auto& l : landmarks) by_id[l.id] = l.point;
+    for (size_t i = 0; i < order.size(); ++i) {
+      if (found[i].size() < 2) continue;
+      const Image& image = *order[i];
+      const Camera& camera = model.CameraOf(image);
+      size_t best = 0;
+      double best_distance = 1e18;
+      for (size_t f = 0; f < found[i].size(); ++f) {
+        std::vector<double> d;
+        for (int id = 27; id < kNumLandmarks; ++id) {
+          auto it = by_id.find(id);
+          if (it == by_id.end()) continue;
+          const Eigen::Vector3d pc = image.cam_from_world * it->second;
+          if (pc.z() > 0) d.push_back((camera.Project(pc) - found[i][f].points[id]).norm());
+        }
+        if (d.empty()) continue;
+        std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+        if (d[d.size() / 2] < best_distance) best_distance = d[d.size() / 2], best = f;
+      }
+      summary.several_faces.push_back(image.name);
+      if (best == 0) continue;
+      std::swap(found[i][0], found[i][best]);
+      LogInfo("landmarks: ", image.name, ": kept the face that agrees with the other views, not ",
+              "the largest");
+      summary.reselected.push_back(image.name);
+      per_image[image.image_id] = found[i][0].points;
+      const std::string stem = FileStem(image.name);
+      WriteLandmarks(found[i][0].points, JoinPath(o.workspace, "landmarks/" + stem + ".txt"));
+      WriteFive(found[i][0].points, JoinPath(o.workspace, "landmarks5/" + stem + ".txt"));
+      reselected = true;
+    }
+    if (reselected) landmarks = TriangulateLandmarks(model, per_image, o.triangulation);
+  }
   // Views the detector missed (it is trained on near-frontal faces): where the 3D landmarks
   // project into the image from the front, fit the shape in the box the detector would have
   // given, and keep the fit when it agrees with the projection.

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
@@ -126,6 +127,35 @@ TEST(Landmarks, SharedScanCapture) {
   m.workspace = dir.string();
   EXPECT_GE(RunMaskStage(m), 10);
   fs::remove_all(dir);
+}
+
+// A second, larger face in one photo (a poster behind the subject): the stage keeps the face
+// that agrees with the other views.
+TEST(Landmarks, KeepsTheFaceConsistentAcrossViews) {
+  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  const Workspace w = MakeCapture(3);
+  const fs::path target = w.dir / "images/view_010.png";
+  cv::Mat photo = cv::imread(target.string());
+  const cv::Mat donor = cv::imread((w.dir / "images/view_012.png").string());
+  cv::Mat face;
+  cv::resize(donor(cv::Rect(270, 240, 240, 320)), face, cv::Size(276, 368));
+  face.copyTo(photo(cv::Rect(0, 232, 276, 368)));
+  cv::imwrite(target.string(), photo);
+  LandmarksStageOptions o;
+  o.workspace = w.dir.string();
+  const LandmarksSummary s = RunLandmarksStage(o);
+  ASSERT_FALSE(s.several_faces.empty()) << "the pasted face was not detected";
+  EXPECT_EQ(s.reselected, std::vector<std::string>{"view_010.png"});  // the poster is larger
+  const Landmarks2D chosen = ReadLandmarks((w.dir / "landmarks/view_010.txt").string());
+  const Image& image = w.model.images.at(11);
+  ASSERT_EQ(image.name, "view_010.png");
+  const auto& nose = w.truth["subject_truth"]["landmarks3d"][30];
+  const Eigen::Vector2d projected = w.model.CameraOf(image).Project(
+      image.cam_from_world * Eigen::Vector3d(nose[0], nose[1], nose[2]));
+  std::printf("several faces in %zu views; chosen nose %.1f px from the true nose\n",
+              s.several_faces.size(), (chosen[30] - projected).norm());
+  EXPECT_LT((chosen[30] - projected).norm(), 15.0);
+  fs::remove_all(w.dir);
 }
 
 TEST(Landmarks, NoFaceIsAClearError) {

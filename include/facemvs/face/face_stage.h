@@ -21,6 +21,8 @@ struct LandmarksSummary {
   int images = 0;
   std::vector<std::string> detected, no_face;
   std::vector<std::string> recovered;  // fitted from the 3D landmarks' projection
+  std::vector<std::string> several_faces;  // views where more than one face was found
+  std::vector<std::string> reselected;     // ... where the largest was not the subject
   int landmarks3d = 0;
   double rms_px = 0;  // over all triangulated landmarks and their views
 };
