@@ -1,3 +1,4 @@
+#include <Eigen/Dense>
 #include <cmath>
 #include <istream>
 #include <limits>
@@ -23,6 +24,28 @@ const Camera& SparseModel::CameraOf(const Image& image) const {
 void SparseModel::Check() const {
   for (const auto& [id, camera] : cameras) camera.Check();
   for (const auto& [id, image] : images) CameraOf(image);
+}
+
+bool EstimateCaptureFrame(const SparseModel& cameras, Eigen::Vector3d* head_center,
+                          Eigen::Vector3d* forward) {
+  if (cameras.images.size() < 2) return false;
+  // Minimize the sum of squared distances to the optical axes: sum (I - d d^T) (x - c) = 0.
+  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero(), mean_center = Eigen::Vector3d::Zero();
+  for (const auto& [id, image] : cameras.images) {
+    const Eigen::Vector3d c = image.ProjectionCenter(), d = image.ViewingDirection();
+    const Eigen::Matrix3d p = Eigen::Matrix3d::Identity() - d * d.transpose();
+    a += p;
+    b += p * c;
+    mean_center += c;
+  }
+  mean_center /= static_cast<double>(cameras.images.size());
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(a, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  const Eigen::Vector3d sigma = svd.singularValues();
+  if (!(sigma(2) >= 1e-6 * sigma(0))) return false;
+  *head_center = svd.solve(b);
+  *forward = (mean_center - *head_center).normalized();
+  return true;
 }
 
 namespace {

@@ -87,7 +87,10 @@ class RegionTest {
       ThrowError("The face evaluation region needs the capture's cameras; pass them, or use ",
                  "--region all.");
     }
-    EstimateCaptureFrame(*cameras, &center_, &forward_);
+    if (!EstimateCaptureFrame(*cameras, &center_, &forward_)) {
+      ThrowError("The cameras' optical axes do not converge; the face region cannot be found ",
+                 "(use --region all).");
+    }
     caster_ = std::make_unique<RayCaster>(reference);
     for (const auto& [id, image] : cameras->images) {
       views_.push_back({cameras->CameraOf(image), image.cam_from_world, image.ProjectionCenter()});
@@ -200,28 +203,6 @@ SurfaceSamples SampleSurface(const TriangleMesh& mesh, double spacing, uint32_t 
     }
   }
   return s;
-}
-
-void EstimateCaptureFrame(const SparseModel& cameras, Eigen::Vector3d* head_center,
-                          Eigen::Vector3d* forward) {
-  // Minimize the sum of squared distances to the optical axes: sum (I - d d^T) (x - c) = 0.
-  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
-  Eigen::Vector3d b = Eigen::Vector3d::Zero(), mean_center = Eigen::Vector3d::Zero();
-  for (const auto& [id, image] : cameras.images) {
-    const Eigen::Vector3d c = image.ProjectionCenter(), d = image.ViewingDirection();
-    const Eigen::Matrix3d p = Eigen::Matrix3d::Identity() - d * d.transpose();
-    a += p;
-    b += p * c;
-    mean_center += c;
-  }
-  mean_center /= static_cast<double>(cameras.images.size());
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(a, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  if (cameras.images.size() < 2 || svd.singularValues()(2) < 1e-6 * svd.singularValues()(0)) {
-    ThrowError("The cameras' optical axes do not converge; the face region cannot be found ",
-               "(use --region all).");
-  }
-  *head_center = svd.solve(b);
-  *forward = (mean_center - *head_center).normalized();
 }
 
 GeometryMetrics EvaluateGeometry(const TriangleMesh& reference, const TriangleMesh& target,

@@ -12,6 +12,7 @@
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
+#include "facemvs/core/landmarks_io.h"
 #include "facemvs/core/logging.h"
 #include "facemvs/core/progress.h"
 #include "facemvs/core/sparse_model.h"
@@ -86,17 +87,9 @@ DepthRange RangeFor(const SparseModel& model, const Image& image, const std::str
   if (depths.size() < 20) {
     const std::string lm = JoinPath(workspace, "landmarks3d.txt");
     if (FileExists(lm)) {
-      std::ifstream in(lm);
-      std::string line;
-      while (std::getline(in, line)) {
-        if (line.empty() || line[0] == '#') continue;
-        std::istringstream s(line);
-        int id;
-        Eigen::Vector3d x;
-        if (s >> id >> x.x() >> x.y() >> x.z()) {
-          const double z = (image.cam_from_world * x).z();
-          if (z > 0) depths.push_back(z);
-        }
+      for (const Landmark3D& l : ReadLandmarks3D(lm)) {
+        const double z = (image.cam_from_world * l.point).z();
+        if (z > 0) depths.push_back(z);
       }
       if (depths.size() >= 20) {
         // Landmarks span the face; the head reaches a little further.
@@ -115,21 +108,12 @@ DepthRange RangeFor(const SparseModel& model, const Image& image, const std::str
   }
   // The camera arrangement: the point nearest to all optical axes is the head; a head is
   // within 0.2 m of its centre.
-  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
-  Eigen::Vector3d b = Eigen::Vector3d::Zero();
-  for (const auto& [id, im] : model.images) {
-    const Eigen::Vector3d c = im.ProjectionCenter(), d = im.ViewingDirection();
-    const Eigen::Matrix3d p = Eigen::Matrix3d::Identity() - d * d.transpose();
-    a += p;
-    b += p * c;
-  }
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(a, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  if (model.images.size() < 2 || svd.singularValues()(2) < 1e-6 * svd.singularValues()(0)) {
+  Eigen::Vector3d center, forward;
+  if (!EstimateCaptureFrame(model, &center, &forward)) {
     ThrowError("depth: no depth range can be found for '", image.name,
                "': the model has no sparse points or 3D landmarks and the cameras do not look at a ",
                "common point; run sfm or landmarks first.");
   }
-  const Eigen::Vector3d center = svd.solve(b);
   const double z = (image.cam_from_world * center).z();
   if (z <= 0.2) {
     ThrowError("depth: the scene centre lies behind or too close to camera of '", image.name,

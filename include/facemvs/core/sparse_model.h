@@ -56,6 +56,11 @@ struct SparseModel {
   void Check() const;
 };
 
+// Head centre (least-squares point nearest to all optical axes) and face direction (towards
+// the mean camera) of a capture; false when the axes do not converge on a point.
+bool EstimateCaptureFrame(const SparseModel& cameras, Eigen::Vector3d* head_center,
+                          Eigen::Vector3d* forward);
+
 // COLMAP text format (cameras.txt, images.txt, points3D.txt). Readers throw facemvs::Error
 // naming `source` (a file name) and the line that is malformed.
 void ReadCamerasText(std::istream& in, SparseModel* model, const std::string& source = "cameras.txt");

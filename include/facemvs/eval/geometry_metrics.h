@@ -55,9 +55,4 @@ GeometryMetrics EvaluateGeometry(const TriangleMesh& reference, const TriangleMe
 Sim3d AlignCameraCenters(const SparseModel& estimated, const SparseModel& truth);
 void TransformMesh(const Sim3d& sim, TriangleMesh* mesh);
 
-// Head centre (least-squares point nearest to all optical axes) and the face direction
-// (towards the mean camera) of a capture.
-void EstimateCaptureFrame(const SparseModel& cameras, Eigen::Vector3d* head_center,
-                          Eigen::Vector3d* forward);
-
 }  // namespace facemvs

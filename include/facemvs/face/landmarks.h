@@ -11,12 +11,11 @@
 #include <string>
 #include <vector>
 
+#include "facemvs/core/landmarks_io.h"
 #include "facemvs/core/sparse_model.h"
 
 namespace facemvs {
 
-constexpr int kNumLandmarks = 68;
-using Landmarks2D = std::array<Eigen::Vector2d, kNumLandmarks>;
 
 struct FaceDetection {
   cv::Rect box;
@@ -48,12 +47,6 @@ class LandmarkDetector {
 // image), nose tip, left and right mouth corner.
 std::array<Eigen::Vector2d, 5> FivePoints(const Landmarks2D& points);
 
-struct Landmark3D {
-  int id = 0;
-  Eigen::Vector3d point = Eigen::Vector3d::Zero();
-  std::vector<int> image_ids;  // views used
-  double rms_px = 0;
-};
 
 struct TriangulationOptions {
   double inlier_px = 6.0;             // RANSAC and final inlier threshold (at 800x600)
@@ -74,11 +67,5 @@ std::vector<Landmark3D> TriangulateLandmarks(const SparseModel& model,
 bool FaceFrame(const std::map<int, Eigen::Vector3d>& landmarks, Eigen::Vector3d* center,
                Eigen::Vector3d* forward);
 
-// Text files: 68 rows "x y"; landmarks3d.txt rows "id x y z views rms".
-void WriteLandmarks(const Landmarks2D& points, const std::string& path);
-Landmarks2D ReadLandmarks(const std::string& path);
-void WriteLandmarks3D(const std::vector<Landmark3D>& landmarks, const SparseModel& model,
-                      const std::string& path);
-std::vector<Landmark3D> ReadLandmarks3D(const std::string& path);
 
 }  // namespace facemvs
