@@ -12,6 +12,7 @@ endif()
 option(FACEMVS_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(FACEMVS_BUILD_TESTS "Build the tests" ON)
 option(FACEMVS_BUILD_BENCHMARKS "Build the benchmarks" ON)
+option(FACEMVS_NATIVE "Vectorise hot loops for the build machine (-march=native)" ON)
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(FacemvsHelpers)

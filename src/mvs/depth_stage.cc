@@ -167,19 +167,18 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
     const DepthRange range = RangeFor(original, image, o.workspace, o.range_margin,
                                       &range_source);
     summary.range_source = range_source;
-    const auto t0 = std::chrono::steady_clock::now();
-    DepthMapResult r = ComputeDepthMap(model, images, id, src, range, o.sweep);
-    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    sweep_seconds += dt;
-    evaluations += static_cast<double>(r.depth.total()) * o.sweep.num_planes * src.size();
+    cv::Mat mask;
     const std::string mask_path = JoinPath(o.workspace, "masks/" + FileStem(image.name) + ".png");
     if (o.use_masks && FileExists(mask_path)) {
-      cv::Mat mask = ReadGrayImage(mask_path);
-      if (mask.size() != r.depth.size()) {
-        cv::resize(mask, mask, r.depth.size(), 0, 0, cv::INTER_NEAREST);
-      }
-      r.depth.setTo(0, mask == 0);
+      mask = ReadGrayImage(mask_path);
+      const cv::Size size = images.at(id).size();
+      if (mask.size() != size) cv::resize(mask, mask, size, 0, 0, cv::INTER_NEAREST);
     }
+    const auto t0 = std::chrono::steady_clock::now();
+    DepthMapResult r = ComputeDepthMap(model, images, id, src, range, o.sweep, mask);
+    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    sweep_seconds += dt;
+    evaluations += r.evaluations;
     WriteDenseMapFile(r.depth, JoinPath(stereo, "depth_maps/" + image.name + ".photometric.bin"));
     cv::Mat confidence = 1.0f - cv::min(r.cost, 1.0f);
     confidence.setTo(0, r.depth == 0);

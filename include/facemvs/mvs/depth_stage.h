@@ -27,7 +27,7 @@ struct DepthStageSummary {
   int views = 0;
   std::vector<std::string> skipped;  // no source view within the angle limits
   double seconds = 0;
-  double evaluations_per_second = 0;  // pixel x plane x source view, first pass
+  double evaluations_per_second = 0;  // pixel x hypothesis x source view, both passes
   std::string range_source;           // "sparse points", "3D landmarks" or "camera arrangement"
 };
 

@@ -37,12 +37,15 @@ struct DepthRange {
 struct DepthMapResult {
   cv::Mat depth;  // CV_32F, metres along the optical axis, 0 = none
   cv::Mat cost;   // CV_32F, aggregated 1 - ZNCC of the winner
+  double evaluations = 0;  // pixel x hypothesis x source view cost evaluations, both passes
 };
 
+// Depth is computed only where `mask` (CV_8U, optional) is non-zero.
 // Images are undistorted 8-bit or float grey (pinhole cameras in `model`), keyed by image id.
 DepthMapResult ComputeDepthMap(const SparseModel& model, const std::map<int, cv::Mat>& gray,
                                int ref_image_id, const std::vector<int>& sources,
-                               const DepthRange& range, const PlaneSweepOptions& options);
+                               const DepthRange& range, const PlaneSweepOptions& options,
+                               const cv::Mat& mask = cv::Mat());
 
 struct ConsistencyOptions {
   double max_reprojection_px = 1.0;
