@@ -66,4 +66,61 @@ void WriteDenseMapFile(const cv::Mat& map, const std::string& path) {
   WriteStreamAtomic(path, [&](std::ostream& out) { WriteDenseMap(map, out); }, true);
 }
 
+void ConsistencyGraph::Add(int col, int row, const std::vector<int32_t>& images) {
+  if (images.empty()) return;
+  data.push_back(col);
+  data.push_back(row);
+  data.push_back(static_cast<int32_t>(images.size()));
+  data.insert(data.end(), images.begin(), images.end());
+}
+
+void WriteConsistencyGraphFile(const ConsistencyGraph& graph, const std::string& path) {
+  FACEMVS_CHECK(graph.width > 0 && graph.height > 0);
+  WriteStreamAtomic(path, [&](std::ostream& out) {
+    out << graph.width << "&" << graph.height << "&1&";
+    out.write(reinterpret_cast<const char*>(graph.data.data()),
+              static_cast<std::streamsize>(graph.data.size() * sizeof(int32_t)));
+  }, true);
+}
+
+PointVisibility ReadVisibility(std::istream& in, const std::string& source) {
+  uint64_t count = 0;
+  in.read(reinterpret_cast<char*>(&count), sizeof(count));
+  if (!in) ThrowError("Visibility file '", source, "' is empty or truncated.");
+  PointVisibility out;
+  for (uint64_t i = 0; i < count; ++i) {
+    uint32_t n = 0;
+    in.read(reinterpret_cast<char*>(&n), sizeof(n));
+    if (!in || n > (1u << 20)) {
+      ThrowError("Visibility file '", source, "' is truncated or corrupt at point ", i, ".");
+    }
+    std::vector<uint32_t> views(n);
+    in.read(reinterpret_cast<char*>(views.data()), static_cast<std::streamsize>(n * sizeof(uint32_t)));
+    if (!in) ThrowError("Visibility file '", source, "' is truncated at point ", i, ".");
+    out.push_back(std::move(views));
+  }
+  return out;
+}
+
+PointVisibility ReadVisibilityFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) ThrowError("Cannot open visibility file '", path, "'.");
+  return ReadVisibility(in, path);
+}
+
+void WriteVisibility(const PointVisibility& visibility, std::ostream& out) {
+  const uint64_t count = visibility.size();
+  out.write(reinterpret_cast<const char*>(&count), sizeof(count));
+  for (const auto& views : visibility) {
+    const uint32_t n = static_cast<uint32_t>(views.size());
+    out.write(reinterpret_cast<const char*>(&n), sizeof(n));
+    out.write(reinterpret_cast<const char*>(views.data()),
+              static_cast<std::streamsize>(n * sizeof(uint32_t)));
+  }
+}
+
+void WriteVisibilityFile(const PointVisibility& visibility, const std::string& path) {
+  WriteStreamAtomic(path, [&](std::ostream& out) { WriteVisibility(visibility, out); }, true);
+}
+
 }  // namespace facemvs

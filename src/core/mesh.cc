@@ -12,6 +12,9 @@ void TriangleMesh::Check(const std::string& source) const {
   if (!normals.empty() && static_cast<int>(normals.size()) != nv) {
     ThrowError(source, ": ", normals.size(), " normals for ", nv, " vertices.");
   }
+  if (!prior.empty() && static_cast<int>(prior.size()) != nv) {
+    ThrowError(source, ": ", prior.size(), " prior flags for ", nv, " vertices.");
+  }
   if (!colors.empty() && static_cast<int>(colors.size()) != nv) {
     ThrowError(source, ": ", colors.size(), " colours for ", nv, " vertices.");
   }

@@ -18,6 +18,7 @@ TriangleMesh MakeMesh() {
   mesh.vertices = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0.5f}};
   mesh.faces = {{0, 1, 2}, {1, 3, 2}};
   mesh.colors = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1, 1}};
+  mesh.prior = {0, 1, 0, 1};
   mesh.ComputeVertexNormals();
   return mesh;
 }
@@ -36,6 +37,7 @@ TEST(Ply, BinaryAndAsciiRoundTrip) {
       EXPECT_NEAR((back.colors[i] - mesh.colors[i]).norm(), 0, 1e-6);
     }
     EXPECT_EQ(back.faces[1], mesh.faces[1]);
+    EXPECT_EQ(back.prior, mesh.prior);
   }
 }
 
@@ -94,6 +96,16 @@ TEST(DenseMap, RoundTripOneAndThreeChannels) {
     const cv::Mat back = ReadDenseMap(buffer, "m.bin");
     EXPECT_EQ(cv::norm(back, m, cv::NORM_INF), 0.0);
   }
+}
+
+TEST(Visibility, RoundTripAndTruncation) {
+  const PointVisibility vis = {{0, 3, 7}, {}, {2}};
+  std::stringstream buffer;
+  WriteVisibility(vis, buffer);
+  EXPECT_EQ(ReadVisibility(buffer, "v.vis"), vis);
+  const std::string bytes = buffer.str();
+  std::stringstream truncated(bytes.substr(0, bytes.size() - 2));
+  ExpectErrorContaining([&] { ReadVisibility(truncated, "v.vis"); }, "truncated");
 }
 
 TEST(AtomicOutput, UncommittedWriteLeavesNothing) {

@@ -147,7 +147,8 @@ TriangleMesh ReadPly(std::istream& in, const std::string& source) {
     if (e.count > (size_t{1} << 31)) fail("an element count is implausibly large");
     const bool is_vertex = e.name == "vertex";
     const bool is_face = e.name == "face";
-    int ix = -1, iy = -1, iz = -1, inx = -1, iny = -1, inz = -1, ir = -1, ig = -1, ib = -1;
+    int ix = -1, iy = -1, iz = -1, inx = -1, iny = -1, inz = -1, ir = -1, ig = -1, ib = -1,
+        iprior = -1;
     for (size_t i = 0; i < e.properties.size(); ++i) {
       const std::string& n = e.properties[i].name;
       const int k = static_cast<int>(i);
@@ -155,6 +156,7 @@ TriangleMesh ReadPly(std::istream& in, const std::string& source) {
       else if (n == "nx") inx = k; else if (n == "ny") iny = k; else if (n == "nz") inz = k;
       else if (n == "red" || n == "r") ir = k; else if (n == "green" || n == "g") ig = k;
       else if (n == "blue" || n == "b") ib = k;
+      else if (n == "prior") iprior = k;
     }
     if (is_vertex && (ix < 0 || iy < 0 || iz < 0)) fail("vertex element without x, y, z");
     const bool has_normals = inx >= 0 && iny >= 0 && inz >= 0;
@@ -178,6 +180,7 @@ TriangleMesh ReadPly(std::istream& in, const std::string& source) {
       if (is_vertex) {
         mesh.vertices.emplace_back(values[ix], values[iy], values[iz]);
         if (has_normals) mesh.normals.emplace_back(values[inx], values[iny], values[inz]);
+        if (iprior >= 0) mesh.prior.push_back(values[iprior] != 0 ? 1 : 0);
         if (has_colors) {
           const float scale = e.properties[ir].type == PlyType::kFloat32 ||
                                       e.properties[ir].type == PlyType::kFloat64
@@ -210,6 +213,8 @@ void WritePly(const TriangleMesh& mesh, std::ostream& out, bool binary) {
       << "property float x\nproperty float y\nproperty float z\n";
   if (mesh.HasNormals()) out << "property float nx\nproperty float ny\nproperty float nz\n";
   if (mesh.HasColors()) out << "property uchar red\nproperty uchar green\nproperty uchar blue\n";
+  const bool has_prior = !mesh.prior.empty();
+  if (has_prior) out << "property uchar prior\n";
   if (!mesh.faces.empty()) {
     out << "element face " << mesh.faces.size() << "\nproperty list uchar int vertex_indices\n";
   }
@@ -232,9 +237,11 @@ void WritePly(const TriangleMesh& mesh, std::ostream& out, bool binary) {
     if (binary) {
       out.write(reinterpret_cast<const char*>(f), sizeof(float) * nf);
       if (mesh.HasColors()) out.write(reinterpret_cast<const char*>(rgb), 3);
+      if (has_prior) out.write(reinterpret_cast<const char*>(&mesh.prior[i]), 1);
     } else {
       for (int k = 0; k < nf; ++k) out << (k ? " " : "") << f[k];
       if (mesh.HasColors()) out << " " << int(rgb[0]) << " " << int(rgb[1]) << " " << int(rgb[2]);
+      if (has_prior) out << " " << int(mesh.prior[i]);
       out << "\n";
     }
   }

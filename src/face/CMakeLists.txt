@@ -1,5 +1,4 @@
 find_package(dlib REQUIRED)
-find_package(Ceres REQUIRED)
 facemvs_add_library(face
   SOURCES landmarks.cc masks.cc face_stage.cc
   DEPS facemvs_core

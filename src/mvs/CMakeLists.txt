@@ -2,10 +2,14 @@ facemvs_add_library(mvs
   SOURCES plane_sweep.cc sweep_kernel.cc depth_stage.cc fusion.cc
   DEPS facemvs_core)
 # The sweep's inner loop is most of the run time: let the compiler vectorise it for the
-# machine it is built on (the build always happens where it runs: scripts/setup.sh).
+# machine it is built on (the build always happens where it runs: scripts/setup.sh). Only this
+# file: Eigen's fixed-size vectorisable types (Quaterniond) must have one alignment across
+# the translation units that share them, and this file passes none of them around.
 set_source_files_properties(sweep_kernel.cc PROPERTIES COMPILE_OPTIONS
   "-O3;-fno-math-errno;-fno-trapping-math;$<$<BOOL:${FACEMVS_NATIVE}>:-march=native>")
 
 facemvs_add_test(mvs plane_sweep SOURCES plane_sweep_test.cc DEPS facemvs_mvs facemvs_render facemvs_synth)
 facemvs_add_test(mvs depth_stage SOURCES depth_stage_test.cc DEPS facemvs_mvs facemvs_synth facemvs_eval
                  LABELS slow)
+facemvs_add_test(mvs dense_scan SOURCES dense_scan_test.cc DEPS facemvs_mvs facemvs_synth facemvs_eval
+                 LABELS slow TIMEOUT 900)

@@ -123,6 +123,60 @@ DepthRange RangeFor(const SparseModel& model, const Image& image, const std::str
   return {(z - 0.2) * (1 - margin), (z + 0.2) * (1 + margin)};
 }
 
+// Tie points for `colmap stereo_fusion`: COLMAP 3.8 fuses a pixel only across the views that
+// share sparse points with its view, so the dense model carries a grid sample of the
+// consistent depths as 3D points whose tracks are the views that agree on them.
+void AddTiePoints(const std::map<int, cv::Mat>& geometric, int step, SparseModel* model) {
+  struct View {
+    int id;
+    Eigen::Matrix3d k;
+    const cv::Mat* depth;
+  };
+  std::vector<View> views;
+  for (const auto& [id, depth] : geometric) {
+    const Intrinsics in = model->CameraOf(model->images.at(id)).GetIntrinsics();
+    Eigen::Matrix3d k;
+    k << in.fx, 0, in.cx, 0, in.fy, in.cy, 0, 0, 1;
+    views.push_back({id, k, &depth});
+  }
+  int64_t next_id = 1;
+  for (const View& ref : views) {
+    const Image& ref_image = model->images.at(ref.id);
+    const Eigen::Matrix3d k_inv = ref.k.inverse();
+    const Rigid3d world_from_ref = ref_image.cam_from_world.Inverse();
+    for (int y = step / 2; y < ref.depth->rows; y += step) {
+      for (int x = step / 2; x < ref.depth->cols; x += step) {
+        const float d = ref.depth->at<float>(y, x);
+        if (d <= 0) continue;
+        const Eigen::Vector3d point_in_world =
+            world_from_ref * Eigen::Vector3d(d * (k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1)));
+        Point3D point;
+        point.point3D_id = next_id;
+        point.xyz = point_in_world;
+        point.error = 0.5;
+        std::vector<std::pair<int, Eigen::Vector2d>> seen;
+        for (const View& v : views) {
+          const Eigen::Vector3d p = model->images.at(v.id).cam_from_world * point_in_world;
+          if (p.z() <= 0) continue;
+          const Eigen::Vector3d q = v.k * p / p.z();
+          const int sx = static_cast<int>(q.x()), sy = static_cast<int>(q.y());
+          if (q.x() < 0 || q.y() < 0 || sx >= v.depth->cols || sy >= v.depth->rows) continue;
+          const float ds = v.depth->at<float>(sy, sx);
+          if (ds <= 0 || std::abs(ds - p.z()) > 0.01 * p.z()) continue;
+          seen.emplace_back(v.id, q.head<2>());
+        }
+        if (seen.size() < 2) continue;
+        for (const auto& [id, xy] : seen) {
+          Image& image = model->images.at(id);
+          point.track.push_back({id, static_cast<int>(image.points2D.size())});
+          image.points2D.push_back({xy, next_id});
+        }
+        model->points3D[next_id++] = std::move(point);
+      }
+    }
+  }
+}
+
 }  // namespace
 
 void DepthStageOptions::Check() const {
@@ -192,11 +246,28 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
     ThrowError("depth: no view has a neighbour within ", o.sweep.min_angle_deg, "-",
                o.sweep.max_angle_deg, " degrees; the capture needs overlapping views.");
   }
+  // stereo_fusion names images by their index in the dense model's images file.
+  std::map<int, int32_t> index_of;
+  for (const auto& [id, image] : model.images) {
+    index_of[id] = static_cast<int32_t>(index_of.size());
+  }
+  CreateDirs(JoinPath(stereo, "consistency_graphs"));
   std::string patch_text, fusion_text;
+  std::map<int, cv::Mat> geometric_maps;
   for (const auto& [id, depth] : photometric) {
     const Image& image = model.images.at(id);
-    const cv::Mat geometric = FilterConsistent(model, photometric, id, sources[id], o.consistency);
+    ConsistencyGraph graph;
+    const cv::Mat geometric =
+        FilterConsistent(model, photometric, id, sources[id], o.consistency, &graph);
+    for (size_t i = 0; i < graph.data.size(); i += 3 + graph.data[i + 2]) {
+      for (int k = 0; k < graph.data[i + 2]; ++k) {
+        graph.data[i + 3 + k] = index_of.at(graph.data[i + 3 + k]);
+      }
+    }
+    WriteConsistencyGraphFile(
+        graph, JoinPath(stereo, "consistency_graphs/" + image.name + ".geometric.bin"));
     WriteDenseMapFile(geometric, JoinPath(stereo, "depth_maps/" + image.name + ".geometric.bin"));
+    geometric_maps[id] = geometric;
     const cv::Mat normals = NormalsFromDepth(model.CameraOf(image), geometric);
     WriteDenseMapFile(normals, JoinPath(stereo, "normal_maps/" + image.name + ".geometric.bin"));
     WriteDenseMapFile(NormalsFromDepth(model.CameraOf(image), depth),
@@ -207,6 +278,9 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
     patch_text += names + "\n";
     fusion_text += image.name + "\n";
   }
+  SparseModel with_ties = model;
+  AddTiePoints(geometric_maps, 16, &with_ties);
+  WriteSparseModelText(with_ties, JoinPath(o.workspace, "dense/sparse"));
   WriteFileAtomic(JoinPath(stereo, "patch-match.cfg"), patch_text);
   WriteFileAtomic(JoinPath(stereo, "fusion.cfg"), fusion_text);
   summary.views = static_cast<int>(photometric.size());

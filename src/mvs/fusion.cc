@@ -17,6 +17,7 @@ namespace {
 
 struct View {
   const Image* image;
+  uint32_t index;  // in the dense model's images file, as COLMAP's .vis files count
   Eigen::Matrix3d k, k_inv, r;  // r: cam_from_world rotation
   Eigen::Vector3d t;
   cv::Mat depth, normals, color;
@@ -45,12 +46,15 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   }
   const SparseModel model = ReadSparseModelText(JoinPath(dense, "sparse"));
   std::vector<View> views;
+  uint32_t index_in_model = 0;
   for (const auto& [id, image] : model.images) {
+    ++index_in_model;
     const std::string depth_path =
         JoinPath(dense, "stereo/depth_maps/" + image.name + "." + o.depth_type + ".bin");
     if (!FileExists(depth_path)) continue;
     View v;
     v.image = &image;
+    v.index = index_in_model - 1;
     const Intrinsics k = model.CameraOf(image).GetIntrinsics();
     v.k << k.fx, 0, k.cx, 0, k.fy, k.cy, 0, 0, 1;
     v.k_inv = v.k.inverse();
@@ -73,6 +77,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   }
   const double cos_normal = std::cos(o.max_normal_deg * M_PI / 180);
   TriangleMesh cloud;
+  PointVisibility visibility;
   Progress progress("fuse", views.size());
   for (size_t vi = 0; vi < views.size(); ++vi) {
     View& ref = views[vi];
@@ -124,7 +129,12 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
           members.emplace_back(vj, cv::Point(ox, oy));
         }
         if (count < o.min_views) continue;
-        for (const auto& [v, pt] : members) views[v].used.at<uint8_t>(pt) = 1;
+        std::vector<uint32_t> seen;
+        for (const auto& [v, pt] : members) {
+          views[v].used.at<uint8_t>(pt) = 1;
+          seen.push_back(views[v].index);
+        }
+        visibility.push_back(std::move(seen));
         cloud.vertices.push_back((sum_p / count).cast<float>());
         const Eigen::Vector3d mean_n = sum_n.norm() > 0 ? sum_n.normalized() : Eigen::Vector3d(0, 0, 1);
         cloud.normals.push_back(mean_n.cast<float>());
@@ -138,6 +148,8 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
     ThrowError("fuse: no point is seen consistently in ", o.min_views,
                " views; check the depth maps or lower --min-views.");
   }
+  // The visibility list first: a fused.ply on disk always has its .vis beside it.
+  WriteVisibilityFile(visibility, JoinPath(o.workspace, "fused.ply.vis"));
   WritePlyFile(cloud, JoinPath(o.workspace, "fused.ply"));
   FusionSummary s;
   s.views = static_cast<int>(views.size());

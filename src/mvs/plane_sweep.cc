@@ -194,7 +194,7 @@ DepthMapResult ComputeDepthMap(const SparseModel& model, const std::map<int, cv:
 
 cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>& depths,
                          int ref_image_id, const std::vector<int>& sources,
-                         const ConsistencyOptions& o) {
+                         const ConsistencyOptions& o, ConsistencyGraph* graph) {
   o.Check();
   const Image& ref = model.images.at(ref_image_id);
   const Camera& ref_cam = model.CameraOf(ref);
@@ -205,6 +205,7 @@ cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>&
     Eigen::Matrix3d k, k_inv, r;
     Eigen::Vector3d t;
     const cv::Mat* depth;
+    int image_id;
   };
   std::vector<Src> srcs;
   for (int s : sources) {
@@ -214,9 +215,11 @@ cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>&
     const Rigid3d src_from_ref = image.cam_from_world * ref.cam_from_world.Inverse();
     const Eigen::Matrix3d ks = K(model.CameraOf(image));
     srcs.push_back({ks, ks.inverse(), src_from_ref.rotation.toRotationMatrix(),
-                    src_from_ref.translation, &it->second});
+                    src_from_ref.translation, &it->second, s});
   }
+  std::vector<ConsistencyGraph> rows(graph ? depth.rows : 0);
   cv::parallel_for_(cv::Range(0, depth.rows), [&](const cv::Range& range) {
+    std::vector<int32_t> confirming;
     for (int y = range.start; y < range.end; ++y) {
       for (int x = 0; x < depth.cols; ++x) {
         const float d = depth.at<float>(y, x);
@@ -224,6 +227,7 @@ cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>&
         const Eigen::Vector3d pixel(x + 0.5, y + 0.5, 1);
         const Eigen::Vector3d point = d * (kr_inv * pixel);
         int consistent = 0;
+        confirming.clear();
         for (const Src& s : srcs) {
           const Eigen::Vector3d ps = s.r * point + s.t;
           if (ps.z() <= 0) continue;
@@ -238,11 +242,23 @@ cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>&
           if ((reproj.head<2>() - pixel.head<2>()).norm() > o.max_reprojection_px) continue;
           if (std::abs(back_ref.z() - d) > o.max_relative_depth * d) continue;
           ++consistent;
+          confirming.push_back(s.image_id);
         }
-        if (consistent >= o.min_consistent) out.at<float>(y, x) = d;
+        if (consistent >= o.min_consistent) {
+          out.at<float>(y, x) = d;
+          if (graph) rows[y].Add(x, y, confirming);
+        }
       }
     }
   });
+  if (graph) {
+    graph->width = depth.cols;
+    graph->height = depth.rows;
+    graph->data.clear();
+    for (const ConsistencyGraph& row : rows) {
+      graph->data.insert(graph->data.end(), row.data.begin(), row.data.end());
+    }
+  }
   return out;
 }
 

@@ -14,6 +14,9 @@ struct TriangleMesh {
   std::vector<Eigen::Vector3i> faces;
   std::vector<Eigen::Vector3f> normals;   // per vertex; empty or vertices.size()
   std::vector<Eigen::Vector3f> colors;    // per vertex RGB in [0, 1]; empty or vertices.size()
+  // Per vertex: 1 where the point comes from the 3DMM prior, not from the photos (PLY
+  // property "prior"); empty or vertices.size().
+  std::vector<uint8_t> prior;
   std::vector<Eigen::Vector2f> texcoords;  // UV, OBJ convention: v = 0 is the bottom row
   std::vector<Eigen::Vector3i> face_texcoords;  // per face into texcoords; empty or faces.size()
   cv::Mat texture;                              // 8-bit BGR diffuse map, empty if none

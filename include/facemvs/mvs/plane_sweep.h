@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "facemvs/core/dense_io.h"
 #include "facemvs/core/sparse_model.h"
 
 namespace facemvs {
@@ -55,10 +56,11 @@ struct ConsistencyOptions {
 };
 
 // Keeps depths that at least min_consistent source depth maps confirm by forward-backward
-// reprojection.
+// reprojection. With `graph`, also records which sources (by image id) confirmed each kept
+// pixel.
 cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>& depths,
                          int ref_image_id, const std::vector<int>& sources,
-                         const ConsistencyOptions& options);
+                         const ConsistencyOptions& options, ConsistencyGraph* graph = nullptr);
 
 // Per-pixel normals from the depth map (camera coordinates, towards the camera), CV_32FC3.
 cv::Mat NormalsFromDepth(const Camera& camera, const cv::Mat& depth);

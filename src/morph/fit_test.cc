@@ -1,0 +1,354 @@
+#include "facemvs/morph/fit.h"
+
+#include <CGAL/AABB_traits.h>
+#include <CGAL/AABB_tree.h>
+#include <CGAL/AABB_triangle_primitive.h>
+#include <CGAL/Simple_cartesian.h>
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "expect_error.h"
+#include "facemvs/core/file_util.h"
+#include "fit_costs.h"
+
+namespace facemvs {
+namespace {
+
+using internal::kPoseSize;
+using Kernel = CGAL::Simple_cartesian<double>;
+using CgalPoint = Kernel::Point_3;
+using CgalTriangle = Kernel::Triangle_3;
+using AabbTree = CGAL::AABB_tree<CGAL::AABB_traits<
+    Kernel, CGAL::AABB_triangle_primitive<Kernel, std::vector<CgalTriangle>::const_iterator>>>;
+using RowMatrix = internal::RowMatrix;
+
+// The projected fit on random rows: its Jacobians against central differences of the
+// residual (total: through the optimal coefficients), and the Kaufman Jacobian's gradient
+// against the gradient of the cost, which the envelope theorem makes equal.
+TEST(ProjectedFit, JacobiansMatchFiniteDifferences) {
+  std::mt19937 rng(3);
+  std::normal_distribution<double> g;
+  const int m = 60, p_size = 12;
+  RowMatrix a(m, p_size), n(m, 3), points(m, 3);
+  for (int i = 0; i < a.size(); ++i) a.data()[i] = g(rng);
+  for (int i = 0; i < n.size(); ++i) n.data()[i] = g(rng);
+  for (int i = 0; i < points.size(); ++i) points.data()[i] = g(rng);
+  Eigen::VectorXd b(m), w(m);
+  for (int i = 0; i < m; ++i) b[i] = g(rng), w[i] = 1 + std::abs(g(rng));
+  const internal::ProjectedFit fit(a, b, n, points, w, 0.7, 1.3);
+  double pose[kPoseSize] = {0.3, -0.2, 0.1, 0.05, -0.02, 0.6, std::log(0.8)};
+  Eigen::VectorXd r;
+  RowMatrix kaufman, total;
+  fit.Residual(pose, &r, &kaufman, false);
+  fit.Residual(pose, &r, &total, true);
+  Eigen::VectorXd gradient = Eigen::VectorXd::Zero(kPoseSize);
+  for (int i = 0; i < kPoseSize; ++i) {
+    const double h = 1e-6;
+    double plus[kPoseSize], minus[kPoseSize];
+    std::copy(pose, pose + kPoseSize, plus);
+    std::copy(pose, pose + kPoseSize, minus);
+    plus[i] += h, minus[i] -= h;
+    Eigen::VectorXd rp, rm;
+    fit.Residual(plus, &rp, nullptr);
+    fit.Residual(minus, &rm, nullptr);
+    const Eigen::VectorXd numeric = (rp - rm) / (2 * h);
+    EXPECT_LE((numeric - total.col(i)).norm(), 1e-6 * (1 + numeric.norm())) << "pose " << i;
+    gradient[i] = (0.5 * rp.squaredNorm() - 0.5 * rm.squaredNorm()) / (2 * h);
+  }
+  const Eigen::VectorXd kaufman_gradient = kaufman.transpose() * r;
+  EXPECT_LE((kaufman_gradient - gradient).norm(), 1e-6 * (1 + gradient.norm()));
+  // The projected cost equals the full cost at the optimal coefficients, and no other
+  // coefficients do better.
+  Eigen::VectorXd e;
+  fit.Error(pose, &e, nullptr);
+  const Eigen::VectorXd c = fit.Coefficients(pose, e);
+  const double phi = std::pow(fit.SqrtPhi(pose), 2);
+  const RowMatrix aw = w.asDiagonal() * a;
+  const auto full = [&](const Eigen::VectorXd& x) {
+    return phi * (aw * x + e).squaredNorm() + 0.49 * x.squaredNorm();
+  };
+  EXPECT_NEAR(full(c), r.squaredNorm(), 1e-9 * r.squaredNorm());
+  for (int k = 0; k < 5; ++k) {
+    Eigen::VectorXd other = c;
+    for (int i = 0; i < p_size; ++i) other[i] += 0.01 * g(rng);
+    EXPECT_GT(full(other), full(c));
+  }
+}
+
+std::string ModelPath() { return std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5"; }
+
+// A face of the model with a random identity and expression, seen as a noisy oriented point
+// cloud in some world frame, with 20 % of its face region cut out.
+struct Scene {
+  Eigen::VectorXf true_shape;  // model frame
+  Eigen::VectorXd alpha, beta;
+  Sim3d world_from_model;
+  FitInput input;
+  std::vector<bool> removed_vertex;
+};
+
+// detail_mm: a ripple along the normals (25 mm wavelength) that the linear model cannot
+// express, for the non-rigid refinement to recover.
+Scene MakeScene(const MorphableModel& m, double world_scale, uint32_t seed, double detail_mm = 0) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> g;
+  Scene s;
+  Eigen::VectorXf alpha(m.NumIdentityModes()), beta(m.NumExpressionModes());
+  for (int i = 0; i < alpha.size(); ++i) alpha[i] = g(rng);
+  for (int i = 0; i < beta.size(); ++i) beta[i] = 0.5f * g(rng);
+  s.true_shape = m.Shape(alpha, beta);
+  s.alpha = alpha.cast<double>();
+  s.beta = beta.cast<double>();
+  if (detail_mm > 0) {
+    TriangleMesh smooth = m.ToMesh(s.true_shape);
+    smooth.ComputeVertexNormals();
+    const double k = 2 * M_PI / 0.025;
+    for (int v = 0; v < m.NumVertices(); ++v) {
+      const Eigen::Vector3f p = smooth.vertices[v];
+      const float h = static_cast<float>(0.001 * detail_mm * std::sin(k * p.x()) * std::sin(k * p.y()));
+      s.true_shape.segment<3>(3 * v) += h * smooth.normals[v];
+    }
+  }
+  s.world_from_model.scale = world_scale;
+  s.world_from_model.rotation = Eigen::AngleAxisd(0.4, Eigen::Vector3d(0.2, 1, 0.1).normalized());
+  s.world_from_model.translation = Eigen::Vector3d(0.3, -0.1, 1.2) * world_scale;
+  const TriangleMesh mesh = m.ToMesh(s.true_shape);
+  const std::string region = m.regions.count("face_narrow") ? "face_narrow" : "face";
+  // The hole: region vertices nearest to a point on the left cheek, 20 % of them.
+  std::vector<int> region_vertices;
+  for (int v = 0; v < m.NumVertices(); ++v) {
+    if (m.InRegion(region, v)) region_vertices.push_back(v);
+  }
+  const Eigen::Vector3f cheek = 0.5f * (s.true_shape.segment<3>(3 * m.landmarks_ibug68[2]) +
+                                        s.true_shape.segment<3>(3 * m.landmarks_ibug68[31]));
+  std::vector<std::pair<float, int>> by_distance;
+  for (int v : region_vertices) {
+    by_distance.emplace_back((s.true_shape.segment<3>(3 * v) - cheek).norm(), v);
+  }
+  std::sort(by_distance.begin(), by_distance.end());
+  const float hole_radius = by_distance[by_distance.size() / 5].first;
+  s.removed_vertex.assign(m.NumVertices(), false);
+  for (size_t i = 0; i < by_distance.size() / 5; ++i) s.removed_vertex[by_distance[i].second] = true;
+  // Points: uniform on the region's triangles, 0.2 mm noise, outside the hole.
+  std::uniform_real_distribution<float> u(0, 1);
+  for (const auto& t : m.faces) {
+    if (!m.InRegion(region, t[0]) || !m.InRegion(region, t[1]) || !m.InRegion(region, t[2])) continue;
+    const Eigen::Vector3f a = mesh.vertices[t[0]], b = mesh.vertices[t[1]], c = mesh.vertices[t[2]];
+    const Eigen::Vector3f n = (b - a).cross(c - a);
+    const float expected = 0.5f * n.norm() / (0.0006f * 0.0006f);
+    const int count = static_cast<int>(expected) + (u(rng) < expected - int(expected) ? 1 : 0);
+    for (int k = 0; k < count; ++k) {
+      float r1 = u(rng), r2 = u(rng);
+      if (r1 + r2 > 1) r1 = 1 - r1, r2 = 1 - r2;
+      Eigen::Vector3f p = a + r1 * (b - a) + r2 * (c - a);
+      if ((p - cheek).norm() < hole_radius) continue;
+      p += 0.0002f * Eigen::Vector3f(g(rng), g(rng), g(rng));
+      s.input.points.vertices.push_back((s.world_from_model * p.cast<double>()).cast<float>());
+      s.input.points.normals.push_back(
+          (s.world_from_model.rotation * n.normalized().cast<double>()).cast<float>());
+    }
+  }
+  for (int id = 0; id < 68; ++id) {
+    Landmark3D l;
+    l.id = id;
+    const Eigen::Vector3f p = s.true_shape.segment<3>(3 * m.landmarks_ibug68[id]) +
+                              0.001f * Eigen::Vector3f(g(rng), g(rng), g(rng));
+    l.point = s.world_from_model * p.cast<double>();
+    s.input.landmarks.push_back(l);
+  }
+  return s;
+}
+
+struct VertexErrors {
+  double region_rms_mm = 0, hole_rms_mm = 0, hole_p95_mm = 0;
+};
+
+// Distance of each fitted vertex of the face region to the true surface, in the world frame
+// (mm of the metric subject). Vertex-to-vertex errors would also count sliding along the
+// surface, which no measurement of the surface can see: a 3DMM trades global scale against
+// face size, so the same surface comes with slightly different vertex positions.
+VertexErrors Compare(const MorphableModel& m, const Scene& s, const FitResult& fit, bool refined) {
+  const Eigen::VectorXf& shape = refined ? fit.refined_shape : fit.shape;
+  std::vector<CgalTriangle> triangles;
+  for (const auto& t : m.faces) {
+    const auto p = [&](int v) {
+      const Eigen::Vector3d x = s.world_from_model * s.true_shape.segment<3>(3 * v).cast<double>();
+      return CgalPoint(x.x(), x.y(), x.z());
+    };
+    triangles.emplace_back(p(t[0]), p(t[1]), p(t[2]));
+  }
+  const AabbTree tree(triangles.begin(), triangles.end());
+  double sq = 0, hole_sq = 0;
+  int n = 0, hole_n = 0;
+  std::vector<double> hole;
+  for (int v : fit.region_vertices) {
+    const Eigen::Vector3d fitted = fit.world_from_model * shape.segment<3>(3 * v).cast<double>();
+    const double e = std::sqrt(tree.squared_distance(CgalPoint(fitted.x(), fitted.y(), fitted.z()))) /
+                     s.world_from_model.scale * 1000;
+    sq += e * e, ++n;
+    if (s.removed_vertex[v]) hole_sq += e * e, ++hole_n, hole.push_back(e);
+  }
+  (void)m;
+  std::sort(hole.begin(), hole.end());
+  VertexErrors out;
+  out.region_rms_mm = std::sqrt(sq / n);
+  out.hole_rms_mm = hole_n ? std::sqrt(hole_sq / hole_n) : 0;
+  out.hole_p95_mm = hole.empty() ? 0 : hole[hole.size() * 95 / 100];
+  return out;
+}
+
+class ModelFit : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+    model_ = LoadMorphableModel(ModelPath());
+  }
+  MorphableModel model_;
+};
+
+void Print(const char* what, const Scene& s, const FitResult& fit, const VertexErrors& linear,
+           const VertexErrors& refined) {
+  std::printf("%s: %zu points, %d matched, %.2f s: linear RMS %.3f mm (hole RMS %.3f, p95 %.3f); "
+              "non-rigid RMS %.3f mm (hole RMS %.3f, p95 %.3f); point RMS %.3f -> %.3f mm\n",
+              what, s.input.points.vertices.size(), fit.correspondences, fit.seconds,
+              linear.region_rms_mm, linear.hole_rms_mm, linear.hole_p95_mm, refined.region_rms_mm,
+              refined.hole_rms_mm, refined.hole_p95_mm, 1000 * fit.point_rms,
+              1000 * fit.refined_point_rms);
+}
+
+TEST_F(ModelFit, RecoversShapeAndFillsTheHole) {
+  // A model face with expression, 0.2 mm noise, 20 % of the face region cut out.
+  const Scene s = MakeScene(model_, 1.0, 5);
+  const FitResult fit = FitMorphableModel(model_, s.input, FitOptions());
+  const VertexErrors linear = Compare(model_, s, fit, false);
+  const VertexErrors refined = Compare(model_, s, fit, true);
+  Print("model face", s, fit, linear, refined);
+  EXPECT_LE(linear.region_rms_mm, 1.5);
+  EXPECT_LE(refined.region_rms_mm, 0.5);
+  EXPECT_LE(refined.hole_p95_mm, 1.5);
+  EXPECT_NEAR(fit.world_from_model.scale, 1.0, 0.01);
+}
+
+TEST_F(ModelFit, NonRigidRecoversDetailTheModelLacks) {
+  // The same with a 1 mm ripple along the normals that no coefficient can express.
+  const Scene s = MakeScene(model_, 1.0, 5, 1.0);
+  const FitResult fit = FitMorphableModel(model_, s.input, FitOptions());
+  const VertexErrors linear = Compare(model_, s, fit, false);
+  const VertexErrors refined = Compare(model_, s, fit, true);
+  Print("model face + 1 mm ripple", s, fit, linear, refined);
+  EXPECT_LE(linear.region_rms_mm, 1.5);
+  EXPECT_LE(refined.region_rms_mm, 0.5);
+  EXPECT_LT(refined.region_rms_mm, 0.9 * linear.region_rms_mm);
+}
+
+TEST_F(ModelFit, ConvergesFromAPoorStart) {
+  const Scene s = MakeScene(model_, 1.0, 9);
+  FitOptions o;
+  o.nonrigid = false;
+  const FitResult reference = FitMorphableModel(model_, s.input, o);
+  // 10 degrees and 2 cm off, at half the scale.
+  FitInput poor = s.input;
+  Sim3d start = s.world_from_model;
+  start.rotation = start.rotation * Eigen::AngleAxisd(10 * M_PI / 180, Eigen::Vector3d(1, 1, 0).normalized());
+  start.translation += Eigen::Vector3d(0.02, 0, 0);
+  start.scale *= 0.5;
+  poor.initial_world_from_model = start;
+  const FitResult fit = FitMorphableModel(model_, poor, o);
+  double sq = 0;
+  for (int v : fit.region_vertices) {
+    const Eigen::Vector3d a = fit.world_from_model * fit.shape.segment<3>(3 * v).cast<double>();
+    const Eigen::Vector3d b =
+        reference.world_from_model * reference.shape.segment<3>(3 * v).cast<double>();
+    sq += (a - b).squaredNorm();
+  }
+  const double rms_mm = std::sqrt(sq / fit.region_vertices.size()) * 1000;
+  std::printf("from the poor start: scale %.5f vs %.5f, RMS vertex difference %.4f mm\n",
+              fit.world_from_model.scale, reference.world_from_model.scale, rms_mm);
+  EXPECT_LE(rms_mm, 0.1);
+  EXPECT_NEAR(fit.world_from_model.scale / reference.world_from_model.scale, 1.0, 0.002);
+}
+
+// Cameras known up to an unknown factor: the fit recovers the factor and the metric scale of
+// random identities. (A 3DMM's identity space holds most of a uniform scaling; without the
+// coefficients' Occam factor and world-frame residuals the scale came out 7-8 % high.)
+TEST_F(ModelFit, ScaleOfAnUnknownFrame) {
+  FitOptions o;
+  o.nonrigid = false;
+  std::vector<double> absolute;
+  for (uint32_t seed : {1u, 2u, 3u, 4u, 5u, 6u}) {
+    const FitResult metric = FitMorphableModel(model_, MakeScene(model_, 1.0, seed).input, o);
+    const double factor = 0.37 + 0.1 * seed;  // an SfM frame: metres times an unknown factor
+    const FitResult scaled = FitMorphableModel(model_, MakeScene(model_, factor, seed).input, o);
+    const double recovered = scaled.world_from_model.scale / metric.world_from_model.scale;
+    std::printf("seed %u: factor %.3f recovered %.5f (%.3f %%); absolute scale %.4f +- %.4f\n",
+                seed, factor, recovered, 100 * (recovered / factor - 1),
+                metric.world_from_model.scale, metric.scale_stddev);
+    EXPECT_NEAR(recovered / factor, 1.0, 0.01);
+    absolute.push_back(std::abs(metric.world_from_model.scale - 1));
+  }
+  std::sort(absolute.begin(), absolute.end());
+  std::printf("absolute metric scale error over 6 identities: median %.1f %%, max %.1f %%\n",
+              100 * absolute[absolute.size() / 2], 100 * absolute.back());
+  EXPECT_LE(absolute.back(), 0.01);
+}
+
+TEST_F(ModelFit, RegularizationDropsOutliersAndFillsHoles) {
+  Scene s = MakeScene(model_, 1.0, 11);
+  // 300 outliers 5-10 mm off the surface.
+  std::mt19937 rng(2);
+  std::uniform_real_distribution<float> u(0.005f, 0.010f);
+  const size_t n = s.input.points.vertices.size();
+  for (size_t i = 0; i < 300; ++i) {
+    const size_t k = (i * 7919) % n;
+    s.input.points.vertices.push_back(s.input.points.vertices[k] + u(rng) * s.input.points.normals[k]);
+    s.input.points.normals.push_back(s.input.points.normals[k]);
+  }
+  const FitResult fit = FitMorphableModel(model_, s.input, FitOptions());
+  RegularizeSummary summary;
+  const TriangleMesh out = RegularizeCloud(model_, fit, s.input.points, RegularizeOptions(), &summary);
+  ASSERT_EQ(summary.kept.size(), n + 300);
+  const int64_t inliers_dropped = std::count(summary.kept.begin(), summary.kept.begin() + n, false);
+  const int64_t outliers_dropped = std::count(summary.kept.begin() + n, summary.kept.end(), false);
+  // Added points against the true surface.
+  std::vector<CgalTriangle> triangles;
+  for (const auto& t : model_.faces) {
+    const auto p = [&](int v) {
+      const Eigen::Vector3d x = s.world_from_model * s.true_shape.segment<3>(3 * v).cast<double>();
+      return CgalPoint(x.x(), x.y(), x.z());
+    };
+    triangles.emplace_back(p(t[0]), p(t[1]), p(t[2]));
+  }
+  const AabbTree tree(triangles.begin(), triangles.end());
+  std::vector<double> added_error;
+  for (size_t i = 0; i < out.vertices.size(); ++i) {
+    if (!out.prior[i]) continue;
+    const Eigen::Vector3f& v = out.vertices[i];
+    added_error.push_back(1000 * std::sqrt(tree.squared_distance(CgalPoint(v.x(), v.y(), v.z()))));
+  }
+  std::sort(added_error.begin(), added_error.end());
+  ASSERT_FALSE(added_error.empty());
+  const double p95 = added_error[added_error.size() * 95 / 100];
+  std::printf("regularize: %ld in; outliers dropped %ld of 300, inliers dropped %ld of %zu; "
+              "%ld added, their distance to the truth median %.3f mm, p95 %.3f mm\n",
+              long(summary.input_points), long(outliers_dropped), long(inliers_dropped), n,
+              long(summary.added), added_error[added_error.size() / 2], p95);
+  EXPECT_GE(outliers_dropped, 270);  // the rest lie over the region's border, left alone
+  EXPECT_LE(inliers_dropped, static_cast<int64_t>(n / 1000));
+  EXPECT_GE(summary.added, 1000);  // the hole
+  EXPECT_LE(p95, 1.5);
+  EXPECT_EQ(std::count(out.prior.begin(), out.prior.end(), 1), summary.added);
+}
+
+TEST_F(ModelFit, BadInput) {
+  Scene s = MakeScene(model_, 1.0, 1);
+  FitInput bad = s.input;
+  bad.landmarks[3].id = 70;
+  ExpectErrorContaining([&] { FitMorphableModel(model_, bad, FitOptions()); }, "out of range");
+  FitInput few = s.input;
+  few.landmarks.resize(20);  // jaw line and 3 eyebrow points only
+  ExpectErrorContaining([&] { FitMorphableModel(model_, few, FitOptions()); }, "at least 6");
+}
+
+}  // namespace
+}  // namespace facemvs
