@@ -82,12 +82,35 @@ TEST(Cli, HelpListsEveryCommandAndUnbuiltOnesSaySo) {
                         "demo", "batch"}) {
     EXPECT_NE(help.out.find(std::string("  ") + c + " "), std::string::npos) << c;
   }
-  const Result fit = Facemvs("fit --workspace /tmp/x");  // not built yet
-  EXPECT_EQ(fit.exit_code, 3);
-  ExpectOneSentence(fit, "not built yet");
+  const Result mesh = Facemvs("mesh --workspace /tmp/x");  // not built yet
+  EXPECT_EQ(mesh.exit_code, 3);
+  ExpectOneSentence(mesh, "not built yet");
   EXPECT_EQ(Facemvs("synth --help").exit_code, 0);
   const Result bad = Facemvs("synth --no-such-option 3");
   EXPECT_EQ(bad.exit_code, 2);
+}
+
+TEST(Cli, FitBadInput) {
+  const fs::path ws = Scratch("fit_ws");
+  fs::create_directories(ws);
+  const std::string model = std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5";
+  const fs::path garbage = ws / "garbage.h5";
+  std::ofstream(garbage.string()) << "not an HDF5 file\n";
+  const std::string w = " --workspace " + Quote(ws.string());
+  ExpectOneSentence(Facemvs("fit" + w + " --model " + Quote((ws / "missing.h5").string())),
+                    "does not exist");
+  ExpectOneSentence(Facemvs("fit" + w + " --model " + Quote(garbage.string())), "garbage.h5");
+  if (fs::exists(model)) {
+    ExpectOneSentence(Facemvs("fit" + w + " --model " + Quote(model)), "landmarks3d.txt");
+    // Too few landmarks, and an id out of range.
+    std::ofstream((ws / "landmarks3d.txt").string()) << "30 0 0 0.5 2 0.1\n31 0.01 0 0.5 2 0.1\n";
+    ExpectOneSentence(Facemvs("fit" + w + " --model " + Quote(model)), "at least 6");
+    std::ofstream((ws / "landmarks3d.txt").string()) << "99 0 0 0.5 2 0.1\n";
+    ExpectOneSentence(Facemvs("fit" + w + " --model " + Quote(model)), "line 1");
+    ExpectOneSentence(Facemvs("fit" + w + " --model " + Quote(model) + " --scale-from camera"),
+                      "--scale-from");
+  }
+  EXPECT_FALSE(fs::exists(ws / "fit" / "fit.json"));
 }
 
 TEST(Cli, SynthBadInput) {

@@ -16,6 +16,7 @@
 #include "facemvs/core/logging.h"
 #include "facemvs/core/run_record.h"
 #include "facemvs/face/face_stage.h"
+#include "facemvs/morph/fit_stage.h"
 #include "facemvs/mvs/depth_stage.h"
 #include "facemvs/mvs/fusion.h"
 #include "facemvs/pipeline/commands.h"
@@ -423,6 +424,51 @@ void AddFuse(CLI::App& app) {
   });
 }
 
+void AddFit(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "fit", "Fit the 3D Morphable Model (Ceres); regularize the fused cloud; metric scale");
+  auto o = std::make_shared<FitStageOptions>();
+  auto bench = std::make_shared<bool>(false);
+  cmd->add_option("--workspace", o->workspace, "Workspace with landmarks3d.txt (and fused.ply)")
+      ->required();
+  cmd->add_option("--model", o->model_path, "3DMM HDF5 file (default: $FACEMVS_MODEL)");
+  cmd->add_option("--scale-from", o->scale_from,
+                  "model: rescale the workspace so the fitted model is metric; none")
+      ->capture_default_str();
+  cmd->add_option("--identity-modes", o->fit.identity_modes, "Identity coefficients fitted")
+      ->capture_default_str();
+  cmd->add_option("--expression-modes", o->fit.expression_modes, "Expression coefficients fitted")
+      ->capture_default_str();
+  cmd->add_option("--max-points", o->fit.max_points, "Fused points used (subsampled beyond)")
+      ->capture_default_str();
+  cmd->add_option("--max-distance", o->regularize.max_distance,
+                  "Fused points farther from the fitted face are dropped, m")
+      ->capture_default_str();
+  cmd->add_flag("!--no-nonrigid", o->fit.nonrigid, "Skip the per-vertex refinement");
+  cmd->add_flag("!--no-regularize", o->regularize_cloud, "Do not write fused_regularized.ply");
+  cmd->add_flag("--bench", *bench, "Print the fit's time");
+  cmd->callback([=]() {
+    StageTimer timer("fit");
+    const FitStageSummary s = RunFitStage(*o);
+    Record(o->workspace, {{"model", o->model_path}, {"scale_from", o->scale_from},
+                          {"identity_modes", o->fit.identity_modes},
+                          {"expression_modes", o->fit.expression_modes},
+                          {"scale", s.fit.world_from_model.scale},
+                          {"scale_stddev", s.fit.scale_stddev}},
+           timer);
+    std::printf("fit: scale %.5f +- %.5f, landmark RMS %.2f mm, point RMS %.3f mm (%d matches); "
+                "regularize: %ld dropped, %ld added -> %s/fit\n",
+                s.fit.world_from_model.scale, s.fit.scale_stddev, 1000 * s.fit.landmark_rms,
+                1000 * s.fit.refined_point_rms, s.fit.correspondences,
+                static_cast<long>(s.regularize.dropped), static_cast<long>(s.regularize.added),
+                o->workspace.c_str());
+    if (s.applied_scale != 1) {
+      std::printf("fit: workspace multiplied by %.6f; it is now in metres\n", s.applied_scale);
+    }
+    if (*bench) std::printf("fit --bench: %.2f s for the fit alone\n", s.fit.seconds);
+  });
+}
+
 void AddDemo(CLI::App& app) {
   auto* cmd = app.add_subcommand("demo", "Synthesize the built-in head and measure it end to end");
   auto o = std::make_shared<DemoOptions>();
@@ -458,7 +504,7 @@ int Main(int argc, char** argv) {
   AddMask(app);
   AddDepth(app);
   AddFuse(app);
-  AddNotBuilt(app, "fit", "3DMM fit with Ceres and regularization", "#6");
+  AddFit(app);
   AddNotBuilt(app, "mesh", "CGAL surface reconstruction and clean-up", "#7");
   AddNotBuilt(app, "texture", "Multi-view texture atlas", "#7");
   AddRender(app);

@@ -1,8 +1,12 @@
 facemvs_add_library(morph
-  SOURCES morphable_model.cc fit.cc
+  SOURCES morphable_model.cc fit.cc fit_stage.cc
   DEPS facemvs_core
-  PRIVATE_DEPS ${HDF5_C_LIBRARIES} Ceres::ceres CGAL::CGAL OpenMP::OpenMP_CXX)
+  PRIVATE_DEPS ${HDF5_C_LIBRARIES} Ceres::ceres CGAL::CGAL OpenMP::OpenMP_CXX
+    nlohmann_json::nlohmann_json)
 target_include_directories(facemvs_morph PRIVATE ${HDF5_C_INCLUDE_DIRS})
 
 facemvs_add_test(morph morphable_model SOURCES morphable_model_test.cc DEPS facemvs_morph)
 facemvs_add_test(morph fit SOURCES fit_test.cc DEPS facemvs_morph Ceres::ceres CGAL::CGAL)
+facemvs_add_test(morph fit_capture SOURCES fit_capture_test.cc
+                 DEPS facemvs_morph facemvs_face facemvs_mvs facemvs_synth facemvs_eval
+                 LABELS slow TIMEOUT 900)

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <random>
 #include <set>
@@ -328,7 +329,8 @@ void FitOptions::Check() const {
 }
 
 void RegularizeOptions::Check() const {
-  if (!(max_distance > 0 && support_radius > 0 && sample_spacing > 0)) {
+  if (!(max_distance > 0 && support_radius > 0 && sample_spacing > 0 &&
+        max_fill_distance > support_radius)) {
     ThrowError("Regularization distances must be positive.");
   }
 }
@@ -645,12 +647,13 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
   TriangleMesh out;
   const bool colors = cloud.HasColors(), normals = cloud.HasNormals();
   std::vector<Eigen::Vector3d> kept_model;
+  std::vector<double> kept_residual;  // distance to the fitted surface (inf: off the region)
   for (size_t i = 0; i < cloud.vertices.size(); ++i) {
     const Eigen::Vector3d y = model_from_world * cloud.vertices[i].cast<double>();
     Match match;
     bool border = false;
-    if (index.Closest(y, &match, &border) && !border && match.distance > o.max_distance &&
-        match.distance < 4 * fo.max_correspondence) {
+    const bool on_region = index.Closest(y, &match, &border) && !border;
+    if (on_region && match.distance > o.max_distance && match.distance < 4 * fo.max_correspondence) {
       // Near the fitted face but off its surface: an outlier the prior rules out. Points
       // farther away belong to hair, ears or shoulders, which the model does not describe.
       ++s.dropped;
@@ -663,9 +666,10 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
     out.prior.push_back(0);
     s.kept.push_back(true);
     kept_model.push_back(y);
+    kept_residual.push_back(on_region ? match.distance : std::numeric_limits<double>::infinity());
   }
-  // Samples of the fitted region without fused support within the radius; a prior point
-  // takes the colour of the nearest fused point within 5 radii, else mid grey.
+  // Samples of the fitted region without fused support within the radius but near enough to
+  // the data to be a hole; a prior point takes the colour of the nearest fused point.
   const PointGrid grid(kept_model, o.support_radius);
   const TriangleMesh world = FittedWorldMesh(m, fit, true);
   std::mt19937 rng(1);
@@ -683,8 +687,12 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
       if (r1 + r2 > 1) r1 = 1 - r1, r2 = 1 - r2;
       const Eigen::Vector3d p = a + r1 * (b - a) + r2 * (c - a);
       double distance = 0;
-      const int nearest = grid.Nearest(p, 5, &distance);
-      if (nearest >= 0 && distance < o.support_radius) continue;
+      const int rings = static_cast<int>(std::ceil(o.max_fill_distance / o.support_radius));
+      const int nearest = grid.Nearest(p, rings, &distance);
+      if (nearest < 0 || distance < o.support_radius || distance > o.max_fill_distance ||
+          kept_residual[nearest] > o.max_rim_residual) {
+        continue;
+      }
       out.vertices.push_back((fit.world_from_model * p).cast<float>());
       if (normals) {
         const Eigen::Vector3f n0 = world.normals[t[0]] * static_cast<float>(1 - r1 - r2) +
@@ -693,7 +701,7 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
         out.normals.push_back(n0.normalized());
       }
       if (colors) {
-        out.colors.push_back(nearest >= 0 ? out.colors[nearest] : Eigen::Vector3f(0.5f, 0.5f, 0.5f));
+        out.colors.push_back(out.colors[nearest]);
       }
       out.prior.push_back(1);
       ++s.added;

@@ -5,6 +5,7 @@
 #include <fstream>
 #include <functional>
 #include <string>
+#include <vector>
 
 namespace facemvs {
 
@@ -46,5 +47,7 @@ std::string JoinPath(const std::string& a, const std::string& b);
 std::string ParentPath(const std::string& path);
 std::string FileStem(const std::string& path);
 std::string FileExtensionLower(const std::string& path);
+// Names of the regular files in `dir`, sorted; empty when `dir` does not exist.
+std::vector<std::string> ListDirectory(const std::string& dir);
 
 }  // namespace facemvs

@@ -85,6 +85,12 @@ struct RegularizeOptions {
   double max_distance = 0.003;  // fused points farther from the fitted face are dropped (model m)
   double support_radius = 0.0012;  // fitted-face samples with no fused point this near are added
   double sample_spacing = 0.0006;  // of the fitted surface samples
+  // Holes are filled only this close to fused points: far from any observation the model's
+  // guess is not trusted enough to be called a measurement.
+  double max_fill_distance = 0.003;
+  // ... and only where the fused point nearest to the hole lies this close to the fitted
+  // surface: where the model agrees with the data around a hole, it is trusted inside.
+  double max_rim_residual = 0.0002;
   void Check() const;
 };
 
