@@ -10,3 +10,9 @@ facemvs_add_test(morph fit SOURCES fit_test.cc DEPS facemvs_morph Ceres::ceres C
 facemvs_add_test(morph fit_capture SOURCES fit_capture_test.cc
                  DEPS facemvs_morph facemvs_face facemvs_mvs facemvs_synth facemvs_eval
                  LABELS slow TIMEOUT 900)
+if(FACEMVS_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_executable(fit_benchmark fit_benchmark.cc)
+  target_link_libraries(fit_benchmark PRIVATE facemvs_morph benchmark::benchmark)
+  target_compile_definitions(fit_benchmark PRIVATE FACEMVS_SHARED_DIR="${FACEMVS_SHARED_DIR}")
+endif()
