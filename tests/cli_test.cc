@@ -82,9 +82,9 @@ TEST(Cli, HelpListsEveryCommandAndUnbuiltOnesSaySo) {
                         "demo", "batch"}) {
     EXPECT_NE(help.out.find(std::string("  ") + c + " "), std::string::npos) << c;
   }
-  const Result mesh = Facemvs("mesh --workspace /tmp/x");  // not built yet
-  EXPECT_EQ(mesh.exit_code, 3);
-  ExpectOneSentence(mesh, "not built yet");
+  const Result texture = Facemvs("texture --workspace /tmp/x");  // not built yet
+  EXPECT_EQ(texture.exit_code, 3);
+  ExpectOneSentence(texture, "not built yet");
   EXPECT_EQ(Facemvs("synth --help").exit_code, 0);
   const Result bad = Facemvs("synth --no-such-option 3");
   EXPECT_EQ(bad.exit_code, 2);

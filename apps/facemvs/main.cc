@@ -16,6 +16,7 @@
 #include "facemvs/core/logging.h"
 #include "facemvs/core/run_record.h"
 #include "facemvs/face/face_stage.h"
+#include "facemvs/mesh/reconstruct.h"
 #include "facemvs/morph/fit_stage.h"
 #include "facemvs/mvs/depth_stage.h"
 #include "facemvs/mvs/fusion.h"
@@ -469,6 +470,38 @@ void AddFit(CLI::App& app) {
   });
 }
 
+void AddMesh(CLI::App& app) {
+  auto* cmd = app.add_subcommand("mesh", "CGAL surface reconstruction and OpenMesh clean-up");
+  auto o = std::make_shared<MeshStageOptions>();
+  cmd->add_option("--workspace", o->workspace, "Workspace with fused(_regularized).ply")->required();
+  cmd->add_option("--input", o->input, "Point cloud (default: WS/fused_regularized.ply or fused.ply)");
+  cmd->add_option("--method", o->mesh.method, "advancing_front or poisson")->capture_default_str();
+  cmd->add_option("--grid", o->mesh.grid, "Thin input points to one per cell of this size, m")
+      ->capture_default_str();
+  cmd->add_option("--trim", o->mesh.trim_spacings, "Cut faces this many spacings from the data")
+      ->capture_default_str();
+  cmd->add_option("--max-hole-edges", o->mesh.max_hole_edges, "Fill holes up to this many edges")
+      ->capture_default_str();
+  cmd->add_option("--smooth", o->mesh.taubin_iterations, "Taubin smoothing iterations")
+      ->capture_default_str();
+  cmd->add_option("--faces", o->mesh.target_faces, "Decimate to this many faces (0: keep all)")
+      ->capture_default_str();
+  cmd->callback([=]() {
+    StageTimer timer("mesh");
+    const MeshSummary s = RunMeshStage(*o);
+    Record(o->workspace, {{"method", o->mesh.method}, {"grid", o->mesh.grid},
+                          {"faces", s.faces}, {"holes_filled", s.holes_filled},
+                          {"manifold", s.manifold}},
+           timer);
+    std::printf("mesh: %ld faces, %ld vertices from %ld points (%ld trimmed, %ld holes filled, "
+                "%s) in %.1f s -> %s/mesh/mesh.ply\n",
+                static_cast<long>(s.faces), static_cast<long>(s.vertices),
+                static_cast<long>(s.used_points), static_cast<long>(s.faces_trimmed),
+                static_cast<long>(s.holes_filled), s.manifold ? "manifold" : "NOT manifold",
+                s.seconds, o->workspace.c_str());
+  });
+}
+
 void AddDemo(CLI::App& app) {
   auto* cmd = app.add_subcommand("demo", "Synthesize the built-in head and measure it end to end");
   auto o = std::make_shared<DemoOptions>();
@@ -505,7 +538,7 @@ int Main(int argc, char** argv) {
   AddDepth(app);
   AddFuse(app);
   AddFit(app);
-  AddNotBuilt(app, "mesh", "CGAL surface reconstruction and clean-up", "#7");
+  AddMesh(app);
   AddNotBuilt(app, "texture", "Multi-view texture atlas", "#7");
   AddRender(app);
   AddEval(app);

@@ -1,0 +1,65 @@
+// Surface reconstruction of the fused, oriented points with CGAL and clean-up with OpenMesh:
+// screened-free Poisson (Kazhdan et al., "Poisson Surface Reconstruction", SGP 2006) or
+// advancing front (Cohen-Steiner & Da, "A greedy Delaunay-based surface reconstruction
+// algorithm", Visual Computer 2004), trimmed where no input point is near, then small
+// components removed, small holes filled, Taubin smoothing ("A signal processing approach to
+// fair surface design", SIGGRAPH 1995), quadric decimation (Garland & Heckbert 1997).
+#pragma once
+
+#include <string>
+
+#include "facemvs/core/mesh.h"
+
+namespace facemvs {
+
+struct MeshOptions {
+  // advancing_front interpolates the points (fast; no invented surface); poisson
+  // approximates them (smoother, closes gaps, about ten times slower here).
+  std::string method = "advancing_front";
+  // Input points are thinned to one per cell of this size (0: as given); 0.35 mm keeps the
+  // detail the fused cloud has and bounds the time.
+  double grid = 0.00035;
+  // Poisson surface mesher: largest facet radius and surface distance, in average spacings
+  // (CGAL's defaults, 30 and 0.375, are for coarse overviews, not 0.1 mm faces).
+  double poisson_facet_spacings = 2.0;
+  double poisson_distance_spacings = 0.25;
+  // Faces farther than this many average spacings from every input point are cut (Poisson
+  // closes the surface where the photos saw nothing).
+  double trim_spacings = 4.0;
+  double min_component_fraction = 0.02;  // smaller connected pieces are removed
+  // Boundary loops up to this length are filled (at 0.35 mm spacing, 400 edges is a hole
+  // about 40 mm across: the parted lips or an eye the photos did not resolve).
+  int max_hole_edges = 400;
+  int taubin_iterations = 5;             // 0: none
+  int target_faces = 0;                  // quadric decimation to this many faces (0: none)
+  void Check() const;
+};
+
+struct MeshSummary {
+  int64_t input_points = 0, used_points = 0;
+  double spacing = 0;  // average input spacing, m
+  int64_t faces_reconstructed = 0, faces_trimmed = 0, components_removed = 0, holes_filled = 0;
+  int64_t vertices = 0, faces = 0;
+  int boundary_loops = 0;
+  bool manifold = false;
+  double seconds = 0;
+};
+
+// `cloud` needs normals (oriented outwards) for Poisson.
+TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& options,
+                                MeshSummary* summary = nullptr);
+
+struct MeshStageOptions {
+  std::string workspace;
+  std::string input;  // empty: WS/fused_regularized.ply when present, else WS/fused.ply
+  MeshOptions mesh;
+  void Check() const;
+};
+
+// Writes WS/mesh/mesh.ply.
+MeshSummary RunMeshStage(const MeshStageOptions& options);
+
+// Boundary loops of a mesh (vertex index cycles), for hole checks.
+std::vector<std::vector<int>> BoundaryLoops(const TriangleMesh& mesh);
+
+}  // namespace facemvs
