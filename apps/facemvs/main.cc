@@ -21,6 +21,7 @@
 #include "facemvs/mvs/depth_stage.h"
 #include "facemvs/mvs/fusion.h"
 #include "facemvs/pipeline/commands.h"
+#include "facemvs/pipeline/run.h"
 #include "facemvs/pipeline/versions.h"
 #include "facemvs/sfm/sfm.h"
 #include "facemvs/synth/synth.h"
@@ -502,6 +503,46 @@ void AddMesh(CLI::App& app) {
   });
 }
 
+void AddRun(CLI::App& app) {
+  auto* cmd = app.add_subcommand("run", "The whole pipeline over one capture, resumable");
+  auto o = std::make_shared<RunOptions>();
+  cmd->add_option("images", o->images_dir, "Folder of photos")->required();
+  cmd->add_option("--workspace", o->workspace, "Workspace folder")->required();
+  cmd->add_option("--calibration", o->calibration_dir, "Chessboard photos: calibrate first");
+  cmd->add_option("--camera", o->camera_json, "camera.json from an earlier calibration");
+  cmd->add_option("--cameras-from", o->cameras_from, "colmap (structure from motion) or import")
+      ->capture_default_str();
+  cmd->add_option("--import", o->import_path, "With import: COLMAP model folder or transforms.json");
+  cmd->add_option("--model", o->model_path, "3DMM HDF5 (default: $FACEMVS_MODEL; none: no fit)");
+  cmd->add_option("--holdout", o->holdout, "Keep every K-th view for evaluation only")
+      ->capture_default_str();
+  cmd->add_option("--from", o->from_stage, "First stage to run");
+  cmd->add_option("--to", o->to_stage, "Last stage to run");
+  cmd->add_flag("--force", o->force, "Rerun stages even when up to date");
+  cmd->add_option("--reference", o->reference_mesh, "Ground-truth mesh for geometry figures");
+  cmd->add_option("--eval-masks", o->eval_masks_dir, "Masks (NAME.png) for image figures");
+  cmd->add_option("--max-image-size", o->max_image_size, "Longer image side, px")
+      ->capture_default_str();
+  cmd->callback([=]() {
+    const RunSummary s = RunPipeline(*o);
+    std::printf("%-10s %-60s %8s\n", "stage", "status", "seconds");
+    for (const auto& st : s.stages) {
+      std::printf("%-10s %-60s %8.1f\n", st.name.c_str(), st.status.c_str(), st.seconds);
+    }
+    if (s.report.contains("images")) {
+      std::printf("held-out views: PSNR %.2f dB, SSIM %.4f (Embree)\n",
+                  s.report["images"]["psnr_mean"].get<double>(),
+                  s.report["images"]["ssim_mean"].get<double>());
+    }
+    if (s.report.contains("geometry")) {
+      std::printf("geometry: accuracy median %.3f mm, recall %.3f at 1 mm\n",
+                  s.report["geometry"]["accuracy_median_mm"].get<double>(),
+                  s.report["geometry"]["recall_1mm"].get<double>());
+    }
+    if (!s.report_path.empty()) std::printf("report: %s\n", s.report_path.c_str());
+  });
+}
+
 void AddDemo(CLI::App& app) {
   auto* cmd = app.add_subcommand("demo", "Synthesize the built-in head and measure it end to end");
   auto o = std::make_shared<DemoOptions>();
@@ -542,7 +583,7 @@ int Main(int argc, char** argv) {
   AddNotBuilt(app, "texture", "Multi-view texture atlas", "#7");
   AddRender(app);
   AddEval(app);
-  AddNotBuilt(app, "run", "The whole pipeline", "#8");
+  AddRun(app);
   AddSynth(app);
   AddDemo(app);
   AddNotBuilt(app, "batch", "Many captures, one summary table", "#8");

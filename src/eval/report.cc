@@ -72,6 +72,21 @@ std::string ReportHtml(const nlohmann::json& report) {
     html << "<h2>Cameras</h2>\n";
     Table(html, report["cameras"]);
   }
+  if (report.contains("points")) {
+    html << "<h2>Points</h2>\n";
+    Table(html, report["points"]);
+  }
+  if (report.contains("stages")) {
+    html << "<h2>Stages</h2>\n<table><tr><th>stage</th><th>status</th><th>seconds</th></tr>\n";
+    for (const auto& st : report["stages"]) {
+      html << "<tr><td>" << Cell(st.value("name", "")) << "</td><td>" << Cell(st.value("status", ""))
+           << "</td><td>" << Cell(st.value("seconds", 0.0)) << "</td></tr>\n";
+    }
+    html << "</table>\n";
+  }
+  if (report.contains("note")) {
+    html << "<p>" << Escape(report["note"].get<std::string>()) << "</p>\n";
+  }
   if (report.contains("figures")) {
     html << "<h2>Figures</h2>\n";
     for (const auto& f : report["figures"]) {

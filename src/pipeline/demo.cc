@@ -1,5 +1,6 @@
-// The built-in example: synthesize the procedural head, render it back with both renderers,
-// and measure photos against renders. It grows into the whole pipeline as stages land.
+// The built-in example: synthesize the procedural head and reconstruct it with the whole
+// pipeline, measured on held-out views and against the true head.
+#include <chrono>
 #include <cstdio>
 
 #include "facemvs/core/error.h"
@@ -8,6 +9,7 @@
 #include "facemvs/core/run_record.h"
 #include "facemvs/eval/report.h"
 #include "facemvs/pipeline/commands.h"
+#include "facemvs/pipeline/run.h"
 #include "facemvs/pipeline/versions.h"
 #include "facemvs/synth/synth.h"
 
@@ -21,12 +23,8 @@ void DemoOptions::Check() const {
 std::string RunDemo(const DemoOptions& options) {
   options.Check();
   EnsureWritableDir(options.out_dir);
-  const nlohmann::json versions = BuildVersions();
-  const nlohmann::json demo_options = {
-      {"views", options.views}, {"width", options.width}, {"height", options.height}};
   const std::string capture = JoinPath(options.out_dir, "capture");
-
-  StageTimer synth_timer("synth");
+  const auto start = std::chrono::steady_clock::now();
   SynthOptions synth;
   synth.out_dir = capture;
   synth.views = options.views;
@@ -36,48 +34,42 @@ std::string RunDemo(const DemoOptions& options) {
   LogInfo("demo: synthesizing the built-in head (", options.views, " views, ", options.width, "x",
           options.height, ")");
   RunSynth(synth, MakeBuiltinSubject());
-  AppendRunRecord(options.out_dir, versions, demo_options, synth_timer.Stop());
 
-  nlohmann::json report = nlohmann::json::object();
-  for (RendererType type : {RendererType::kEmbree, RendererType::kOSMesa}) {
-    const std::string name = RendererTypeName(type);
-    StageTimer timer("render_" + name);
-    RenderCommandOptions render;
-    render.mesh_path = JoinPath(capture, "truth/mesh.obj");
-    render.workspace = capture;
-    render.out_dir = JoinPath(options.out_dir, "renders_" + name);
-    render.renderer = type;
-    render.render = synth.lighting;
-    RunRender(render);
-    AppendRunRecord(options.out_dir, versions, demo_options, timer.Stop());
-
-    StageTimer eval_timer("eval_" + name);
-    EvalCommandOptions eval;
-    eval.photos_dir = JoinPath(capture, "images");
-    eval.renders_dir = render.out_dir;
-    eval.masks_dir = JoinPath(capture, "truth/masks");
-    eval.out_json = JoinPath(options.out_dir, "eval_" + name + ".json");
-    report["images_" + name] = RunEval(eval)["images"];
-    AppendRunRecord(options.out_dir, versions, demo_options, eval_timer.Stop());
+  // The whole pipeline on the photos, with the true cameras (no chessboards, no 3DMM: the
+  // demo needs nothing outside the binary), every fourth view held out for evaluation.
+  RunOptions run;
+  run.images_dir = JoinPath(capture, "images");
+  run.workspace = JoinPath(options.out_dir, "workspace");
+  run.cameras_from = "import";
+  run.import_path = JoinPath(capture, "sparse");
+  run.holdout = 4;
+  run.reference_mesh = JoinPath(capture, "truth/mesh.obj");
+  run.eval_masks_dir = JoinPath(capture, "truth/masks");
+  run.model_path = "none";
+  const RunSummary summary = RunPipeline(run);
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::printf("facemvs demo: the built-in head, %d views (%d held out), %.0f s\n", options.views,
+              options.views / 4, seconds);
+  for (const auto& st : summary.stages) {
+    std::printf("  %-10s %s\n", st.name.c_str(), st.status.c_str());
   }
-  report["images"] = report["images_embree"];
-  report["note"] =
-      "Photos of the built-in head against renders of its true mesh. The demo does not run "
-      "the reconstruction yet: sfm, landmarks, depth and fuse exist as commands; fit, mesh "
-      "and texture are not built.";
-  report["figures"] = {{{"title", "photo view_000"}, {"path", "capture/images/view_000.png"}},
-                       {{"title", "Embree render"}, {"path", "renders_embree/view_000.png"}},
-                       {{"title", "OSMesa render"}, {"path", "renders_osmesa/view_000.png"}}};
-  const std::string report_path = JoinPath(options.out_dir, "report.json");
-  WriteReport(report, report_path, JoinPath(options.out_dir, "report.html"));
-  std::printf("facemvs demo: %d views of the built-in head\n", options.views);
-  for (const char* name : {"embree", "osmesa"}) {
-    const auto& images = report[std::string("images_") + name];
-    std::printf("  photos vs %-6s renders: PSNR %.2f dB, SSIM %.4f\n", name,
-                images["psnr_mean"].get<double>(), images["ssim_mean"].get<double>());
+  const nlohmann::json& r = summary.report;
+  if (r.contains("images")) {
+    std::printf("  held-out views: PSNR %.2f dB, SSIM %.4f (Embree); PSNR %.2f dB (OSMesa)\n",
+                r["images"]["psnr_mean"].get<double>(), r["images"]["ssim_mean"].get<double>(),
+                r["images_osmesa"]["psnr_mean"].get<double>());
   }
-  std::printf("report: %s\n", report_path.c_str());
-  return report_path;
+  if (r.contains("geometry")) {
+    std::printf("  mesh against the true head: accuracy median %.3f mm, mean %.3f mm, recall %.3f "
+                "at 1 mm\n",
+                r["geometry"]["accuracy_median_mm"].get<double>(),
+                r["geometry"]["accuracy_mean_mm"].get<double>(),
+                r["geometry"]["recall_1mm"].get<double>());
+  }
+  const std::string html = JoinPath(run.workspace, "eval/report.html");
+  std::printf("report: %s\n", html.c_str());
+  return summary.report_path;
 }
 
 }  // namespace facemvs

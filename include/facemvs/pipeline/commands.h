@@ -62,8 +62,8 @@ int RunExport(const ExportOptions& options);
 
 struct DemoOptions {
   std::string out_dir = "facemvs-demo";
-  int views = 12;
-  int width = 640, height = 480;
+  int views = 24;
+  int width = 800, height = 600;
   void Check() const;
 };
 // Returns the report path.

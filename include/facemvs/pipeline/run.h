@@ -1,0 +1,46 @@
+// `facemvs run`: every stage in order over one workspace, resumable (a stage whose outputs
+// are newer than its inputs, with the same options, is skipped), with held-out views kept
+// out of every reconstruction stage and used only for evaluation.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+namespace facemvs {
+
+struct RunOptions {
+  std::string images_dir;       // the photos
+  std::string workspace;
+  std::string calibration_dir;  // chessboard photos: calibrate first, then hold intrinsics
+  std::string camera_json;      // or a calibration from earlier
+  std::string cameras_from = "colmap";  // colmap (structure from motion) | import
+  std::string import_path;      // with import: a COLMAP model folder or a transforms.json
+  std::string model_path;       // 3DMM; empty: FACEMVS_MODEL; neither or "none": no fit
+  int holdout = 0;              // every K-th view (by name) only for evaluation; 0: none
+  std::string from_stage, to_stage;  // run only this range (earlier outputs must exist)
+  bool force = false;           // rerun stages even when their outputs are up to date
+  std::string reference_mesh;   // ground truth for geometry figures (optional)
+  std::string eval_masks_dir;   // masks for image figures (default: the render's coverage)
+  int max_image_size = 1600;
+  void Check() const;
+};
+
+struct StageStatus {
+  std::string name;
+  std::string status;  // ran | up to date | skipped: REASON | not built
+  double seconds = 0;
+};
+
+struct RunSummary {
+  std::vector<StageStatus> stages;
+  nlohmann::json report;
+  std::string report_path;
+};
+
+// The stage names in order.
+const std::vector<std::string>& PipelineStages();
+
+RunSummary RunPipeline(const RunOptions& options);
+
+}  // namespace facemvs

@@ -1,0 +1,452 @@
+#include "facemvs/pipeline/run.h"
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <functional>
+#include <opencv2/imgproc.hpp>
+#include <set>
+
+#include "facemvs/calib/calibration.h"
+#include "facemvs/core/dense_io.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/landmarks_io.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/core/run_record.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/eval/report.h"
+#include "facemvs/face/face_stage.h"
+#include "facemvs/mesh/reconstruct.h"
+#include "facemvs/morph/fit_stage.h"
+#include "facemvs/mvs/depth_stage.h"
+#include "facemvs/mvs/fusion.h"
+#include "facemvs/pipeline/commands.h"
+#include "facemvs/pipeline/versions.h"
+#include "facemvs/sfm/sfm.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Stage {
+  std::string name;
+  nlohmann::json options;             // a change reruns the stage
+  std::vector<std::string> inputs;    // files or folders whose change reruns it
+  std::vector<std::string> outputs;   // all must exist for the stage to count as done
+  std::function<std::string()> run;   // returns "" or "skipped: REASON"
+};
+
+fs::file_time_type NewestTime(const std::string& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) return fs::file_time_type::min();
+  if (!fs::is_directory(path, ec)) return fs::last_write_time(path, ec);
+  fs::file_time_type newest = fs::last_write_time(path, ec);
+  for (const auto& e : fs::recursive_directory_iterator(path, ec)) {
+    newest = std::max(newest, e.last_write_time(ec));
+  }
+  return newest;
+}
+
+fs::file_time_type OldestOutputTime(const std::vector<std::string>& outputs) {
+  fs::file_time_type oldest = fs::file_time_type::max();
+  std::error_code ec;
+  for (const auto& o : outputs) oldest = std::min(oldest, fs::last_write_time(o, ec));
+  return oldest;
+}
+
+bool UpToDate(const Stage& s, const nlohmann::json& state) {
+  if (s.outputs.empty() || !state.contains(s.name)) return false;
+  if (state[s.name].value("options", "") != s.options.dump()) return false;
+  for (const auto& o : s.outputs) {
+    if (!FileExists(o) && !DirExists(o)) return false;
+  }
+  const auto oldest = OldestOutputTime(s.outputs);
+  for (const auto& i : s.inputs) {
+    if (NewestTime(i) > oldest) return false;
+  }
+  return true;
+}
+
+std::vector<std::string> HoldoutNames(const SparseModel& model, int k) {
+  std::vector<std::string> names;
+  for (const auto& [id, image] : model.images) names.push_back(image.name);
+  std::sort(names.begin(), names.end());
+  std::vector<std::string> out;
+  for (size_t i = 0; k > 0 && i < names.size(); ++i) {
+    if (static_cast<int>(i % k) == k - 1) out.push_back(names[i]);
+  }
+  return out;
+}
+
+// A colour-mapped PNG of a float map over its valid (> 0) values.
+void WriteColorMap(const cv::Mat& map, const std::string& path, int colormap) {
+  cv::Mat valid = map > 0;
+  double lo = 0, hi = 1;
+  cv::minMaxLoc(map, &lo, &hi, nullptr, nullptr, valid);
+  cv::Mat scaled;
+  map.convertTo(scaled, CV_8U, hi > lo ? 255.0 / (hi - lo) : 1, hi > lo ? -lo * 255.0 / (hi - lo) : 0);
+  cv::Mat color;
+  cv::applyColorMap(scaled, color, colormap);
+  color.setTo(cv::Scalar::all(0), valid == 0);
+  WriteImage(path, color);
+}
+
+}  // namespace
+
+const std::vector<std::string>& PipelineStages() {
+  static const std::vector<std::string> stages = {
+      "calibrate", "cameras", "landmarks", "mask", "depth", "fuse", "fit",
+      "mesh",      "texture", "render",    "eval", "report"};
+  return stages;
+}
+
+void RunOptions::Check() const {
+  if (workspace.empty()) ThrowError("run needs --workspace.");
+  if (images_dir.empty()) ThrowError("run needs the folder of photos.");
+  if (!DirExists(images_dir)) {
+    ThrowError("run: the photo folder '", images_dir, "' does not exist.");
+  }
+  if (cameras_from != "colmap" && cameras_from != "import") {
+    ThrowError("--cameras-from must be colmap or import, not '", cameras_from, "'.");
+  }
+  if (cameras_from == "import" && import_path.empty()) {
+    ThrowError("--cameras-from import needs --import (a COLMAP model folder or transforms.json).");
+  }
+  if (holdout < 0 || holdout == 1) ThrowError("--holdout must be 0 (none) or at least 2.");
+  const auto& stages = PipelineStages();
+  for (const std::string* s : {&from_stage, &to_stage}) {
+    if (!s->empty() && std::find(stages.begin(), stages.end(), *s) == stages.end()) {
+      ThrowError("Unknown stage '", *s, "'; stages are calibrate, cameras, landmarks, mask, ",
+                 "depth, fuse, fit, mesh, texture, render, eval, report.");
+    }
+  }
+}
+
+RunSummary RunPipeline(const RunOptions& o) {
+  o.Check();
+  EnsureWritableDir(o.workspace);
+  const std::string ws = o.workspace;
+  const auto at = [&](const std::string& p) { return JoinPath(ws, p); };
+  std::string model_path = o.model_path;
+  if (model_path.empty() && std::getenv("FACEMVS_MODEL")) model_path = std::getenv("FACEMVS_MODEL");
+  if (model_path == "none") model_path.clear();
+  const nlohmann::json versions = BuildVersions();
+  const nlohmann::json run_options = {
+      {"images", o.images_dir}, {"calibration", o.calibration_dir}, {"camera", o.camera_json},
+      {"cameras_from", o.cameras_from}, {"import", o.import_path}, {"model", model_path},
+      {"holdout", o.holdout}, {"reference", o.reference_mesh}, {"max_image_size", o.max_image_size}};
+  std::string camera_json = o.camera_json;
+  if (!o.calibration_dir.empty()) camera_json = at("calibration/camera.json");
+  std::vector<std::string> holdout;
+  RunSummary summary;
+  nlohmann::json points = nlohmann::json::object();
+
+  std::vector<Stage> stages;
+  stages.push_back({"calibrate", {{"dir", o.calibration_dir}}, {o.calibration_dir},
+                    {at("calibration/camera.json")}, [&]() -> std::string {
+                      if (o.calibration_dir.empty()) return "skipped: no chessboard photos given";
+                      CalibrationOptions c;
+                      c.images_dir = o.calibration_dir;
+                      const CalibrationResult r = RunCalibration(c);
+                      CreateDirs(at("calibration"));
+                      WriteFileAtomic(at("calibration/camera.json"), r.ToJson(c).dump(2) + "\n");
+                      return "";
+                    }});
+  stages.push_back(
+      {"cameras", {{"from", o.cameras_from}, {"import", o.import_path}, {"camera", camera_json},
+                   {"holdout", o.holdout}},
+       {o.images_dir}, {at("sparse/cameras.txt"), at("eval/cameras_all/cameras.txt")},
+       [&]() -> std::string {
+         if (o.cameras_from == "import") {
+           ImportOptions im;
+           im.workspace = ws;
+           im.images_dir = o.images_dir;
+           if (FileExtensionLower(o.import_path) == ".json") {
+             im.transforms_path = o.import_path;
+           } else {
+             im.colmap_dir = o.import_path;
+           }
+           RunImport(im);
+         } else {
+           SfmOptions s;
+           s.images_dir = o.images_dir;
+           s.workspace = ws;
+           s.camera_json = camera_json;
+           s.max_image_size = o.max_image_size;
+           const SfmSummary r = RunSfm(s);
+           if (r.registered < 3) {
+             ThrowError("run: structure from motion registered ", r.registered, " of ", r.images,
+                        " photos; at least 3 are needed.");
+           }
+         }
+         // All cameras are kept for evaluation; the reconstruction sees the others only.
+         SparseModel all = ReadSparseModel(at("sparse"));
+         WriteSparseModelText(all, at("eval/cameras_all"));
+         SparseModel kept = all;
+         const std::vector<std::string> out = HoldoutNames(all, o.holdout);
+         const std::set<std::string> out_set(out.begin(), out.end());
+         SparseModel held = all;
+         for (const auto& [id, image] : all.images) {
+           if (out_set.count(image.name)) {
+             kept.images.erase(id);
+           } else {
+             held.images.erase(id);
+           }
+         }
+         for (auto& [id, image] : kept.images) {
+           for (auto& p : image.points2D) p.point3D_id = -1;
+         }
+         // Points keep only the tracks of kept images; their 2D references are dropped.
+         for (auto& [pid, p] : kept.points3D) {
+           std::vector<TrackElement> track;
+           for (const auto& t : p.track) {
+             if (kept.images.count(t.image_id)) track.push_back(t);
+           }
+           p.track = track;
+         }
+         for (auto& [pid, p] : kept.points3D) {
+           for (const auto& t : p.track) {
+             auto& pts = kept.images.at(t.image_id).points2D;
+             if (t.point2D_idx < static_cast<int>(pts.size())) pts[t.point2D_idx].point3D_id = pid;
+           }
+         }
+         if (fs::exists(at("sparse/cameras.bin"))) {
+           for (const char* f : {"cameras.bin", "images.bin", "points3D.bin"}) fs::remove(at(std::string("sparse/") + f));
+         }
+         WriteSparseModelText(kept, at("sparse"));
+         held.points3D.clear();
+         for (auto& [id, image] : held.images) image.points2D.clear();
+         WriteSparseModelText(held, at("eval/cameras_holdout"));
+         return "";
+       }});
+  stages.push_back({"landmarks", {}, {at("sparse")}, {at("landmarks3d.txt")}, [&]() -> std::string {
+                      LandmarksStageOptions l;
+                      l.workspace = ws;
+                      try {
+                        RunLandmarksStage(l);
+                      } catch (const Error& e) {
+                        LogWarning("run: landmarks failed (", e.what(), "); continuing without them");
+                        return "skipped: no face found";
+                      }
+                      return "";
+                    }});
+  stages.push_back({"mask", {}, {at("landmarks3d.txt")}, {at("masks")}, [&]() -> std::string {
+                      if (!FileExists(at("landmarks3d.txt"))) return "skipped: no landmarks";
+                      MaskStageOptions m;
+                      m.workspace = ws;
+                      RunMaskStage(m);
+                      return "";
+                    }});
+  stages.push_back({"depth", {{"max_image_size", o.max_image_size}},
+                    {at("sparse"), at("masks")},
+                    {at("dense/stereo/fusion.cfg")}, [&]() -> std::string {
+                      DepthStageOptions d;
+                      d.workspace = ws;
+                      d.max_image_size = o.max_image_size;
+                      RunDepthStage(d);
+                      return "";
+                    }});
+  stages.push_back({"fuse", {}, {at("dense/stereo/fusion.cfg")}, {at("fused.ply")},
+                    [&]() -> std::string {
+                      FusionOptions f;
+                      f.workspace = ws;
+                      const FusionSummary s = RunFusion(f);
+                      points["fused"] = s.points;
+                      return "";
+                    }});
+  stages.push_back({"fit", {{"model", model_path}}, {at("fused.ply"), at("landmarks3d.txt")},
+                    {at("fit/fit.json")}, [&]() -> std::string {
+                      if (model_path.empty()) {
+                        LogInfo("run: no face model (--model or FACEMVS_MODEL); fit skipped");
+                        fs::remove(at("fused_regularized.ply"));  // from an earlier run with one
+                        return "skipped: no face model given";
+                      }
+                      if (!FileExists(at("landmarks3d.txt"))) return "skipped: no landmarks";
+                      FitStageOptions f;
+                      f.workspace = ws;
+                      f.model_path = model_path;
+                      const FitStageSummary s = RunFitStage(f);
+                      points["regularize_dropped"] = s.regularize.dropped;
+                      points["regularize_added"] = s.regularize.added;
+                      return "";
+                    }});
+  stages.push_back({"mesh", {}, {at("fused.ply"), at("fused_regularized.ply")},
+                    {at("mesh/mesh.ply")}, [&]() -> std::string {
+                      MeshStageOptions m;
+                      m.workspace = ws;
+                      const MeshSummary s = RunMeshStage(m);
+                      points["mesh_faces"] = s.faces;
+                      return "";
+                    }});
+  stages.push_back({"texture", {}, {}, {}, [&]() -> std::string {
+                      return "not built (issue #7): renders use the mesh's vertex colours";
+                    }});
+  stages.push_back({"render", {}, {at("mesh/mesh.ply"), at("eval/cameras_holdout")},
+                    {at("eval/renders_embree"), at("eval/renders_osmesa")}, [&]() -> std::string {
+                      holdout = HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
+                      if (holdout.empty()) return "skipped: no held-out views (--holdout)";
+                      for (RendererType type : {RendererType::kEmbree, RendererType::kOSMesa}) {
+                        RenderCommandOptions r;
+                        r.mesh_path = at("mesh/mesh.ply");
+                        r.sparse_dir = at("eval/cameras_holdout");
+                        r.out_dir = at(std::string("eval/renders_") + RendererTypeName(type));
+                        r.renderer = type;
+                        r.render.unlit = true;  // vertex colours are the photos' shaded colours
+                        RunRender(r);
+                      }
+                      return "";
+                    }});
+  nlohmann::json report = nlohmann::json::object();
+  stages.push_back({"eval", {}, {}, {}, [&]() -> std::string {
+                      holdout = HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
+                      if (!holdout.empty()) {
+                        for (const char* name : {"embree", "osmesa"}) {
+                          EvalCommandOptions e;
+                          e.photos_dir = at("images");
+                          e.renders_dir = at(std::string("eval/renders_") + name);
+                          e.masks_dir = o.eval_masks_dir;
+                          e.holdout = holdout;
+                          e.out_json = at(std::string("eval/images_") + name + ".json");
+                          report[std::string("images_") + name] = RunEval(e)["images"];
+                        }
+                        report["images"] = report["images_embree"];
+                      }
+                      if (!o.reference_mesh.empty()) {
+                        EvalCommandOptions e;
+                        e.reference_mesh = o.reference_mesh;
+                        e.target = at("mesh/mesh.ply");
+                        e.cameras_dir = at("eval/cameras_all");
+                        e.out_json = at("eval/geometry.json");
+                        report["geometry"] = RunEval(e)["geometry"];
+                      }
+                      return "";
+                    }});
+  stages.push_back({"report", {}, {}, {}, [&]() -> std::string { return ""; }});
+
+  // Which stages this call may run.
+  const auto& names = PipelineStages();
+  const auto index_of = [&](const std::string& n, size_t fallback) {
+    const auto it = std::find(names.begin(), names.end(), n);
+    return it == names.end() ? fallback : static_cast<size_t>(it - names.begin());
+  };
+  const size_t first = index_of(o.from_stage, 0), last = index_of(o.to_stage, names.size() - 1);
+  const std::string state_path = at("run_state.json");
+  nlohmann::json state = FileExists(state_path)
+                             ? nlohmann::json::parse(ReadFileToString(state_path), nullptr, false)
+                             : nlohmann::json::object();
+  if (state.is_discarded()) state = nlohmann::json::object();
+  for (size_t i = 0; i < stages.size(); ++i) {
+    Stage& s = stages[i];
+    StageStatus st{s.name, "", 0};
+    if (i < first || i > last) {
+      st.status = "skipped: outside --from/--to";
+      summary.stages.push_back(st);
+      continue;
+    }
+    if (!o.force && UpToDate(s, state)) {
+      st.status = "up to date";
+      LogInfo("run: ", s.name, " is up to date");
+      summary.stages.push_back(st);
+      continue;
+    }
+    LogInfo("run: ", s.name);
+    StageTimer timer(s.name);
+    const std::string result = s.run();
+    const nlohmann::json record = timer.Stop();
+    st.seconds = record.value("wall_s", 0.0);
+    st.status = result.empty() ? "ran" : result;
+    AppendRunRecord(ws, versions, run_options, record);
+    if (result.empty()) {
+      state[s.name] = {{"options", s.options.dump()}};
+      WriteFileAtomic(state_path, state.dump(2) + "\n");
+    }
+    summary.stages.push_back(st);
+  }
+
+  // The report: figures of held-out views, depth and confidence, landmarks; numbers; stages.
+  if (last >= index_of("report", 0)) {
+    CreateDirs(at("eval/figures"));
+    nlohmann::json figures = nlohmann::json::array();
+    holdout = HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
+    for (size_t i = 0; i < holdout.size() && i < 3; ++i) {
+      const std::string& name = holdout[i];
+      const std::string render = at("eval/renders_embree/" + name);
+      if (!FileExists(render) || !FileExists(at("images/" + name))) continue;
+      const cv::Mat photo = ReadImage(at("images/" + name)), image = ReadImage(render);
+      if (photo.size() != image.size()) continue;
+      cv::Mat diff, grey, heat;
+      cv::absdiff(photo, image, diff);
+      cv::cvtColor(diff, grey, cv::COLOR_BGR2GRAY);
+      grey.convertTo(grey, CV_8U, 4.0);
+      cv::applyColorMap(grey, heat, cv::COLORMAP_INFERNO);
+      const std::string stem = FileStem(name);
+      WriteImage(at("eval/figures/" + stem + "_error.png"), heat);
+      figures.push_back({{"title", "held-out photo " + name}, {"path", "../images/" + name}});
+      figures.push_back({{"title", "render (Embree) " + name}, {"path", "renders_embree/" + name}});
+      figures.push_back({{"title", "|photo - render| x4 " + name},
+                         {"path", "figures/" + stem + "_error.png"}});
+    }
+    const std::string fusion_cfg = at("dense/stereo/fusion.cfg");
+    if (FileExists(fusion_cfg)) {
+      std::istringstream lines(ReadFileToString(fusion_cfg));
+      std::vector<std::string> views;
+      for (std::string line; std::getline(lines, line);) {
+        if (!line.empty()) views.push_back(line);
+      }
+      for (size_t k = 0; k < views.size() && k < 2; ++k) {
+        const std::string& name = views[k * (views.size() - 1)];
+        const std::string stem = FileStem(name);
+        const std::string depth = at("dense/stereo/depth_maps/" + name + ".geometric.bin");
+        const std::string conf = at("dense/stereo/confidence_maps/" + name + ".bin");
+        if (FileExists(depth)) {
+          WriteColorMap(ReadDenseMapFile(depth), at("eval/figures/" + stem + "_depth.png"),
+                        cv::COLORMAP_TURBO);
+          figures.push_back({{"title", "depth " + name}, {"path", "figures/" + stem + "_depth.png"}});
+        }
+        if (FileExists(conf)) {
+          WriteColorMap(ReadDenseMapFile(conf), at("eval/figures/" + stem + "_confidence.png"),
+                        cv::COLORMAP_VIRIDIS);
+          figures.push_back(
+              {{"title", "confidence " + name}, {"path", "figures/" + stem + "_confidence.png"}});
+        }
+        const std::string lm = at("landmarks/" + stem + ".txt");
+        if (FileExists(lm) && FileExists(at("images/" + name))) {
+          cv::Mat photo = ReadImage(at("images/" + name));
+          for (const auto& p : ReadLandmarks(lm)) {
+            cv::circle(photo, cv::Point2d(p.x(), p.y()), 2, cv::Scalar(0, 255, 0), -1);
+          }
+          WriteImage(at("eval/figures/" + stem + "_landmarks.png"), photo);
+          figures.push_back(
+              {{"title", "landmarks " + name}, {"path", "figures/" + stem + "_landmarks.png"}});
+        }
+      }
+    }
+    nlohmann::json stage_rows = nlohmann::json::array();
+    for (const auto& st : summary.stages) {
+      stage_rows.push_back({{"name", st.name}, {"status", st.status}, {"seconds", st.seconds}});
+    }
+    report["stages"] = stage_rows;
+    if (FileExists(at("fused.ply"))) points["fused"] = ReadPlyFile(at("fused.ply")).vertices.size();
+    if (FileExists(at("fused_regularized.ply"))) {
+      const TriangleMesh r = ReadPlyFile(at("fused_regularized.ply"));
+      points["regularized"] = r.vertices.size();
+      points["regularized_prior"] = std::count(r.prior.begin(), r.prior.end(), 1);
+    }
+    report["points"] = points;
+    report["figures"] = figures;
+    report["note"] =
+        "Held-out views are kept out of every reconstruction stage. The texture stage is not "
+        "built yet: renders show the mesh's vertex colours, unlit.";
+    summary.report_path = at("eval/report.json");
+    WriteReport(report, summary.report_path, at("eval/report.html"));
+  }
+  summary.report = report;
+  return summary;
+}
+
+}  // namespace facemvs

@@ -1,0 +1,114 @@
+#include "facemvs/pipeline/run.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <regex>
+
+#include "expect_error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/synth/synth.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string StatusOf(const RunSummary& s, const std::string& stage) {
+  for (const auto& st : s.stages) {
+    if (st.name == stage) return st.status;
+  }
+  return "";
+}
+
+// The built-in head end to end with true cameras and every fourth view held out, then a
+// second run that finds every reconstruction stage up to date.
+TEST(Run, BuiltinHeadEndToEndAndResume) {
+  const fs::path dir = fs::temp_directory_path() / "run_builtin";
+  fs::remove_all(dir);
+  SynthOptions s;
+  s.out_dir = (dir / "capture").string();
+  s.calibration_views = 0;
+  RunSynth(s, MakeBuiltinSubject());
+  RunOptions o;
+  o.images_dir = (dir / "capture/images").string();
+  o.workspace = (dir / "ws").string();
+  o.cameras_from = "import";
+  o.import_path = (dir / "capture/sparse").string();
+  o.holdout = 4;
+  o.reference_mesh = (dir / "capture/truth/mesh.obj").string();
+  o.eval_masks_dir = (dir / "capture/truth/masks").string();
+  o.model_path = "none";
+  const RunSummary first = RunPipeline(o);
+  for (const char* stage : {"cameras", "depth", "fuse", "mesh", "render", "eval", "report"}) {
+    EXPECT_EQ(StatusOf(first, stage), "ran") << stage;
+  }
+  EXPECT_EQ(StatusOf(first, "fit").rfind("skipped", 0), 0u);
+  EXPECT_EQ(StatusOf(first, "texture").rfind("not built", 0), 0u);
+  const nlohmann::json& r = first.report;
+  const double psnr = r["images"]["psnr_mean"].get<double>();
+  const double accuracy = r["geometry"]["accuracy_median_mm"].get<double>();
+  const double recall = r["geometry"]["recall_1mm"].get<double>();
+  std::printf("built-in head, 18 of 24 views: held-out PSNR %.2f dB (OSMesa %.2f), accuracy "
+              "median %.3f mm, recall %.3f\n",
+              psnr, r["images_osmesa"]["psnr_mean"].get<double>(), accuracy, recall);
+  EXPECT_EQ(r["images"]["views"].get<int>(), 6);
+  EXPECT_GE(psnr, 35.0);
+  EXPECT_GE(r["images_osmesa"]["psnr_mean"].get<double>(), 35.0);
+  EXPECT_LE(accuracy, 0.1);
+  EXPECT_GE(recall, 0.9);
+  // Held-out views stay out of the reconstruction.
+  const SparseModel used = ReadSparseModelText((dir / "ws/sparse").string());
+  EXPECT_EQ(used.images.size(), 18u);
+  for (const auto& [id, image] : used.images) EXPECT_NE(image.name, "view_003.png");
+  // The page and every figure it shows.
+  const std::string html = ReadFileToString((dir / "ws/eval/report.html").string());
+  const std::regex img("<img src=\"([^\"]+)\"");
+  int figures = 0;
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), img); it != std::sregex_iterator();
+       ++it, ++figures) {
+    EXPECT_TRUE(fs::exists(dir / "ws/eval" / (*it)[1].str())) << (*it)[1].str();
+  }
+  EXPECT_GE(figures, 9);
+  EXPECT_NE(html.find("PSNR"), std::string::npos);
+  // run.json: every stage with wall and CPU time and peak memory.
+  const auto record = nlohmann::json::parse(ReadFileToString((dir / "ws/run.json").string()));
+  int with_memory = 0;
+  for (const auto& st : record["stages"]) with_memory += st.contains("peak_memory_mib") ? 1 : 0;
+  EXPECT_GE(with_memory, 10);
+
+  const auto mesh_time = fs::last_write_time(dir / "ws/mesh/mesh.ply");
+  const RunSummary second = RunPipeline(o);
+  for (const char* stage : {"cameras", "landmarks", "depth", "fuse", "mesh", "render"}) {
+    EXPECT_EQ(StatusOf(second, stage), "up to date") << stage;
+  }
+  EXPECT_EQ(fs::last_write_time(dir / "ws/mesh/mesh.ply"), mesh_time);
+  EXPECT_DOUBLE_EQ(second.report["images"]["psnr_mean"].get<double>(), psnr);
+  // A changed option reruns its stage and those after it whose inputs changed.
+  RunOptions forced = o;
+  forced.from_stage = "mesh";
+  forced.force = true;
+  const RunSummary third = RunPipeline(forced);
+  EXPECT_EQ(StatusOf(third, "depth"), "skipped: outside --from/--to");
+  EXPECT_EQ(StatusOf(third, "mesh"), "ran");
+  fs::remove_all(dir);
+}
+
+TEST(Run, BadOptions) {
+  RunOptions o;
+  o.workspace = (fs::temp_directory_path() / "run_bad").string();
+  o.images_dir = "/no/such/folder";
+  ExpectErrorContaining([&] { RunPipeline(o); }, "does not exist");
+  o.images_dir = fs::temp_directory_path().string();
+  o.cameras_from = "import";
+  ExpectErrorContaining([&] { RunPipeline(o); }, "--import");
+  o.cameras_from = "colmap";
+  o.holdout = 1;
+  ExpectErrorContaining([&] { RunPipeline(o); }, "--holdout");
+  o.holdout = 0;
+  o.from_stage = "paint";
+  ExpectErrorContaining([&] { RunPipeline(o); }, "Unknown stage");
+}
+
+}  // namespace
+}  // namespace facemvs
