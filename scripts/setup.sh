@@ -16,6 +16,7 @@ PACKAGES=(
   libcli11-dev nlohmann-json3-dev
   libgtest-dev libbenchmark-dev
   python3 python3-numpy python3-skimage
+  chromium
 )
 
 missing=()

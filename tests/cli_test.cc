@@ -90,6 +90,41 @@ TEST(Cli, HelpListsEveryCommandAndUnbuiltOnesSaySo) {
   EXPECT_EQ(bad.exit_code, 2);
 }
 
+// `run` killed with SIGKILL at several moments, rerun each time: it always finishes, and its
+// figures equal an uninterrupted run's.
+TEST(Cli, RunKilledAndResumed) {
+  const fs::path dir = Scratch("kill");
+  const std::string capture = (dir / "capture").string();
+  ASSERT_EQ(Facemvs("synth --builtin --views 12 --size 400x300 --calibration-views 0 --out " +
+                    Quote(capture)).exit_code, 0);
+  const auto run = [&](const fs::path& ws) {
+    return "run " + Quote(capture + "/images") + " --workspace " + Quote(ws.string()) +
+           " --cameras-from import --import " + Quote(capture + "/sparse") +
+           " --holdout 4 --model none --reference " + Quote(capture + "/truth/mesh.obj");
+  };
+  ASSERT_EQ(Facemvs(run(dir / "clean")).exit_code, 0);
+  const auto figures = [](const fs::path& ws) {
+    const auto r = nlohmann::json::parse(ReadFileToString((ws / "eval/report.json").string()));
+    return std::make_pair(r["images"]["psnr_mean"].get<double>(),
+                          r["geometry"]["accuracy_median_mm"].get<double>());
+  };
+  const auto clean = figures(dir / "clean");
+  const fs::path ws = dir / "killed";
+  for (double after : {0.7, 1.5, 2.5, 3.5, 5.0}) {
+    RunCommand("timeout -s KILL " + std::to_string(after) + " " + Quote(FACEMVS_BINARY) + " " +
+               run(ws));
+  }
+  const Result final_run = Facemvs(run(ws));
+  ASSERT_EQ(final_run.exit_code, 0) << final_run.err;
+  const auto resumed = figures(ws);
+  EXPECT_DOUBLE_EQ(resumed.first, clean.first);
+  EXPECT_DOUBLE_EQ(resumed.second, clean.second);
+  // Nothing half-written is left behind.
+  for (const auto& e : fs::recursive_directory_iterator(ws)) {
+    EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
+  }
+}
+
 TEST(Cli, FitBadInput) {
   const fs::path ws = Scratch("fit_ws");
   fs::create_directories(ws);

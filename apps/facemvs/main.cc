@@ -5,6 +5,7 @@
 #include <opencv2/core/utility.hpp>
 #include <algorithm>
 #include <cstdio>
+#include <filesystem>
 #include <functional>
 #include <string>
 #include <vector>
@@ -21,6 +22,7 @@
 #include "facemvs/mvs/depth_stage.h"
 #include "facemvs/mvs/fusion.h"
 #include "facemvs/pipeline/commands.h"
+#include "facemvs/pipeline/batch.h"
 #include "facemvs/pipeline/run.h"
 #include "facemvs/pipeline/versions.h"
 #include "facemvs/sfm/sfm.h"
@@ -524,6 +526,8 @@ void AddRun(CLI::App& app) {
   cmd->add_option("--max-image-size", o->max_image_size, "Longer image side, px")
       ->capture_default_str();
   cmd->callback([=]() {
+    std::error_code ec;
+    o->executable = std::filesystem::read_symlink("/proc/self/exe", ec).string();
     const RunSummary s = RunPipeline(*o);
     std::printf("%-10s %-60s %8s\n", "stage", "status", "seconds");
     for (const auto& st : s.stages) {
@@ -540,6 +544,38 @@ void AddRun(CLI::App& app) {
                   s.report["geometry"]["recall_1mm"].get<double>());
     }
     if (!s.report_path.empty()) std::printf("report: %s\n", s.report_path.c_str());
+  });
+}
+
+void AddBatch(CLI::App& app) {
+  auto* cmd = app.add_subcommand("batch", "One run per capture folder, one summary table");
+  auto o = std::make_shared<BatchOptions>();
+  cmd->add_option("captures", o->captures_dir, "Folder whose sub-folders are captures")->required();
+  cmd->add_option("--out", o->out_dir, "Folder of workspaces and summary.csv")->required();
+  cmd->add_option("--jobs", o->jobs, "Captures run at the same time")->capture_default_str();
+  cmd->add_option("--model", o->run.model_path, "3DMM HDF5 (default: $FACEMVS_MODEL)");
+  cmd->add_option("--holdout", o->run.holdout, "Keep every K-th view for evaluation only")
+      ->capture_default_str();
+  cmd->add_option("--camera", o->run.camera_json, "camera.json for every capture");
+  cmd->add_option("--max-image-size", o->run.max_image_size, "Longer image side, px")
+      ->capture_default_str();
+  cmd->callback([=]() {
+    std::error_code ec;
+    o->run.executable = std::filesystem::read_symlink("/proc/self/exe", ec).string();
+    const std::vector<BatchEntry> entries = RunBatch(*o);
+    int failed = 0;
+    std::printf("%-24s %-7s %8s %9s %7s %9s\n", "capture", "status", "seconds", "PSNR dB", "SSIM",
+                "acc. mm");
+    for (const BatchEntry& e : entries) {
+      failed += e.status == "ok" ? 0 : 1;
+      std::printf("%-24s %-7s %8.1f %9s %7s %9s %s\n", e.name.c_str(), e.status.c_str(), e.seconds,
+                  e.has_images ? std::to_string(e.psnr).substr(0, 6).c_str() : "-",
+                  e.has_images ? std::to_string(e.ssim).substr(0, 6).c_str() : "-",
+                  e.has_geometry ? std::to_string(e.accuracy_median_mm).substr(0, 6).c_str() : "-",
+                  e.error.c_str());
+    }
+    std::printf("batch: %zu captures, %d failed -> %s/summary.csv\n", entries.size(), failed,
+                o->out_dir.c_str());
   });
 }
 
@@ -586,7 +622,7 @@ int Main(int argc, char** argv) {
   AddRun(app);
   AddSynth(app);
   AddDemo(app);
-  AddNotBuilt(app, "batch", "Many captures, one summary table", "#8");
+  AddBatch(app);
   std::string command;
   for (int i = 1; i < argc && command.empty(); ++i) {
     if (argv[i][0] != '-') command = argv[i];

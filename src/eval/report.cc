@@ -95,6 +95,12 @@ std::string ReportHtml(const nlohmann::json& report) {
            << "</figcaption></figure>\n";
     }
   }
+  // For readers and for the headless-browser test: how many figures actually loaded.
+  html << "<p id=\"image-check\">images: not checked</p>\n"
+       << "<script>window.addEventListener('load',function(){var im=document.images,ok=0;"
+       << "for(var k=0;k<im.length;k++){if(im[k].complete&&im[k].naturalWidth>0)ok++;}"
+       << "document.getElementById('image-check').textContent='images: '+ok+' of '+im.length+"
+       << "' loaded';});</script>\n";
   if (report.contains("attribution")) {
     html << "<p><small>" << Escape(report["attribution"].get<std::string>()) << "</small></p>\n";
   }

@@ -242,6 +242,9 @@ TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& o,
   if (o.method == "poisson" && !cloud.HasNormals()) {
     ThrowError("mesh: Poisson reconstruction needs oriented normals, and the cloud has none.");
   }
+  // CGAL shuffles points (spatial sorting) with its default generator: a fixed seed makes two
+  // runs on the same cloud give the same mesh.
+  CGAL::get_default_random() = CGAL::Random(0);
   MeshSummary s;
   s.input_points = static_cast<int64_t>(cloud.vertices.size());
   std::vector<PointNormal> points;

@@ -16,6 +16,7 @@
 #include "facemvs/core/landmarks_io.h"
 #include "facemvs/core/logging.h"
 #include "facemvs/core/mesh_io.h"
+#include "facemvs/core/process.h"
 #include "facemvs/core/run_record.h"
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/eval/report.h"
@@ -130,6 +131,17 @@ void RunOptions::Check() const {
 RunSummary RunPipeline(const RunOptions& o) {
   o.Check();
   EnsureWritableDir(o.workspace);
+  // A run killed while writing leaves its temporary files (NAME.tmp.PID.N, never read): gone.
+  {
+    std::error_code ec;
+    std::vector<fs::path> stale;
+    for (const auto& e : fs::recursive_directory_iterator(o.workspace, ec)) {
+      if (e.is_regular_file(ec) && e.path().filename().string().find(".tmp.") != std::string::npos) {
+        stale.push_back(e.path());
+      }
+    }
+    for (const auto& p : stale) fs::remove(p, ec);
+  }
   const std::string ws = o.workspace;
   const auto at = [&](const std::string& p) { return JoinPath(ws, p); };
   std::string model_path = o.model_path;
@@ -277,6 +289,17 @@ RunSummary RunPipeline(const RunOptions& o) {
                     }});
   stages.push_back({"mesh", {}, {at("fused.ply"), at("fused_regularized.ply")},
                     {at("mesh/mesh.ply")}, [&]() -> std::string {
+                      if (!o.executable.empty()) {
+                        CreateDirs(at("logs"));
+                        ProcessOptions p;
+                        p.log_path = at("logs/mesh.log");
+                        const int status = RunProcess({o.executable, "mesh", "--workspace", ws}, p);
+                        if (status != 0) {
+                          ThrowError("run: the mesh stage failed (exit status ", status, "); see '",
+                                     p.log_path, "'.");
+                        }
+                        return "";
+                      }
                       MeshStageOptions m;
                       m.workspace = ws;
                       const MeshSummary s = RunMeshStage(m);

@@ -1,7 +1,9 @@
+#include "facemvs/pipeline/batch.h"
 #include "facemvs/pipeline/run.h"
 
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <regex>
 
@@ -71,6 +73,22 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
   }
   EXPECT_GE(figures, 9);
   EXPECT_NE(html.find("PSNR"), std::string::npos);
+  // Headless Chromium opens the page: every figure loads and a screenshot is taken.
+  const std::string page = "file://" + (dir / "ws/eval/report.html").string();
+  const std::string dom = (dir / "dom.html").string(), shot = (dir / "report.png").string();
+  const std::string chromium = "chromium --headless --no-sandbox --disable-gpu "
+                               "--virtual-time-budget=10000 ";
+  ASSERT_EQ(std::system((chromium + "--dump-dom '" + page + "' > '" + dom + "' 2>/dev/null").c_str()), 0)
+      << "chromium failed; scripts/setup.sh installs it";
+  const std::string loaded = ReadFileToString(dom);
+  const std::string expected =
+      "images: " + std::to_string(figures) + " of " + std::to_string(figures) + " loaded";
+  EXPECT_NE(loaded.find(expected), std::string::npos) << "the page did not load every figure";
+  EXPECT_NE(loaded.find("PSNR"), std::string::npos);
+  ASSERT_EQ(std::system((chromium + "--window-size=1280,3000 --screenshot='" + shot + "' '" +
+                         page + "' > /dev/null 2>&1").c_str()),
+            0);
+  EXPECT_GT(fs::file_size(shot), 20000u);
   // run.json: every stage with wall and CPU time and peak memory.
   const auto record = nlohmann::json::parse(ReadFileToString((dir / "ws/run.json").string()));
   int with_memory = 0;
@@ -91,6 +109,39 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
   const RunSummary third = RunPipeline(forced);
   EXPECT_EQ(StatusOf(third, "depth"), "skipped: outside --from/--to");
   EXPECT_EQ(StatusOf(third, "mesh"), "ran");
+  fs::remove_all(dir);
+}
+
+TEST(Batch, TwoCapturesAndABrokenOne) {
+  const fs::path dir = fs::temp_directory_path() / "batch";
+  fs::remove_all(dir);
+  for (const char* name : {"a_head", "b_head"}) {
+    SynthOptions s;
+    s.out_dir = (dir / "captures" / name).string();
+    s.views = 12;
+    s.width = 400, s.height = 300;
+    s.calibration_views = 0;
+    s.seed = name[0] == 'a' ? 1 : 2;
+    RunSynth(s, MakeBuiltinSubject());
+  }
+  fs::create_directories(dir / "captures/c_empty");  // no images
+  BatchOptions o;
+  o.captures_dir = (dir / "captures").string();
+  o.out_dir = (dir / "out").string();
+  o.run.holdout = 4;
+  o.run.model_path = "none";
+  o.jobs = 2;
+  const std::vector<BatchEntry> entries = RunBatch(o);
+  ASSERT_EQ(entries.size(), 3u);
+  EXPECT_EQ(entries[0].status, "ok");
+  EXPECT_EQ(entries[1].status, "ok");
+  EXPECT_EQ(entries[2].status, "failed");
+  EXPECT_FALSE(entries[2].error.empty());
+  EXPECT_TRUE(entries[0].has_images && entries[0].has_geometry);
+  const std::string csv = ReadFileToString((dir / "out/summary.csv").string());
+  std::printf("%s", csv.c_str());
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 4);
+  EXPECT_NE(csv.find("\"c_empty\",failed"), std::string::npos);
   fs::remove_all(dir);
 }
 

@@ -23,6 +23,11 @@ struct RunOptions {
   std::string reference_mesh;   // ground truth for geometry figures (optional)
   std::string eval_masks_dir;   // masks for image figures (default: the render's coverage)
   int max_image_size = 1600;
+  // The facemvs binary. When set, the mesh stage runs as a child process: CGAL's advancing
+  // front orders some of its work by memory address, so the same cloud meshed in a process
+  // whose heap earlier stages have used can come out differently; a fresh process makes a
+  // resumed run's mesh identical to an uninterrupted one's.
+  std::string executable;
   void Check() const;
 };
 
