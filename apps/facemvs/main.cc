@@ -522,6 +522,8 @@ void AddRun(CLI::App& app) {
   cmd->add_option("--to", o->to_stage, "Last stage to run");
   cmd->add_flag("--force", o->force, "Rerun stages even when up to date");
   cmd->add_option("--reference", o->reference_mesh, "Ground-truth mesh for geometry figures");
+  cmd->add_option("--reference-cameras", o->reference_cameras,
+                  "The reference's cameras: align the reconstruction to them first");
   cmd->add_option("--eval-masks", o->eval_masks_dir, "Masks (NAME.png) for image figures");
   cmd->add_option("--max-image-size", o->max_image_size, "Longer image side, px")
       ->capture_default_str();

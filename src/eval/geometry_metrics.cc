@@ -270,6 +270,17 @@ GeometryMetrics EvaluateGeometry(const TriangleMesh& reference, const TriangleMe
   return m;
 }
 
+std::vector<double> DistancesToMesh(const TriangleMesh& reference, const TriangleMesh& target,
+                                    const Sim3d& target_to_reference) {
+  const SurfaceDistance surface(reference);
+  std::vector<double> out(target.vertices.size());
+  for (size_t i = 0; i < target.vertices.size(); ++i) {
+    const Eigen::Vector3d p = target_to_reference * target.vertices[i].cast<double>();
+    out[i] = (surface.Closest(p) - p).norm();
+  }
+  return out;
+}
+
 Sim3d AlignCameraCenters(const SparseModel& estimated, const SparseModel& truth) {
   std::map<std::string, Eigen::Vector3d> true_centers;
   for (const auto& [id, image] : truth.images) true_centers[image.name] = image.ProjectionCenter();

@@ -19,7 +19,9 @@
 #include "facemvs/core/process.h"
 #include "facemvs/core/run_record.h"
 #include "facemvs/core/sparse_model.h"
+#include "facemvs/eval/geometry_metrics.h"
 #include "facemvs/eval/report.h"
+#include "facemvs/render/renderer.h"
 #include "facemvs/face/face_stage.h"
 #include "facemvs/mesh/reconstruct.h"
 #include "facemvs/morph/fit_stage.h"
@@ -344,6 +346,11 @@ RunSummary RunPipeline(const RunOptions& o) {
                         e.reference_mesh = o.reference_mesh;
                         e.target = at("mesh/mesh.ply");
                         e.cameras_dir = at("eval/cameras_all");
+                        if (!o.reference_cameras.empty()) {
+                          e.cameras_dir = o.reference_cameras;
+                          e.align = "cameras";
+                          e.estimated_cameras_dir = at("eval/cameras_all");
+                        }
                         e.out_json = at("eval/geometry.json");
                         report["geometry"] = RunEval(e)["geometry"];
                       }
@@ -447,6 +454,42 @@ RunSummary RunPipeline(const RunOptions& o) {
           figures.push_back(
               {{"title", "landmarks " + name}, {"path", "figures/" + stem + "_landmarks.png"}});
         }
+      }
+    }
+    // Geometry error painted on the mesh (0 to 1 mm, turbo), seen from a held-out camera.
+    if (!o.reference_mesh.empty() && FileExists(at("mesh/mesh.ply")) && !holdout.empty()) {
+      TriangleMesh mesh = ReadPlyFile(at("mesh/mesh.ply"));
+      const SparseModel cameras = ReadSparseModelText(at("eval/cameras_all"));
+      Sim3d to_reference;
+      if (!o.reference_cameras.empty()) {
+        to_reference = AlignCameraCenters(cameras, ReadSparseModelText(o.reference_cameras));
+      }
+      const TriangleMesh reference = ReadMeshFile(o.reference_mesh);
+      const std::vector<double> distance = DistancesToMesh(reference, mesh, to_reference);
+      cv::Mat level(1, static_cast<int>(distance.size()), CV_8U);
+      for (size_t i = 0; i < distance.size(); ++i) {
+        level.at<uchar>(0, static_cast<int>(i)) =
+            static_cast<uchar>(std::min(255.0, 255.0 * distance[i] / 0.001));
+      }
+      cv::Mat rgb;
+      cv::applyColorMap(level, rgb, cv::COLORMAP_TURBO);
+      mesh.colors.resize(mesh.vertices.size());
+      for (size_t i = 0; i < mesh.vertices.size(); ++i) {
+        const cv::Vec3b c = rgb.at<cv::Vec3b>(0, static_cast<int>(i));
+        mesh.colors[i] = Eigen::Vector3f(c[2], c[1], c[0]) / 255.0f;
+      }
+      RenderOptions unlit;
+      unlit.unlit = true;
+      auto renderer = CreateRenderer(RendererType::kEmbree, mesh, unlit);
+      for (const auto& [id, image] : cameras.images) {
+        if (image.name != holdout[holdout.size() / 2]) continue;
+        const RenderResult r = renderer->Render(cameras.CameraOf(image), image.cam_from_world);
+        cv::Mat out;
+        r.color.convertTo(out, CV_8UC3, 255.0);
+        out.setTo(cv::Scalar::all(255), r.mask == 0);
+        WriteImage(at("eval/figures/geometry_error.png"), out);
+        figures.push_back({{"title", "distance to the reference, 0 (blue) to 1 mm (red), " + image.name},
+                           {"path", "figures/geometry_error.png"}});
       }
     }
     nlohmann::json stage_rows = nlohmann::json::array();

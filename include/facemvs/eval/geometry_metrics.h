@@ -51,6 +51,11 @@ SurfaceSamples SampleSurface(const TriangleMesh& mesh, double spacing, uint32_t 
 GeometryMetrics EvaluateGeometry(const TriangleMesh& reference, const TriangleMesh& target,
                                  const SparseModel* cameras, const GeometryEvalOptions& options);
 
+// Distance of every vertex of `target` (mapped by `target_to_reference`) to the surface of
+// `reference`, in metres.
+std::vector<double> DistancesToMesh(const TriangleMesh& reference, const TriangleMesh& target,
+                                    const Sim3d& target_to_reference = Sim3d());
+
 // The similarity mapping estimated camera centres onto true ones, matched by image name.
 Sim3d AlignCameraCenters(const SparseModel& estimated, const SparseModel& truth);
 void TransformMesh(const Sim3d& sim, TriangleMesh* mesh);

@@ -21,6 +21,10 @@ struct RunOptions {
   std::string from_stage, to_stage;  // run only this range (earlier outputs must exist)
   bool force = false;           // rerun stages even when their outputs are up to date
   std::string reference_mesh;   // ground truth for geometry figures (optional)
+  // The reference's cameras (COLMAP text): the reconstruction is aligned to them by a
+  // similarity of the camera centres before measuring (structure from motion has its own
+  // frame and scale). Empty: the reference lives in the workspace's frame.
+  std::string reference_cameras;
   std::string eval_masks_dir;   // masks for image figures (default: the render's coverage)
   int max_image_size = 1600;
   // The facemvs binary. When set, the mesh stage runs as a child process: CGAL's advancing
