@@ -403,7 +403,7 @@ RunSummary RunPipeline(const RunOptions& o) {
     CreateDirs(at("eval/figures"));
     nlohmann::json figures = nlohmann::json::array();
     holdout = HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
-    for (size_t i = 0; i < holdout.size() && i < 3; ++i) {
+    for (size_t i = 0; i < holdout.size(); ++i) {
       const std::string& name = holdout[i];
       const std::string render = at("eval/renders_embree/" + name);
       if (!FileExists(render) || !FileExists(at("images/" + name))) continue;
