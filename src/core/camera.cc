@@ -75,6 +75,13 @@ Camera Camera::Create(CameraModel model, int width, int height, const Intrinsics
   return camera;
 }
 
+Eigen::Matrix3d Camera::CalibrationMatrix() const {
+  const Intrinsics k = GetIntrinsics();
+  Eigen::Matrix3d m;
+  m << k.fx, 0, k.cx, 0, k.fy, k.cy, 0, 0, 1;
+  return m;
+}
+
 Intrinsics Camera::GetIntrinsics() const {
   FACEMVS_CHECK(static_cast<int>(params.size()) == CameraModelNumParams(model));
   Intrinsics k;

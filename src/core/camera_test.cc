@@ -102,6 +102,17 @@ TEST(Rigid, LookAtAndSimilarity) {
   EXPECT_NEAR(est.scale, 2.5, 1e-9);
   EXPECT_NEAR((est.translation - truth.translation).norm(), 0, 1e-9);
   EXPECT_NEAR(est.rotation.angularDistance(truth.rotation), 0, 1e-9);
+  // The inverse maps dst back onto src.
+  const Sim3d inverse = est.Inverse();
+  for (int i = 0; i < 10; ++i) {
+    EXPECT_NEAR((inverse * Eigen::Vector3d(dst.col(i)) - Eigen::Vector3d(src.col(i))).norm(), 0, 1e-9);
+  }
+}
+
+TEST(Camera, CalibrationMatrixProjectsLikeThePinhole) {
+  const Camera camera = Camera::Create(CameraModel::kPinhole, 800, 600, {520, 530, 401, 299.5});
+  const Eigen::Vector3d p = camera.CalibrationMatrix() * Eigen::Vector3d(0.1, -0.2, 1);
+  EXPECT_NEAR((p.head<2>() - camera.ImgFromCam({0.1, -0.2})).norm(), 0, 1e-12);
 }
 
 }  // namespace

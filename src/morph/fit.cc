@@ -215,14 +215,6 @@ Sim3d SimFromPose(const double* pose) {
   return s;
 }
 
-Sim3d Inverse(const Sim3d& s) {
-  Sim3d inv;
-  inv.scale = 1 / s.scale;
-  inv.rotation = s.rotation.conjugate();
-  inv.translation = -(inv.rotation * s.translation) * inv.scale;
-  return inv;
-}
-
 // RANSAC over minimal sets of non-contour landmarks, then Umeyama on all inliers.
 Sim3d InitialSimilarity(const std::vector<Landmark3D>& landmarks, const LinearModel& lm,
                         const MorphableModel& m, const FitOptions& o, int* inliers_out) {
@@ -330,8 +322,9 @@ void FitOptions::Check() const {
 
 void RegularizeOptions::Check() const {
   if (!(max_distance > 0 && support_radius > 0 && sample_spacing > 0 &&
-        max_fill_distance > support_radius)) {
-    ThrowError("Regularization distances must be positive.");
+        max_fill_distance > support_radius && max_outlier_distance > max_distance)) {
+    ThrowError("Regularization distances must be positive, the fill distance above the support "
+               "radius and the outlier distance above the drop distance.");
   }
 }
 
@@ -356,10 +349,11 @@ FitResult FitMorphableModel(const MorphableModel& m, const FitInput& input, cons
   const Region region = MakeRegion(m, o.region);
   FitResult result;
   result.region_vertices = region.vertices;
+  result.region = o.region;
   Sim3d model_from_world;
   std::vector<bool> landmark_used(input.landmarks.size(), true);
   if (input.initial_world_from_model) {
-    model_from_world = Inverse(*input.initial_world_from_model);
+    model_from_world = input.initial_world_from_model->Inverse();
     result.landmark_inliers = static_cast<int>(input.landmarks.size());
   } else {
     model_from_world = InitialSimilarity(input.landmarks, lm, m, o, &result.landmark_inliers);
@@ -515,7 +509,7 @@ FitResult FitMorphableModel(const MorphableModel& m, const FitInput& input, cons
   model_from_centred = SimFromPose(pose);
   model_from_world = model_from_centred;
   model_from_world.translation = model_from_centred.translation - model_from_centred.scale * (model_from_centred.rotation * origin);
-  result.world_from_model = Inverse(model_from_world);
+  result.world_from_model = model_from_world.Inverse();
 
   // Residual statistics and the scale's uncertainty (covariance of log scale, scaled by the
   // reduced chi-square so that it reflects the residuals actually seen).
@@ -637,9 +631,8 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
                              const TriangleMesh& cloud, const RegularizeOptions& o,
                              RegularizeSummary* summary) {
   o.Check();
-  const Sim3d model_from_world = Inverse(fit.world_from_model);
-  FitOptions fo;
-  const Region region = MakeRegion(m, fo.region);
+  const Sim3d model_from_world = fit.world_from_model.Inverse();
+  const Region region = MakeRegion(m, fit.region);
   const Eigen::VectorXd shape = fit.refined_shape.cast<double>();
   const SurfaceIndex index(m, region, shape);
   RegularizeSummary s;
@@ -653,7 +646,7 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
     Match match;
     bool border = false;
     const bool on_region = index.Closest(y, &match, &border) && !border;
-    if (on_region && match.distance > o.max_distance && match.distance < 4 * fo.max_correspondence) {
+    if (on_region && match.distance > o.max_distance && match.distance < o.max_outlier_distance) {
       // Near the fitted face but off its surface: an outlier the prior rules out. Points
       // farther away belong to hair, ears or shoulders, which the model does not describe.
       ++s.dropped;

@@ -134,10 +134,7 @@ void AddTiePoints(const std::map<int, cv::Mat>& geometric, int step, SparseModel
   };
   std::vector<View> views;
   for (const auto& [id, depth] : geometric) {
-    const Intrinsics in = model->CameraOf(model->images.at(id)).GetIntrinsics();
-    Eigen::Matrix3d k;
-    k << in.fx, 0, in.cx, 0, in.fy, in.cy, 0, 0, 1;
-    views.push_back({id, k, &depth});
+    views.push_back({id, model->CameraOf(model->images.at(id)).CalibrationMatrix(), &depth});
   }
   int64_t next_id = 1;
   for (const View& ref : views) {

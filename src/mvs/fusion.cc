@@ -46,17 +46,16 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   }
   const SparseModel model = ReadSparseModelText(JoinPath(dense, "sparse"));
   std::vector<View> views;
-  uint32_t index_in_model = 0;
+  uint32_t index_in_model = 0;  // counts every image, with or without a depth map
   for (const auto& [id, image] : model.images) {
-    ++index_in_model;
+    const uint32_t index = index_in_model++;
     const std::string depth_path =
         JoinPath(dense, "stereo/depth_maps/" + image.name + "." + o.depth_type + ".bin");
     if (!FileExists(depth_path)) continue;
     View v;
     v.image = &image;
-    v.index = index_in_model - 1;
-    const Intrinsics k = model.CameraOf(image).GetIntrinsics();
-    v.k << k.fx, 0, k.cx, 0, k.fy, k.cy, 0, 0, 1;
+    v.index = index;
+    v.k = model.CameraOf(image).CalibrationMatrix();
     v.k_inv = v.k.inverse();
     v.r = image.cam_from_world.rotation.toRotationMatrix();
     v.t = image.cam_from_world.translation;

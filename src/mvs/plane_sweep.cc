@@ -12,13 +12,6 @@
 namespace facemvs {
 namespace {
 
-Eigen::Matrix3d K(const Camera& camera) {
-  const Intrinsics k = camera.GetIntrinsics();
-  Eigen::Matrix3d m;
-  m << k.fx, 0, k.cx, 0, k.fy, k.cy, 0, 0, 1;
-  return m;
-}
-
 cv::Mat ToGrayFloat(const cv::Mat& image) {
   cv::Mat gray = image;
   if (image.channels() == 3) cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
@@ -51,11 +44,11 @@ internal::SweepSource MakeSource(const SparseModel& model, const Image& ref, int
   Eigen::Matrix3d to_index = Eigen::Matrix3d::Identity(), from_index = Eigen::Matrix3d::Identity();
   to_index(0, 2) = to_index(1, 2) = -0.5;
   from_index(0, 2) = from_index(1, 2) = 0.5;
-  const Eigen::Matrix3d ks = K(model.CameraOf(src));
+  const Eigen::Matrix3d ks = model.CameraOf(src).CalibrationMatrix();
   internal::SweepSource s;
   s.gray = gray;
-  s.m = to_index * ks * src_from_ref.rotation.toRotationMatrix() * K(model.CameraOf(ref)).inverse() *
-        from_index;
+  s.m = to_index * ks * src_from_ref.rotation.toRotationMatrix() *
+        model.CameraOf(ref).CalibrationMatrix().inverse() * from_index;
   s.b = to_index * ks * src_from_ref.translation;
   return s;
 }
@@ -200,7 +193,7 @@ cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>&
   const Camera& ref_cam = model.CameraOf(ref);
   const cv::Mat& depth = depths.at(ref_image_id);
   cv::Mat out = cv::Mat::zeros(depth.size(), CV_32F);
-  const Eigen::Matrix3d kr = K(ref_cam), kr_inv = kr.inverse();
+  const Eigen::Matrix3d kr = ref_cam.CalibrationMatrix(), kr_inv = kr.inverse();
   struct Src {
     Eigen::Matrix3d k, k_inv, r;
     Eigen::Vector3d t;
@@ -213,7 +206,7 @@ cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>&
     if (it == depths.end()) continue;
     const Image& image = model.images.at(s);
     const Rigid3d src_from_ref = image.cam_from_world * ref.cam_from_world.Inverse();
-    const Eigen::Matrix3d ks = K(model.CameraOf(image));
+    const Eigen::Matrix3d ks = model.CameraOf(image).CalibrationMatrix();
     srcs.push_back({ks, ks.inverse(), src_from_ref.rotation.toRotationMatrix(),
                     src_from_ref.translation, &it->second, s});
   }
@@ -263,7 +256,7 @@ cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>&
 }
 
 cv::Mat NormalsFromDepth(const Camera& camera, const cv::Mat& depth) {
-  const Eigen::Matrix3d k_inv = K(camera).inverse();
+  const Eigen::Matrix3d k_inv = camera.CalibrationMatrix().inverse();
   cv::Mat normals(depth.size(), CV_32FC3, cv::Scalar::all(0));
   const auto point = [&](int x, int y) {
     return Eigen::Vector3d(depth.at<float>(y, x) * (k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1)));

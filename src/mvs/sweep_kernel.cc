@@ -1,7 +1,6 @@
 #include "sweep_kernel.h"
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <opencv2/core.hpp>
 

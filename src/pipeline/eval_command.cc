@@ -1,5 +1,4 @@
 #include <cmath>
-#include <filesystem>
 #include <opencv2/imgproc.hpp>
 #include <set>
 
@@ -15,7 +14,6 @@
 #include "facemvs/pipeline/commands.h"
 
 namespace facemvs {
-namespace fs = std::filesystem;
 namespace {
 
 // PSNR of identical images is infinite; JSON has no infinity, so reports cap it.
@@ -39,11 +37,9 @@ nlohmann::json EvaluateImages(const EvalCommandOptions& o) {
   if (!o.holdout.empty()) {
     for (const auto& n : o.holdout) stems.insert(FileStem(n));
   } else {
-    for (const auto& entry : fs::directory_iterator(renders)) {
-      const std::string ext = FileExtensionLower(entry.path().string());
-      if (entry.is_regular_file() && (ext == ".png" || ext == ".jpg")) {
-        stems.insert(entry.path().stem().string());
-      }
+    for (const std::string& name : ListDirectory(renders)) {
+      const std::string ext = FileExtensionLower(name);
+      if (ext == ".png" || ext == ".jpg") stems.insert(FileStem(name));
     }
   }
   if (stems.empty()) ThrowError("No renders found in '", renders, "' to compare with photos.");

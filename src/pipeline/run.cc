@@ -1,6 +1,5 @@
 #include "facemvs/pipeline/run.h"
 
-#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -156,9 +155,13 @@ RunSummary RunPipeline(const RunOptions& o) {
       {"holdout", o.holdout}, {"reference", o.reference_mesh}, {"max_image_size", o.max_image_size}};
   std::string camera_json = o.camera_json;
   if (!o.calibration_dir.empty()) camera_json = at("calibration/camera.json");
+  // The held-out views follow from all cameras (written by the cameras stage, which a
+  // resumed run may skip).
+  const auto held_out = [&]() {
+    return HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
+  };
   std::vector<std::string> holdout;
   RunSummary summary;
-  nlohmann::json points = nlohmann::json::object();
 
   std::vector<Stage> stages;
   stages.push_back({"calibrate", {{"dir", o.calibration_dir}}, {o.calibration_dir},
@@ -269,8 +272,7 @@ RunSummary RunPipeline(const RunOptions& o) {
                     [&]() -> std::string {
                       FusionOptions f;
                       f.workspace = ws;
-                      const FusionSummary s = RunFusion(f);
-                      points["fused"] = s.points;
+                      RunFusion(f);
                       return "";
                     }});
   stages.push_back({"fit", {{"model", model_path}}, {at("fused.ply"), at("landmarks3d.txt")},
@@ -284,9 +286,7 @@ RunSummary RunPipeline(const RunOptions& o) {
                       FitStageOptions f;
                       f.workspace = ws;
                       f.model_path = model_path;
-                      const FitStageSummary s = RunFitStage(f);
-                      points["regularize_dropped"] = s.regularize.dropped;
-                      points["regularize_added"] = s.regularize.added;
+                      RunFitStage(f);
                       return "";
                     }});
   stages.push_back({"mesh", {}, {at("fused.ply"), at("fused_regularized.ply")},
@@ -304,8 +304,7 @@ RunSummary RunPipeline(const RunOptions& o) {
                       }
                       MeshStageOptions m;
                       m.workspace = ws;
-                      const MeshSummary s = RunMeshStage(m);
-                      points["mesh_faces"] = s.faces;
+                      RunMeshStage(m);
                       return "";
                     }});
   stages.push_back({"texture", {}, {}, {}, [&]() -> std::string {
@@ -313,7 +312,7 @@ RunSummary RunPipeline(const RunOptions& o) {
                     }});
   stages.push_back({"render", {}, {at("mesh/mesh.ply"), at("eval/cameras_holdout")},
                     {at("eval/renders_embree"), at("eval/renders_osmesa")}, [&]() -> std::string {
-                      holdout = HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
+                      holdout = held_out();
                       if (holdout.empty()) return "skipped: no held-out views (--holdout)";
                       for (RendererType type : {RendererType::kEmbree, RendererType::kOSMesa}) {
                         RenderCommandOptions r;
@@ -328,7 +327,7 @@ RunSummary RunPipeline(const RunOptions& o) {
                     }});
   nlohmann::json report = nlohmann::json::object();
   stages.push_back({"eval", {}, {}, {}, [&]() -> std::string {
-                      holdout = HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
+                      holdout = held_out();
                       if (!holdout.empty()) {
                         for (const char* name : {"embree", "osmesa"}) {
                           EvalCommandOptions e;
@@ -402,7 +401,7 @@ RunSummary RunPipeline(const RunOptions& o) {
   if (last >= index_of("report", 0)) {
     CreateDirs(at("eval/figures"));
     nlohmann::json figures = nlohmann::json::array();
-    holdout = HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
+    holdout = held_out();
     for (size_t i = 0; i < holdout.size(); ++i) {
       const std::string& name = holdout[i];
       const std::string render = at("eval/renders_embree/" + name);
@@ -457,8 +456,14 @@ RunSummary RunPipeline(const RunOptions& o) {
       }
     }
     // Geometry error painted on the mesh (0 to 1 mm, turbo), seen from a held-out camera.
-    if (!o.reference_mesh.empty() && FileExists(at("mesh/mesh.ply")) && !holdout.empty()) {
-      TriangleMesh mesh = ReadPlyFile(at("mesh/mesh.ply"));
+    // Counts come from the files, so that a resumed run (stages skipped) reports them too.
+    nlohmann::json points = nlohmann::json::object();
+    TriangleMesh mesh;
+    if (FileExists(at("mesh/mesh.ply"))) {
+      mesh = ReadPlyFile(at("mesh/mesh.ply"));
+      points["mesh_faces"] = mesh.faces.size();
+    }
+    if (!o.reference_mesh.empty() && !mesh.vertices.empty() && !holdout.empty()) {
       const SparseModel cameras = ReadSparseModelText(at("eval/cameras_all"));
       Sim3d to_reference;
       if (!o.reference_cameras.empty()) {
@@ -498,10 +503,11 @@ RunSummary RunPipeline(const RunOptions& o) {
     }
     report["stages"] = stage_rows;
     if (FileExists(at("fused.ply"))) points["fused"] = ReadPlyFile(at("fused.ply")).vertices.size();
-    if (FileExists(at("fused_regularized.ply"))) {
-      const TriangleMesh r = ReadPlyFile(at("fused_regularized.ply"));
-      points["regularized"] = r.vertices.size();
-      points["regularized_prior"] = std::count(r.prior.begin(), r.prior.end(), 1);
+    if (FileExists(at("fused_regularized.ply")) && FileExists(at("fit/fit.json"))) {
+      const auto fit = nlohmann::json::parse(ReadFileToString(at("fit/fit.json")));
+      points["regularize_dropped"] = fit["regularize"]["dropped"];
+      points["regularize_added"] = fit["regularize"]["added"];
+      points["regularized"] = fit["regularize"]["output"];
     }
     report["points"] = points;
     report["figures"] = figures;

@@ -40,6 +40,9 @@ struct Camera {
   static Camera Create(CameraModel model, int width, int height, const Intrinsics& intrinsics);
 
   Intrinsics GetIntrinsics() const;
+  // K = [fx 0 cx; 0 fy cy; 0 0 1] (COLMAP convention: pixel centres at +0.5); distortion,
+  // if any, is not in it.
+  Eigen::Matrix3d CalibrationMatrix() const;
   bool HasDistortion() const;
   // Throws facemvs::Error when sizes or parameters are invalid.
   void Check() const;

@@ -41,6 +41,13 @@ struct Sim3d {
   Eigen::Vector3d operator*(const Eigen::Vector3d& point) const {
     return scale * (rotation * point) + translation;
   }
+  Sim3d Inverse() const {
+    Sim3d inv;
+    inv.scale = 1 / scale;
+    inv.rotation = rotation.conjugate();
+    inv.translation = -(inv.rotation * translation) * inv.scale;
+    return inv;
+  }
   // Umeyama's least-squares similarity mapping `src` onto `dst` (columns are points);
   // needs at least 3 non-collinear points.
   static Sim3d Estimate(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst);

@@ -65,6 +65,7 @@ struct FitResult {
   Eigen::VectorXd identity, expression;  // standardised coefficients
   Eigen::VectorXf shape;          // linear model shape, model frame (3N)
   Eigen::VectorXf refined_shape;  // with non-rigid offsets (== shape without refinement)
+  std::string region;                // FitOptions::region the fit used
   std::vector<int> region_vertices;  // vertices the data was matched to
   int landmark_inliers = 0;
   double landmark_rms = 0;      // model metres, after the fit
@@ -83,6 +84,9 @@ TriangleMesh FittedWorldMesh(const MorphableModel& model, const FitResult& fit, 
 
 struct RegularizeOptions {
   double max_distance = 0.003;  // fused points farther from the fitted face are dropped (model m)
+  // ... up to this distance; farther ones belong to hair, ears or shoulders, which the model
+  // does not describe, and are kept.
+  double max_outlier_distance = 0.032;
   double support_radius = 0.0012;  // fitted-face samples with no fused point this near are added
   double sample_spacing = 0.0006;  // of the fitted surface samples
   // Holes are filled only this close to fused points: far from any observation the model's
