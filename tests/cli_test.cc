@@ -109,7 +109,8 @@ TEST(Cli, RunKilledAndResumed) {
                           r["geometry"]["accuracy_median_mm"].get<double>());
   };
   const auto clean = figures(dir / "clean");
-  const fs::path ws = dir / "killed";
+  // A much longer path than the clean run's: the mesh must not depend on it.
+  const fs::path ws = dir / "killed at five moments and resumed each time, ä longer path";
   for (double after : {0.7, 1.5, 2.5, 3.5, 5.0}) {
     RunCommand("timeout -s KILL " + std::to_string(after) + " " + Quote(FACEMVS_BINARY) + " " +
                run(ws));
@@ -119,6 +120,10 @@ TEST(Cli, RunKilledAndResumed) {
   const auto resumed = figures(ws);
   EXPECT_DOUBLE_EQ(resumed.first, clean.first);
   EXPECT_DOUBLE_EQ(resumed.second, clean.second);
+  for (const char* file : {"fused.ply", "mesh/mesh.ply"}) {
+    EXPECT_EQ(ReadFileToString((ws / file).string()), ReadFileToString((dir / "clean" / file).string()))
+        << file << " differs";
+  }
   // Nothing half-written is left behind.
   for (const auto& e : fs::recursive_directory_iterator(ws)) {
     EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();

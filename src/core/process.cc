@@ -66,6 +66,9 @@ int RunProcess(const std::vector<std::string>& argv, const ProcessOptions& optio
     ::dup2(null_fd, STDIN_FILENO);
     ::dup2(log_fd >= 0 ? log_fd : null_fd, STDOUT_FILENO);
     ::dup2(log_fd >= 0 ? log_fd : null_fd, STDERR_FILENO);
+    if (!options.working_directory.empty() && ::chdir(options.working_directory.c_str()) != 0) {
+      ::_exit(126);
+    }
     ::execve(exe.c_str(), args.data(), envp.data());
     ::_exit(127);
   }

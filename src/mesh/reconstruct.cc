@@ -16,6 +16,7 @@
 #include <OpenMesh/Tools/Decimater/DecimaterT.hh>
 #include <OpenMesh/Tools/Decimater/ModQuadricT.hh>
 
+#include <algorithm>
 #include <chrono>
 #include <map>
 #include <queue>
@@ -146,6 +147,17 @@ std::vector<std::vector<OMesh::HalfedgeHandle>> OpenMeshBoundaryLoops(const OMes
     loops.push_back(loop);
   }
   return loops;
+}
+
+// Rotates each face to start at its smallest index (orientation kept), then sorts the faces.
+void CanonicalizeFaceOrder(TriangleMesh* mesh) {
+  for (auto& f : mesh->faces) {
+    while (f[0] > f[1] || f[0] > f[2]) f = Eigen::Vector3i(f[1], f[2], f[0]);
+  }
+  std::sort(mesh->faces.begin(), mesh->faces.end(),
+            [](const Eigen::Vector3i& a, const Eigen::Vector3i& b) {
+              return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
+            });
 }
 
 SurfaceMesh ToSurfaceMesh(const TriangleMesh& mesh) {
@@ -290,6 +302,10 @@ TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& o,
     for (const auto& f : facets) {
       raw.faces.emplace_back(static_cast<int>(f[0]), static_cast<int>(f[1]), static_cast<int>(f[2]));
     }
+    // The facets come out in an order that follows heap addresses (CGAL compares handles), so
+    // the same cloud gave differently ordered meshes, and after clean-up different meshes,
+    // depending on the process's earlier allocations. A canonical order removes that.
+    CanonicalizeFaceOrder(&raw);
   }
   s.faces_reconstructed = static_cast<int64_t>(raw.faces.size());
 

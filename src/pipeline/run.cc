@@ -292,10 +292,15 @@ RunSummary RunPipeline(const RunOptions& o) {
   stages.push_back({"mesh", {}, {at("fused.ply"), at("fused_regularized.ply")},
                     {at("mesh/mesh.ply")}, [&]() -> std::string {
                       if (!o.executable.empty()) {
+                        // CGAL's reconstructions break ties by heap address, so the mesh
+                        // depends on the allocations made before it. A fresh process that
+                        // sees the same arguments whatever the workspace's path (it runs
+                        // inside it) makes that history, and so the mesh, reproducible.
                         CreateDirs(at("logs"));
                         ProcessOptions p;
                         p.log_path = at("logs/mesh.log");
-                        const int status = RunProcess({o.executable, "mesh", "--workspace", ws}, p);
+                        p.working_directory = ws;
+                        const int status = RunProcess({o.executable, "mesh", "--workspace", "."}, p);
                         if (status != 0) {
                           ThrowError("run: the mesh stage failed (exit status ", status, "); see '",
                                      p.log_path, "'.");

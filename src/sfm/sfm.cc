@@ -190,7 +190,9 @@ SfmSummary RunSfm(const SfmOptions& o) {
     fs::remove(log, ec);
     LogInfo("sfm: colmap ", step, " (log: ", log, ")");
     args.insert(args.begin(), {o.colmap, step});
-    const int status = RunProcess(args, {log, {}});
+    ProcessOptions process;
+    process.log_path = log;
+    const int status = RunProcess(args, process);
     if (status != 0 && step == "mapper") {
       ThrowError("sfm: ", MapperHint(log), "; none of the ", photos.size(), " photos in '",
                  o.images_dir, "' registered (log: ", log,

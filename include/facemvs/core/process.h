@@ -14,6 +14,8 @@ struct ProcessOptions {
   std::string log_path;  // stdout and stderr are appended here
   // Extra environment entries, NAME=VALUE (QT_QPA_PLATFORM=offscreen is always set).
   std::vector<std::string> environment;
+  // The child's working directory; empty keeps the parent's.
+  std::string working_directory;
 };
 
 // Runs argv[0] (searched on PATH) and waits; returns its exit status (128 + signal when it was

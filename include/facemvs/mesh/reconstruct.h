@@ -45,7 +45,10 @@ struct MeshSummary {
   double seconds = 0;
 };
 
-// `cloud` needs normals (oriented outwards) for Poisson.
+// `cloud` needs normals (oriented outwards) for Poisson. CGAL 5.5 breaks ties between equal
+// priorities by heap address (advancing front's border set, Poisson's mesher), so the result
+// is reproducible for the same process history, not across arbitrary ones; run it in a fresh
+// process with fixed arguments (as `facemvs run` does) for bitwise-repeatable meshes.
 TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& options,
                                 MeshSummary* summary = nullptr);
 

@@ -29,8 +29,9 @@ struct RunOptions {
   int max_image_size = 1600;
   // The facemvs binary. When set, the mesh stage runs as a child process: CGAL's advancing
   // front orders some of its work by memory address, so the same cloud meshed in a process
-  // whose heap earlier stages have used can come out differently; a fresh process makes a
-  // resumed run's mesh identical to an uninterrupted one's.
+  // whose heap earlier stages have used can come out differently; a fresh process started
+  // inside the workspace (so a longer path allocates nothing more) makes a resumed run's mesh
+  // identical to an uninterrupted one's, wherever the workspace lives.
   std::string executable;
   void Check() const;
 };
