@@ -15,7 +15,7 @@ PACKAGES=(
   libhdf5-dev libtbb-dev
   libcli11-dev nlohmann-json3-dev
   libgtest-dev libbenchmark-dev
-  python3 python3-numpy python3-skimage
+  python3 python3-numpy python3-skimage python3-pil python3-venv python3-pip
   chromium
 )
 
@@ -32,6 +32,26 @@ if [ "${#missing[@]}" -gt 0 ]; then
   if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+# Test-only clients of the outputs: trimesh from PyPI (not packaged in Debian 12) in a venv
+# that also sees Debian's numpy and Pillow, and the Khronos glTF validator from npm. The
+# tool itself never needs them; a failure here only warns, and texture/clients says so.
+TOOLS=.tools
+if ! "$TOOLS/venv/bin/python" -c "import trimesh" 2>/dev/null; then
+  { python3_sys=/usr/bin/python3 && "$python3_sys" -m venv --system-site-packages "$TOOLS/venv" &&
+    "$TOOLS/venv/bin/pip" install -q --disable-pip-version-check "trimesh==5.2.5"; } \
+    || echo "setup: warning: could not install trimesh from PyPI (texture/clients will fail)"
+fi
+if [ ! -d "$TOOLS/node/node_modules/gltf-validator" ]; then
+  if ! command -v npm > /dev/null; then
+    SUDO=""
+    if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends nodejs npm
+  fi
+  { mkdir -p "$TOOLS/node" &&
+    npm install --silent --no-audit --no-fund --prefix "$TOOLS/node" gltf-validator@2.0.0-dev.3.10; } \
+    || echo "setup: warning: could not install gltf-validator from npm (texture/clients will fail)"
 fi
 
 BUILD_TYPE="${FACEMVS_BUILD_TYPE:-Release}"

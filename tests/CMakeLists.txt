@@ -10,3 +10,10 @@ if(FACEMVS_PYTHON)
                        TIMEOUT 300
                        ENVIRONMENT "TMPDIR=${PROJECT_BINARY_DIR}/test_tmp/eval_skimage_agreement")
 endif()
+
+# Real clients read the outputs: trimesh (PyPI) and the Khronos glTF validator (npm), both
+# installed into .tools/ by scripts/setup.sh.
+add_test(NAME texture/clients
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/clients/run_clients_test.sh $<TARGET_FILE:facemvs>
+                 ${PROJECT_SOURCE_DIR}/.tools ${PROJECT_BINARY_DIR}/test_tmp/texture_clients)
+set_tests_properties(texture/clients PROPERTIES LABELS "texture" TIMEOUT 300)

@@ -74,7 +74,7 @@ void ExpectNothingWritten(const fs::path& out) {
   }
 }
 
-TEST(Cli, HelpListsEveryCommandAndUnbuiltOnesSaySo) {
+TEST(Cli, HelpListsEveryCommand) {
   const Result help = Facemvs("--help");
   EXPECT_EQ(help.exit_code, 0);
   for (const char* c : {"calibrate", "sfm", "import", "export", "landmarks", "mask", "depth",
@@ -82,9 +82,10 @@ TEST(Cli, HelpListsEveryCommandAndUnbuiltOnesSaySo) {
                         "demo", "batch"}) {
     EXPECT_NE(help.out.find(std::string("  ") + c + " "), std::string::npos) << c;
   }
-  const Result texture = Facemvs("texture --workspace /tmp/x");  // not built yet
-  EXPECT_EQ(texture.exit_code, 3);
-  ExpectOneSentence(texture, "not built yet");
+  EXPECT_EQ(help.out.find("not built"), std::string::npos) << "every command is built";
+  const Result texture = Facemvs("texture --workspace /nonexistent/ws");
+  EXPECT_EQ(texture.exit_code, 1);
+  ExpectOneSentence(texture, "mesh.ply");
   EXPECT_EQ(Facemvs("synth --help").exit_code, 0);
   const Result bad = Facemvs("synth --no-such-option 3");
   EXPECT_EQ(bad.exit_code, 2);

@@ -1,6 +1,6 @@
 // facemvs command line: parses options into each stage's options struct and calls its
 // RunX(). Exit status: 0 success, 1 bad input or failure (one sentence on stderr), 2 usage
-// error, 3 command not built yet.
+// error.
 #include <CLI/CLI.hpp>
 #include <opencv2/core/utility.hpp>
 #include <algorithm>
@@ -18,6 +18,7 @@
 #include "facemvs/core/run_record.h"
 #include "facemvs/face/face_stage.h"
 #include "facemvs/mesh/reconstruct.h"
+#include "facemvs/texture/texture.h"
 #include "facemvs/morph/fit_stage.h"
 #include "facemvs/mvs/depth_stage.h"
 #include "facemvs/mvs/fusion.h"
@@ -31,13 +32,6 @@
 
 namespace facemvs {
 namespace {
-
-constexpr int kExitNotBuilt = 3;
-
-struct NotBuilt {
-  std::string command;
-  std::string issue;
-};
 
 void ParseSize(const std::string& text, int* width, int* height) {
   const auto x = text.find('x');
@@ -589,11 +583,33 @@ void AddDemo(CLI::App& app) {
   cmd->callback([=]() { RunDemo(*o); });
 }
 
-void AddNotBuilt(CLI::App& app, const std::string& name, const std::string& what,
-                 const std::string& issue) {
-  auto* cmd = app.add_subcommand(name, what + " [not built yet]");
-  cmd->allow_extras();
-  cmd->callback([name, issue]() { throw NotBuilt{name, issue}; });
+void AddTexture(CLI::App& app) {
+  auto* cmd = app.add_subcommand("texture", "Multi-view texture atlas: OBJ, PNG and glTF");
+  auto o = std::make_shared<TextureStageOptions>();
+  cmd->add_option("--workspace", o->workspace, "Workspace with mesh/mesh.ply and cameras")->required();
+  cmd->add_option("--mesh", o->mesh_path, "Mesh to texture (default: WS/mesh/mesh.ply)");
+  cmd->add_option("--out", o->out_dir, "Output folder (default: WS/texture)");
+  cmd->add_option("--resolution", o->texture.resolution_factor,
+                  "Texels per photo pixel of the best view")->capture_default_str();
+  cmd->add_option("--max-size", o->texture.atlas.max_size, "Largest atlas side, texels")->capture_default_str();
+  cmd->add_option("--views", o->texture.views_per_face, "Views blended per face")->capture_default_str();
+  cmd->add_option("--padding", o->texture.padding, "Texels filled around each chart")->capture_default_str();
+  cmd->add_option("--min-cos", o->texture.min_cos, "Views at a steeper angle to the surface are not used")
+      ->capture_default_str();
+  cmd->add_flag("!--no-leveling", o->texture.level_colors, "Do not equalize colours across views");
+  cmd->add_flag("!--no-3dmm", o->texture_3dmm, "Do not texture fit/face_3dmm.obj");
+  cmd->callback([=]() {
+    StageTimer timer("texture");
+    const TextureSummary s = RunTextureStage(*o);
+    Record(o->workspace, {{"resolution", o->texture.resolution_factor}, {"views", o->texture.views_per_face},
+                          {"atlas_size", s.atlas_size}, {"charts", s.charts}},
+           timer);
+    std::printf("texture: %d charts (%d conformal), atlas %dx%d at %.1f texels/mm, %.0f%% used, "
+                "%.1f%% of texels unseen, in %.1f s -> %s\n",
+                s.charts, s.conformal_charts, s.atlas_size, s.atlas_size, s.texels_per_metre / 1000,
+                100 * s.coverage, 100 * s.unseen_fraction, s.seconds,
+                (o->out_dir.empty() ? o->workspace + "/texture" : o->out_dir).c_str());
+  });
 }
 
 int Main(int argc, char** argv) {
@@ -618,7 +634,7 @@ int Main(int argc, char** argv) {
   AddFuse(app);
   AddFit(app);
   AddMesh(app);
-  AddNotBuilt(app, "texture", "Multi-view texture atlas", "#7");
+  AddTexture(app);
   AddRender(app);
   AddEval(app);
   AddRun(app);
@@ -641,12 +657,6 @@ int Main(int argc, char** argv) {
     std::fprintf(stderr, "facemvs: %s (see 'facemvs %s--help').\n", e.what(),
                  command.empty() ? "" : (command + " ").c_str());
     return 2;
-  } catch (const NotBuilt& e) {
-    std::fprintf(stderr,
-                 "facemvs: the '%s' command is not built yet (tracked in issue %s); nothing was "
-                 "done.\n",
-                 e.command.c_str(), e.issue.c_str());
-    return kExitNotBuilt;
   } catch (const Error& e) {
     // Stage messages may already name their stage ("sfm: ...").
     const std::string message = e.what();

@@ -1,12 +1,15 @@
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <sstream>
 
 #include "facemvs/core/dense_io.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
+#include "facemvs/core/gltf_io.h"
 #include "facemvs/core/mesh_io.h"
 #include "expect_error.h"
 
@@ -82,6 +85,43 @@ TEST(Obj, FileRoundTripWithTexture) {
   EXPECT_TRUE(back.HasTexture());
   EXPECT_EQ(back.texture.at<cv::Vec3b>(3, 3), cv::Vec3b(10, 20, 30));
   std::filesystem::remove_all(dir);
+}
+
+// The GLB container: header, a JSON chunk describing accessors that fit the BIN chunk, and
+// vertices split where a corner's texture coordinate differs (a seam).
+TEST(Glb, ContainerAndSeamSplit) {
+  TriangleMesh mesh = MakeMesh();
+  mesh.texcoords = {{0, 0}, {1, 0}, {0, 1}, {1, 1}, {0.5f, 0.5f}};
+  mesh.face_texcoords = {{0, 1, 2}, {4, 3, 2}};  // vertex 1 has two texcoords
+  mesh.texture = cv::Mat(8, 8, CV_8UC3, cv::Scalar(10, 20, 30));
+  std::stringstream out;
+  WriteGlb(mesh, out);
+  const std::string bytes = out.str();
+  const auto u32 = [&](size_t at) {
+    uint32_t v;
+    std::memcpy(&v, bytes.data() + at, 4);
+    return v;
+  };
+  ASSERT_GE(bytes.size(), 28u);
+  EXPECT_EQ(bytes.substr(0, 4), "glTF");
+  EXPECT_EQ(u32(4), 2u);
+  EXPECT_EQ(u32(8), bytes.size());
+  const uint32_t json_length = u32(12);
+  EXPECT_EQ(u32(16), 0x4E4F534Au);
+  EXPECT_EQ(json_length % 4, 0u);
+  const auto gltf = nlohmann::json::parse(bytes.substr(20, json_length));
+  const uint32_t bin_length = u32(20 + json_length);
+  EXPECT_EQ(u32(24 + json_length), 0x004E4942u);
+  EXPECT_EQ(28 + json_length + bin_length, bytes.size());
+  EXPECT_EQ(gltf["buffers"][0]["byteLength"].get<uint32_t>(), bin_length);
+  const auto& attributes = gltf["meshes"][0]["primitives"][0]["attributes"];
+  EXPECT_EQ(gltf["accessors"][attributes["POSITION"].get<int>()]["count"].get<int>(), 5);
+  EXPECT_EQ(gltf["accessors"][attributes["TEXCOORD_0"].get<int>()]["count"].get<int>(), 5);
+  for (const auto& view : gltf["bufferViews"]) {
+    EXPECT_EQ(view["byteOffset"].get<uint32_t>() % 4, 0u);
+    EXPECT_LE(view["byteOffset"].get<uint32_t>() + view["byteLength"].get<uint32_t>(), bin_length);
+  }
+  EXPECT_EQ(gltf["images"][0]["mimeType"], "image/png");
 }
 
 TEST(DenseMap, RoundTripOneAndThreeChannels) {

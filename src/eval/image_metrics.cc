@@ -106,10 +106,12 @@ double ComputeSsim(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
   }
   // Outside the mask both images are set to black, so that windows straddling the mask's
   // border compare only what is measured.
+  // (Fresh buffers: assigning Mat::zeros to a Mat that shares the caller's pixels would
+  // zero the caller's image.)
   cv::Mat ma = a, mb = b;
   if (!mask.empty()) {
-    ma = cv::Mat::zeros(a.size(), a.type());
-    mb = cv::Mat::zeros(b.size(), b.type());
+    ma = cv::Mat(a.size(), a.type(), cv::Scalar::all(0));
+    mb = cv::Mat(b.size(), b.type(), cv::Scalar::all(0));
     a.copyTo(ma, mask);
     b.copyTo(mb, mask);
   }

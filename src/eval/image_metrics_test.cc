@@ -58,6 +58,14 @@ TEST(Ssim, IdentityAndOrdering) {
   cv::Mat mask(a.size(), CV_8U, cv::Scalar(0));
   mask(cv::Rect(40, 0, 40, 64)) = 255;
   EXPECT_NEAR(ComputeSsim(a, other, mask), 1.0, 1e-12);
+  // A mask over everything changes nothing, and the inputs are left as they were (an
+  // earlier version zeroed them and so reported 1 for any masked pair).
+  const cv::Mat a_before = a.clone(), noisy_before = noisy1.clone();
+  const cv::Mat all(a.size(), CV_8U, cv::Scalar(255));
+  EXPECT_NEAR(ComputeSsim(a, noisy1, all), s1, 1e-12);
+  EXPECT_LT(ComputeSsim(a, noisy1, mask), 1.0);
+  EXPECT_EQ(cv::norm(a, a_before, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(noisy1, noisy_before, cv::NORM_INF), 0.0);
 }
 
 TEST(ImageMetrics, RejectsMismatchedInputs) {

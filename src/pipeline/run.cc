@@ -23,6 +23,7 @@
 #include "facemvs/render/renderer.h"
 #include "facemvs/face/face_stage.h"
 #include "facemvs/mesh/reconstruct.h"
+#include "facemvs/texture/texture.h"
 #include "facemvs/morph/fit_stage.h"
 #include "facemvs/mvs/depth_stage.h"
 #include "facemvs/mvs/fusion.h"
@@ -312,20 +313,24 @@ RunSummary RunPipeline(const RunOptions& o) {
                       RunMeshStage(m);
                       return "";
                     }});
-  stages.push_back({"texture", {}, {}, {}, [&]() -> std::string {
-                      return "not built (issue #7): renders use the mesh's vertex colours";
+  stages.push_back({"texture", {}, {at("mesh/mesh.ply"), at("fit/face_3dmm.obj")},
+                    {at("texture/face.obj"), at("texture/face.glb")}, [&]() -> std::string {
+                      TextureStageOptions t;
+                      t.workspace = ws;
+                      RunTextureStage(t);
+                      return "";
                     }});
-  stages.push_back({"render", {}, {at("mesh/mesh.ply"), at("eval/cameras_holdout")},
+  stages.push_back({"render", {}, {at("texture/face.obj"), at("eval/cameras_holdout")},
                     {at("eval/renders_embree"), at("eval/renders_osmesa")}, [&]() -> std::string {
                       holdout = held_out();
                       if (holdout.empty()) return "skipped: no held-out views (--holdout)";
                       for (RendererType type : {RendererType::kEmbree, RendererType::kOSMesa}) {
                         RenderCommandOptions r;
-                        r.mesh_path = at("mesh/mesh.ply");
+                        r.mesh_path = at("texture/face.obj");
                         r.sparse_dir = at("eval/cameras_holdout");
                         r.out_dir = at(std::string("eval/renders_") + RendererTypeName(type));
                         r.renderer = type;
-                        r.render.unlit = true;  // vertex colours are the photos' shaded colours
+                        r.render.unlit = true;  // the texture holds the photos' shading
                         RunRender(r);
                       }
                       return "";
@@ -513,6 +518,16 @@ RunSummary RunPipeline(const RunOptions& o) {
       points["regularize_dropped"] = fit["regularize"]["dropped"];
       points["regularize_added"] = fit["regularize"]["added"];
       points["regularized"] = fit["regularize"]["output"];
+    }
+    if (FileExists(at("texture/texture.json")) && FileExists(at("texture/face.png"))) {
+      report["texture"] = nlohmann::json::parse(ReadFileToString(at("texture/texture.json")));
+      cv::Mat atlas = ReadImage(at("texture/face.png"));
+      const double shrink = std::min(1.0, 1024.0 / atlas.cols);
+      cv::resize(atlas, atlas, cv::Size(), shrink, shrink, cv::INTER_AREA);
+      WriteImage(at("eval/figures/texture_atlas.png"), atlas);
+      figures.push_back({{"title", "texture atlas (" + std::to_string(report["texture"]["face"]["charts"].get<int>()) +
+                                       " charts)"},
+                         {"path", "figures/texture_atlas.png"}});
     }
     report["points"] = points;
     report["figures"] = figures;

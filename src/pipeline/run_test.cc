@@ -42,11 +42,10 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
   o.eval_masks_dir = (dir / "capture/truth/masks").string();
   o.model_path = "none";
   const RunSummary first = RunPipeline(o);
-  for (const char* stage : {"cameras", "depth", "fuse", "mesh", "render", "eval", "report"}) {
+  for (const char* stage : {"cameras", "depth", "fuse", "mesh", "texture", "render", "eval", "report"}) {
     EXPECT_EQ(StatusOf(first, stage), "ran") << stage;
   }
   EXPECT_EQ(StatusOf(first, "fit").rfind("skipped", 0), 0u);
-  EXPECT_EQ(StatusOf(first, "texture").rfind("not built", 0), 0u);
   const nlohmann::json& r = first.report;
   const double psnr = r["images"]["psnr_mean"].get<double>();
   const double accuracy = r["geometry"]["accuracy_median_mm"].get<double>();
@@ -55,8 +54,10 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
               "median %.3f mm, recall %.3f\n",
               psnr, r["images_osmesa"]["psnr_mean"].get<double>(), accuracy, recall);
   EXPECT_EQ(r["images"]["views"].get<int>(), 6);
-  EXPECT_GE(psnr, 35.0);
-  EXPECT_GE(r["images_osmesa"]["psnr_mean"].get<double>(), 35.0);
+  // Textured renders of the views no stage saw.
+  EXPECT_GE(psnr, 40.0);
+  EXPECT_GE(r["images_osmesa"]["psnr_mean"].get<double>(), 40.0);
+  EXPECT_GE(r["images"]["ssim_mean"].get<double>(), 0.97);
   EXPECT_LE(accuracy, 0.1);
   EXPECT_GE(recall, 0.9);
   // Held-out views stay out of the reconstruction.
@@ -71,7 +72,7 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
        ++it, ++figures) {
     EXPECT_TRUE(fs::exists(dir / "ws/eval" / (*it)[1].str())) << (*it)[1].str();
   }
-  EXPECT_GE(figures, 9);
+  EXPECT_GE(figures, 10);  // with the texture atlas
   EXPECT_NE(html.find("PSNR"), std::string::npos);
   // Headless Chromium opens the page: every figure loads and a screenshot is taken.
   const std::string page = "file://" + (dir / "ws/eval/report.html").string();

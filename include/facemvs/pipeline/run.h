@@ -38,7 +38,7 @@ struct RunOptions {
 
 struct StageStatus {
   std::string name;
-  std::string status;  // ran | up to date | skipped: REASON | not built
+  std::string status;  // ran | up to date | skipped: REASON
   double seconds = 0;
 };
 

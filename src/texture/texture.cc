@@ -1,0 +1,529 @@
+#include "facemvs/texture/texture.h"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/gltf_io.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/core/progress.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/render/ray_caster.h"
+
+namespace facemvs {
+namespace {
+
+constexpr int kMaxViewsPerFace = 8;
+
+struct ViewData {
+  Eigen::Matrix3f rotation;
+  Eigen::Vector3f translation, center;
+  float fx, fy, cx, cy;
+  int width, height;
+  bool distorted;
+  cv::Mat border;  // CV_32F weight in [0, 1]: distance to the mask or image border, faded
+};
+
+struct Candidate {
+  int view = -1;
+  float score = 0;
+};
+using Candidates = std::array<Candidate, kMaxViewsPerFace>;
+
+Eigen::Vector3f Bilinear(const cv::Mat& image, float x, float y) {
+  // x, y in pixels with COLMAP's convention (the top-left pixel's centre at 0.5).
+  x -= 0.5f, y -= 0.5f;
+  const int x0 = std::clamp(static_cast<int>(std::floor(x)), 0, image.cols - 1);
+  const int y0 = std::clamp(static_cast<int>(std::floor(y)), 0, image.rows - 1);
+  const int x1 = std::min(x0 + 1, image.cols - 1), y1 = std::min(y0 + 1, image.rows - 1);
+  const float ax = std::clamp(x - x0, 0.0f, 1.0f), ay = std::clamp(y - y0, 0.0f, 1.0f);
+  const auto at = [&](int r, int c) {
+    const cv::Vec3f& v = image.at<cv::Vec3f>(r, c);
+    return Eigen::Vector3f(v[0], v[1], v[2]);
+  };
+  return (1 - ay) * ((1 - ax) * at(y0, x0) + ax * at(y0, x1)) +
+         ay * ((1 - ax) * at(y1, x0) + ax * at(y1, x1));
+}
+
+class ViewSampler {
+ public:
+  ViewSampler(const std::vector<TextureView>& views, const TriangleMesh& mesh,
+              const TextureOptions& o)
+      : views_(views), caster_(mesh), o_(o) {
+    for (const auto& v : views) {
+      ViewData d;
+      d.rotation = v.cam_from_world.rotation.toRotationMatrix().cast<float>();
+      d.translation = v.cam_from_world.translation.cast<float>();
+      d.center = v.cam_from_world.Inverse().translation.cast<float>();
+      const Intrinsics k = v.camera.GetIntrinsics();
+      d.fx = static_cast<float>(k.fx), d.fy = static_cast<float>(k.fy);
+      d.cx = static_cast<float>(k.cx), d.cy = static_cast<float>(k.cy);
+      d.width = v.camera.width, d.height = v.camera.height;
+      d.distorted = v.camera.HasDistortion();
+      cv::Mat inside(d.height, d.width, CV_8U, cv::Scalar(255));
+      if (!v.mask.empty()) inside = v.mask > 127;
+      cv::rectangle(inside, cv::Rect(0, 0, d.width, d.height), cv::Scalar(0), 1);
+      cv::Mat dist;
+      cv::distanceTransform(inside, dist, cv::DIST_L2, 3);
+      d.border = cv::min(dist / static_cast<float>(o.border_pixels), 1.0f);
+      data_.push_back(std::move(d));
+    }
+  }
+
+  // Weight of view `v` for surface point p with normal n, 0 when it does not see it; the
+  // pixel is returned in (x, y).
+  float Weight(int v, const Eigen::Vector3f& p, const Eigen::Vector3f& n, float* x, float* y,
+               bool test_occlusion) const {
+    const ViewData& d = data_[v];
+    const Eigen::Vector3f pc = d.rotation * p + d.translation;
+    if (pc.z() <= 0) return 0;
+    if (d.distorted) {
+      const Eigen::Vector2d px = views_[v].camera.Project(pc.cast<double>());
+      *x = static_cast<float>(px.x()), *y = static_cast<float>(px.y());
+    } else {
+      *x = d.fx * pc.x() / pc.z() + d.cx;
+      *y = d.fy * pc.y() / pc.z() + d.cy;
+    }
+    if (!(*x >= 1 && *y >= 1 && *x < d.width - 1 && *y < d.height - 1)) return 0;
+    const Eigen::Vector3f to_cam = d.center - p;
+    const float dist = to_cam.norm();
+    const float cos = n.dot(to_cam) / dist;
+    if (cos < o_.min_cos) return 0;
+    const float border = d.border.at<float>(static_cast<int>(*y), static_cast<int>(*x));
+    if (border <= 0) return 0;
+    if (test_occlusion) {
+      // Start a little off the surface so the ray does not hit its own triangle.
+      const Eigen::Vector3f origin = p + 2e-4f * n;
+      if (caster_.Occluded(origin, d.center - origin, 1e-4f, 0.999f)) return 0;
+    }
+    const float resolution = d.fx / pc.z();
+    return cos * cos * resolution * resolution * border;
+  }
+
+  float PixelsPerMetre(int v, const Eigen::Vector3f& p) const {
+    const ViewData& d = data_[v];
+    return d.fx / (d.rotation * p + d.translation).z();
+  }
+
+ private:
+  const std::vector<TextureView>& views_;
+  RayCaster caster_;
+  TextureOptions o_;
+  std::vector<ViewData> data_;
+};
+
+Eigen::Vector3f FaceNormal(const TriangleMesh& m, int f) {
+  const auto& a = m.vertices[m.faces[f][0]];
+  return (m.vertices[m.faces[f][1]] - a).cross(m.vertices[m.faces[f][2]] - a).normalized();
+}
+
+// Per-view, per-channel gains: least squares on log colours of face centres seen by two
+// views, pulled weakly towards 1.
+std::vector<Eigen::Vector3f> LevelColors(const TriangleMesh& mesh, const std::vector<TextureView>& views,
+                                         const std::vector<Candidates>& cands,
+                                         const ViewSampler& sampler) {
+  const int n = static_cast<int>(views.size());
+  std::vector<Eigen::Vector3f> gains(n, Eigen::Vector3f::Ones());
+  const size_t stride = std::max<size_t>(1, mesh.faces.size() / 20000);
+  std::array<Eigen::MatrixXd, 3> ata;
+  std::array<Eigen::VectorXd, 3> atb;
+  for (int c = 0; c < 3; ++c) ata[c] = Eigen::MatrixXd::Zero(n, n), atb[c] = Eigen::VectorXd::Zero(n);
+  int64_t pairs = 0;
+  for (size_t f = 0; f < mesh.faces.size(); f += stride) {
+    const Eigen::Vector3f p = (mesh.vertices[mesh.faces[f][0]] + mesh.vertices[mesh.faces[f][1]] +
+                               mesh.vertices[mesh.faces[f][2]]) / 3.0f;
+    std::vector<std::pair<int, Eigen::Vector3f>> seen;
+    for (const auto& cand : cands[f]) {
+      if (cand.view < 0) continue;
+      float x, y;
+      if (sampler.Weight(cand.view, p, FaceNormal(mesh, static_cast<int>(f)), &x, &y, false) <= 0) continue;
+      const Eigen::Vector3f col = Bilinear(views[cand.view].image, x, y);
+      if (col.minCoeff() < 0.02f) continue;  // too dark for a ratio
+      seen.emplace_back(cand.view, col);
+    }
+    for (size_t i = 0; i < seen.size(); ++i) {
+      for (size_t j = i + 1; j < seen.size(); ++j) {
+        const int a = seen[i].first, b = seen[j].first;
+        for (int c = 0; c < 3; ++c) {
+          const double r = std::log(seen[j].second[c]) - std::log(seen[i].second[c]);
+          ata[c](a, a) += 1, ata[c](b, b) += 1, ata[c](a, b) -= 1, ata[c](b, a) -= 1;
+          atb[c](a) += r, atb[c](b) -= r;
+        }
+        ++pairs;
+      }
+    }
+  }
+  if (pairs == 0) return gains;
+  const double lambda = 1e-2 * static_cast<double>(pairs) / n + 1e-6;
+  for (int c = 0; c < 3; ++c) {
+    ata[c] += lambda * Eigen::MatrixXd::Identity(n, n);
+    const Eigen::VectorXd x = ata[c].ldlt().solve(atb[c]);
+    for (int v = 0; v < n; ++v) gains[v][c] = std::clamp(std::exp(static_cast<float>(x[v])), 0.5f, 2.0f);
+  }
+  return gains;
+}
+
+// Fills texels outside the covered set from their covered neighbours, ring by ring.
+void Dilate(cv::Mat* color, cv::Mat* valid, int rings) {
+  for (int it = 0; it < rings; ++it) {
+    cv::Mat validf, sum, count;
+    valid->convertTo(validf, CV_32F, 1.0 / 255);
+    cv::Mat weighted;
+    cv::Mat channels[3];
+    cv::split(*color, channels);
+    for (auto& ch : channels) ch = ch.mul(validf);
+    cv::merge(channels, 3, weighted);
+    cv::boxFilter(weighted, sum, -1, cv::Size(3, 3), cv::Point(-1, -1), false);
+    cv::boxFilter(validf, count, -1, cv::Size(3, 3), cv::Point(-1, -1), false);
+    bool changed = false;
+    for (int y = 0; y < color->rows; ++y) {
+      uint8_t* vr = valid->ptr<uint8_t>(y);
+      const float* cr = count.ptr<float>(y);
+      const cv::Vec3f* sr = sum.ptr<cv::Vec3f>(y);
+      cv::Vec3f* out = color->ptr<cv::Vec3f>(y);
+      for (int x = 0; x < color->cols; ++x) {
+        if (vr[x] || cr[x] < 0.5f) continue;
+        out[x] = sr[x] / cr[x];
+        vr[x] = 254;  // newly filled: becomes a source in the next ring
+        changed = true;
+      }
+    }
+    *valid = *valid > 0;
+    if (!changed) break;
+  }
+}
+
+// Fills the texels where `valid` is 0 with a smooth interpolation of the valid ones
+// (Gortler et al., "The Lumigraph", SIGGRAPH 1996: pull-push), in time linear in the atlas.
+void PullPushFill(cv::Mat* color, const cv::Mat& valid) {
+  std::vector<cv::Mat> sums, weights;  // level 0 is the atlas
+  cv::Mat w;
+  valid.convertTo(w, CV_32F, 1.0 / 255);
+  cv::Mat channels[3];
+  cv::split(*color, channels);
+  for (auto& ch : channels) ch = ch.mul(w);
+  cv::Mat sum;
+  cv::merge(channels, 3, sum);
+  sums.push_back(sum), weights.push_back(w);
+  while (sums.back().cols > 1 || sums.back().rows > 1) {
+    const cv::Mat& s0 = sums.back();
+    const cv::Mat& w0 = weights.back();
+    const int cols = (s0.cols + 1) / 2, rows = (s0.rows + 1) / 2;
+    cv::Mat s1(rows, cols, CV_32FC3, cv::Scalar::all(0)), w1(rows, cols, CV_32F, cv::Scalar(0));
+    for (int y = 0; y < s0.rows; ++y) {
+      for (int x = 0; x < s0.cols; ++x) {
+        s1.at<cv::Vec3f>(y / 2, x / 2) += s0.at<cv::Vec3f>(y, x);
+        w1.at<float>(y / 2, x / 2) += w0.at<float>(y, x);
+      }
+    }
+    // Normalise so that a coarse texel is an average, with weight at most 1.
+    for (int y = 0; y < rows; ++y) {
+      for (int x = 0; x < cols; ++x) {
+        const float ww = w1.at<float>(y, x);
+        if (ww > 1) s1.at<cv::Vec3f>(y, x) /= ww, w1.at<float>(y, x) = 1;
+      }
+    }
+    sums.push_back(s1), weights.push_back(w1);
+  }
+  // Push: from the coarsest level down, empty texels take the coarser estimate.
+  for (int level = static_cast<int>(sums.size()) - 2; level >= 0; --level) {
+    cv::Mat& s = sums[level];
+    cv::Mat& ww = weights[level];
+    const cv::Mat& sc = sums[level + 1];
+    const cv::Mat& wc = weights[level + 1];
+    for (int y = 0; y < s.rows; ++y) {
+      for (int x = 0; x < s.cols; ++x) {
+        const float a = std::min(1.0f, ww.at<float>(y, x));
+        const float c = wc.at<float>(y / 2, x / 2);
+        const cv::Vec3f coarse = c > 0 ? sc.at<cv::Vec3f>(y / 2, x / 2) / c : cv::Vec3f(0, 0, 0);
+        const cv::Vec3f fine = ww.at<float>(y, x) > 0 ? s.at<cv::Vec3f>(y, x) / ww.at<float>(y, x) : coarse;
+        s.at<cv::Vec3f>(y, x) = a * fine + (1 - a) * coarse;
+        ww.at<float>(y, x) = 1;
+      }
+    }
+  }
+  for (int y = 0; y < color->rows; ++y) {
+    const uint8_t* v = valid.ptr<uint8_t>(y);
+    const cv::Vec3f* s = sums[0].ptr<cv::Vec3f>(y);
+    cv::Vec3f* out = color->ptr<cv::Vec3f>(y);
+    for (int x = 0; x < color->cols; ++x) {
+      if (!v[x]) out[x] = s[x];
+    }
+  }
+}
+
+}  // namespace
+
+void TextureOptions::Check() const {
+  atlas.Check();
+  if (!(resolution_factor > 0) || resolution_factor > 8) {
+    ThrowError("texture: --resolution must be in (0, 8].");
+  }
+  if (views_per_face < 1 || views_per_face > kMaxViewsPerFace) {
+    ThrowError("texture: --views must be in [1, ", kMaxViewsPerFace, "].");
+  }
+  if (!(min_cos >= 0 && min_cos < 1)) ThrowError("texture: min_cos must be in [0, 1).");
+  if (!(border_pixels > 0)) ThrowError("texture: the border fade must be positive.");
+  if (padding < 0 || padding > 64) ThrowError("texture: --padding must be in [0, 64] texels.");
+}
+
+void TextureStageOptions::Check() const {
+  if (workspace.empty()) ThrowError("texture needs --workspace.");
+  texture.Check();
+}
+
+TriangleMesh TextureMesh(const TriangleMesh& input, const std::vector<TextureView>& views,
+                         const TextureOptions& o, TextureSummary* summary_out) {
+  o.Check();
+  const auto start = std::chrono::steady_clock::now();
+  if (input.faces.empty()) ThrowError("texture: the mesh has no faces.");
+  if (views.empty()) ThrowError("texture: no views to take colours from.");
+  for (const auto& v : views) {
+    if (v.image.type() != CV_32FC3 || v.image.cols != v.camera.width || v.image.rows != v.camera.height) {
+      ThrowError("texture: image '", v.name, "' does not match its camera's size ",
+                 v.camera.width, "x", v.camera.height, ".");
+    }
+  }
+  TriangleMesh mesh = input;
+  if (!mesh.HasNormals()) mesh.ComputeVertexNormals();
+  const ViewSampler sampler(views, mesh, o);
+  const int64_t nf = static_cast<int64_t>(mesh.faces.size());
+
+  // View selection per face: the best few views that see its centre unoccluded.
+  std::vector<Candidates> cands(nf);
+  std::vector<int> label(nf, -1);
+  std::vector<float> ppm(nf, 0);
+  {
+    Progress progress("texture: view selection", static_cast<size_t>(nf));
+#pragma omp parallel for schedule(dynamic, 512)
+    for (int64_t f = 0; f < nf; ++f) {
+      const auto& t = mesh.faces[f];
+      const Eigen::Vector3f p = (mesh.vertices[t[0]] + mesh.vertices[t[1]] + mesh.vertices[t[2]]) / 3.0f;
+      const Eigen::Vector3f n = FaceNormal(mesh, static_cast<int>(f));
+      Candidates& c = cands[f];
+      for (int v = 0; v < static_cast<int>(views.size()); ++v) {
+        float x, y;
+        const float w = sampler.Weight(v, p, n, &x, &y, true);
+        if (w <= 0) continue;
+        // Insert into the sorted top list.
+        int k = o.views_per_face - 1;
+        if (w <= c[k].score) continue;
+        while (k > 0 && c[k - 1].score < w) c[k] = c[k - 1], --k;
+        c[k] = {v, w};
+      }
+      if (c[0].view >= 0) {
+        label[f] = c[0].view;
+        ppm[f] = sampler.PixelsPerMetre(c[0].view, p);
+      }
+      if (f % 512 == 0) progress.Tick(512);
+    }
+    progress.Finish();
+  }
+  std::vector<float> seen_ppm;
+  for (float v : ppm) {
+    if (v > 0) seen_ppm.push_back(v);
+  }
+  if (seen_ppm.empty()) ThrowError("texture: no view sees the mesh; check the cameras.");
+  std::nth_element(seen_ppm.begin(), seen_ppm.begin() + seen_ppm.size() / 2, seen_ppm.end());
+  AtlasOptions ao = o.atlas;
+  ao.texels_per_metre = seen_ppm[seen_ppm.size() / 2] * o.resolution_factor;
+
+  const auto atlas_start = std::chrono::steady_clock::now();
+  const auto charts = SegmentCharts(mesh, label);
+  const UvAtlas atlas = BuildAtlas(mesh, charts, ao);
+  const double seconds_atlas =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - atlas_start).count();
+  LogInfo("texture: ", atlas.charts, " charts (", atlas.conformal_charts, " conformal), atlas ",
+          atlas.size, "x", atlas.size, " at ", std::lround(atlas.texels_per_metre / 1000),
+          " texels/mm, ", std::lround(100 * atlas.coverage), "% used");
+
+  std::vector<Eigen::Vector3f> gains(views.size(), Eigen::Vector3f::Ones());
+  if (o.level_colors) gains = LevelColors(mesh, views, cands, sampler);
+
+  // Bake, chart by chart (charts never share texels, so threads never write the same one).
+  const int size = atlas.size;
+  cv::Mat color(size, size, CV_32FC3, cv::Scalar::all(0));
+  cv::Mat valid(size, size, CV_8U, cv::Scalar(0)), inside(size, size, CV_8U, cv::Scalar(0));
+  std::vector<std::vector<int>> chart_faces(atlas.charts);
+  for (int64_t f = 0; f < nf; ++f) chart_faces[atlas.face_chart[f]].push_back(static_cast<int>(f));
+  int64_t unseen = 0, covered = 0;
+  {
+    Progress progress("texture: baking", chart_faces.size());
+#pragma omp parallel for schedule(dynamic, 1) reduction(+ : unseen, covered)
+    for (int64_t c = 0; c < static_cast<int64_t>(chart_faces.size()); ++c) {
+      for (int f : chart_faces[c]) {
+        const auto& t = mesh.faces[f];
+        const auto& tc = atlas.face_texcoords[f];
+        Eigen::Vector2f q[3];
+        for (int k = 0; k < 3; ++k) {
+          q[k] = Eigen::Vector2f(atlas.texcoords[tc[k]].x() * size, (1 - atlas.texcoords[tc[k]].y()) * size);
+        }
+        const float area = (q[1] - q[0]).x() * (q[2] - q[0]).y() - (q[1] - q[0]).y() * (q[2] - q[0]).x();
+        if (std::abs(area) < 1e-12f) continue;
+        const int x0 = std::max(0, static_cast<int>(std::floor(std::min({q[0].x(), q[1].x(), q[2].x()}))));
+        const int x1 = std::min(size - 1, static_cast<int>(std::ceil(std::max({q[0].x(), q[1].x(), q[2].x()}))));
+        const int y0 = std::max(0, static_cast<int>(std::floor(std::min({q[0].y(), q[1].y(), q[2].y()}))));
+        const int y1 = std::min(size - 1, static_cast<int>(std::ceil(std::max({q[0].y(), q[1].y(), q[2].y()}))));
+        for (int y = y0; y <= y1; ++y) {
+          for (int x = x0; x <= x1; ++x) {
+            const Eigen::Vector2f s(x + 0.5f, y + 0.5f);
+            const auto edge = [&](int a, int b) {
+              return ((q[b] - q[a]).x() * (s - q[a]).y() - (q[b] - q[a]).y() * (s - q[a]).x()) / area;
+            };
+            const float b0 = edge(1, 2), b1 = edge(2, 0), b2 = edge(0, 1);
+            if (b0 < -1e-4f || b1 < -1e-4f || b2 < -1e-4f) continue;
+            if (inside.at<uint8_t>(y, x)) continue;  // already baked by a neighbour face
+            inside.at<uint8_t>(y, x) = 255;
+            ++covered;
+            const Eigen::Vector3f p = b0 * mesh.vertices[t[0]] + b1 * mesh.vertices[t[1]] + b2 * mesh.vertices[t[2]];
+            Eigen::Vector3f n = b0 * mesh.normals[t[0]] + b1 * mesh.normals[t[1]] + b2 * mesh.normals[t[2]];
+            n = n.squaredNorm() > 1e-12f ? n.normalized() : FaceNormal(mesh, f);
+            Eigen::Vector3f sum = Eigen::Vector3f::Zero();
+            float wsum = 0;
+            const auto add = [&](int v) {
+              float px, py;
+              const float w = sampler.Weight(v, p, n, &px, &py, true);
+              if (w <= 0) return;
+              sum += w * Bilinear(views[v].image, px, py).cwiseProduct(gains[v]);
+              wsum += w;
+            };
+            for (const auto& cand : cands[f]) {
+              if (cand.view >= 0) add(cand.view);
+            }
+            if (wsum <= 0) {
+              ++unseen;
+              continue;
+            }
+            const Eigen::Vector3f col = sum / wsum;
+            color.at<cv::Vec3f>(y, x) = cv::Vec3f(col.x(), col.y(), col.z());
+            valid.at<uint8_t>(y, x) = 255;
+          }
+        }
+      }
+      progress.Tick();
+    }
+    progress.Finish();
+  }
+  // Padding rings around the charts from their own border texels, then every texel still
+  // empty (unseen inside a chart, or between charts) by pull-push interpolation.
+  Dilate(&color, &valid, o.padding);
+  PullPushFill(&color, valid);
+
+  mesh.texcoords = atlas.texcoords;
+  mesh.face_texcoords = atlas.face_texcoords;
+  mesh.texture = ToByte(color);
+  TextureSummary s;
+  s.views = static_cast<int>(views.size());
+  s.charts = atlas.charts;
+  s.conformal_charts = atlas.conformal_charts;
+  s.flipped_faces = atlas.flipped_faces;
+  s.atlas_size = atlas.size;
+  s.texels_per_metre = atlas.texels_per_metre;
+  s.coverage = atlas.coverage;
+  s.unseen_fraction = covered > 0 ? static_cast<double>(unseen) / covered : 0;
+  s.faces_unseen_fraction =
+      static_cast<double>(std::count(label.begin(), label.end(), -1)) / static_cast<double>(nf);
+  s.gain_min = 1e9, s.gain_max = 0;
+  for (const auto& g : gains) {
+    s.gain_min = std::min<double>(s.gain_min, g.minCoeff());
+    s.gain_max = std::max<double>(s.gain_max, g.maxCoeff());
+  }
+  s.seconds_atlas = seconds_atlas;
+  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (summary_out) *summary_out = s;
+  return mesh;
+}
+
+namespace {
+
+std::vector<TextureView> LoadViews(const std::string& ws) {
+  const bool dense = DirExists(JoinPath(ws, "dense/sparse")) && DirExists(JoinPath(ws, "dense/images"));
+  const std::string sparse_dir = JoinPath(ws, dense ? "dense/sparse" : "sparse");
+  const std::string images_dir = JoinPath(ws, dense ? "dense/images" : "images");
+  if (!DirExists(sparse_dir)) {
+    ThrowError("texture: '", sparse_dir, "' does not exist; run 'facemvs sfm' or 'facemvs import' first.");
+  }
+  const SparseModel model = ReadSparseModel(sparse_dir);
+  std::vector<TextureView> views;
+  for (const auto& [id, image] : model.images) {
+    const std::string path = JoinPath(images_dir, image.name);
+    if (!FileExists(path)) ThrowError("texture: image '", path, "' is missing; rerun 'facemvs depth'.");
+    TextureView v;
+    v.name = image.name;
+    v.camera = model.CameraOf(image);
+    v.cam_from_world = image.cam_from_world;
+    v.image = ToFloat(ReadImage(path));
+    if (v.image.cols != v.camera.width || v.image.rows != v.camera.height) {
+      ThrowError("texture: image '", path, "' is ", v.image.cols, "x", v.image.rows,
+                 " but its camera is ", v.camera.width, "x", v.camera.height, ".");
+    }
+    const std::string mask_path = JoinPath(ws, "masks/" + FileStem(image.name) + ".png");
+    if (FileExists(mask_path)) {
+      v.mask = ReadGrayImage(mask_path);
+      if (v.mask.size() != v.image.size()) {
+        cv::resize(v.mask, v.mask, v.image.size(), 0, 0, cv::INTER_NEAREST);
+      }
+    }
+    views.push_back(std::move(v));
+  }
+  return views;
+}
+
+nlohmann::json SummaryJson(const TextureSummary& s) {
+  return {{"views", s.views},
+          {"charts", s.charts},
+          {"conformal_charts", s.conformal_charts},
+          {"flipped_faces", s.flipped_faces},
+          {"atlas_size", s.atlas_size},
+          {"texels_per_mm", s.texels_per_metre / 1000},
+          {"atlas_coverage", s.coverage},
+          {"unseen_fraction", s.unseen_fraction},
+          {"faces_unseen_fraction", s.faces_unseen_fraction},
+          {"gain_min", s.gain_min},
+          {"gain_max", s.gain_max},
+          {"seconds_atlas", s.seconds_atlas},
+          {"seconds", s.seconds}};
+}
+
+void WriteTextured(const TriangleMesh& mesh, const std::string& dir, const std::string& stem) {
+  TriangleMesh out = mesh;
+  out.texture_name = stem + ".png";
+  WriteObjFile(out, JoinPath(dir, stem + ".obj"));
+  WriteGlbFile(out, JoinPath(dir, stem + ".glb"));
+}
+
+}  // namespace
+
+TextureSummary RunTextureStage(const TextureStageOptions& o) {
+  o.Check();
+  const std::string mesh_path = o.mesh_path.empty() ? JoinPath(o.workspace, "mesh/mesh.ply") : o.mesh_path;
+  if (!FileExists(mesh_path)) {
+    ThrowError("texture: '", mesh_path, "' does not exist; run 'facemvs mesh' first.");
+  }
+  const std::string out_dir = o.out_dir.empty() ? JoinPath(o.workspace, "texture") : o.out_dir;
+  const TriangleMesh mesh = ReadMeshFile(mesh_path);
+  const std::vector<TextureView> views = LoadViews(o.workspace);
+  CreateDirs(out_dir);
+  nlohmann::json report;
+  TextureSummary s;
+  WriteTextured(TextureMesh(mesh, views, o.texture, &s), out_dir, "face");
+  report["face"] = SummaryJson(s);
+  const std::string fit_mesh = JoinPath(o.workspace, "fit/face_3dmm.obj");
+  if (o.texture_3dmm && FileExists(fit_mesh)) {
+    TextureSummary s3;
+    WriteTextured(TextureMesh(ReadObjFile(fit_mesh), views, o.texture, &s3), out_dir, "face_3dmm");
+    report["face_3dmm"] = SummaryJson(s3);
+  }
+  WriteFileAtomic(JoinPath(out_dir, "texture.json"), report.dump(2) + "\n");
+  return s;
+}
+
+}  // namespace facemvs
