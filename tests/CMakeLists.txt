@@ -1,5 +1,8 @@
 # Integration tests of the facemvs binary.
 facemvs_add_test(cli cli SOURCES cli_test.cc DEPS facemvs_core LABELS robustness)
+facemvs_add_test(cli bad_input SOURCES bad_input_test.cc DEPS facemvs_core ${HDF5_C_LIBRARIES}
+                 LABELS robustness TIMEOUT 900)
+target_include_directories(cli_bad_input_test PRIVATE ${HDF5_C_INCLUDE_DIRS})
 
 if(FACEMVS_PYTHON)
   add_test(NAME eval/skimage_agreement

@@ -2,66 +2,23 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <random>
 #include <sstream>
 
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/mesh_io.h"
 #include "facemvs/core/sparse_model.h"
+#include "cli_util.h"
 
 namespace facemvs {
 namespace {
 
 namespace fs = std::filesystem;
-
-struct Result {
-  int exit_code = -1;
-  std::string out, err;
-};
-
-std::string Quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
-
-Result RunCommand(const std::string& command) {
-  const fs::path dir = fs::temp_directory_path() / "facemvs_cli_io";
-  fs::create_directories(dir);
-  const std::string out = (dir / "out.txt").string(), err = (dir / "err.txt").string();
-  const int status = std::system((command + " >" + out + " 2>" + err + " </dev/null").c_str());
-  Result r;
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  r.out = ReadFileToString(out);
-  r.err = ReadFileToString(err);
-  return r;
-}
-
-Result Facemvs(const std::string& args) { return RunCommand(Quote(FACEMVS_BINARY) + " " + args); }
-
-fs::path Scratch(const std::string& name) {
-  const fs::path p = fs::temp_directory_path() / "facemvs_cli_test" / name;
-  fs::remove_all(p);
-  fs::create_directories(p.parent_path());
-  return p;
-}
-
-// One clear sentence: one line on stderr, naming the command, ending with a full stop.
-void ExpectOneSentence(const Result& r, const std::string& needle) {
-  EXPECT_NE(r.exit_code, 0);
-  std::istringstream lines(r.err);
-  std::vector<std::string> non_empty;
-  for (std::string line; std::getline(lines, line);) {
-    if (!line.empty()) non_empty.push_back(line);
-  }
-  ASSERT_EQ(non_empty.size(), 1u) << r.err;
-  EXPECT_EQ(non_empty[0].rfind("facemvs", 0), 0u) << non_empty[0];
-  EXPECT_EQ(non_empty[0].back(), '.') << non_empty[0];
-  EXPECT_NE(non_empty[0].find(needle), std::string::npos) << non_empty[0];
-}
 
 void ExpectNothingWritten(const fs::path& out) {
   EXPECT_FALSE(fs::exists(out)) << out;
@@ -103,7 +60,9 @@ TEST(Cli, RunKilledAndResumed) {
            " --cameras-from import --import " + Quote(capture + "/sparse") +
            " --holdout 4 --model none --reference " + Quote(capture + "/truth/mesh.obj");
   };
+  const auto start = std::chrono::steady_clock::now();
   ASSERT_EQ(Facemvs(run(dir / "clean")).exit_code, 0);
+  const double duration = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const auto figures = [](const fs::path& ws) {
     const auto r = nlohmann::json::parse(ReadFileToString((ws / "eval/report.json").string()));
     return std::make_pair(r["images"]["psnr_mean"].get<double>(),
@@ -111,11 +70,20 @@ TEST(Cli, RunKilledAndResumed) {
   };
   const auto clean = figures(dir / "clean");
   // A much longer path than the clean run's: the mesh must not depend on it.
-  const fs::path ws = dir / "killed at five moments and resumed each time, ä longer path";
-  for (double after : {0.7, 1.5, 2.5, 3.5, 5.0}) {
+  const fs::path ws = dir / "killed at ten moments and resumed each time, ä longer path";
+  // Ten moments drawn over the uninterrupted run's duration (the seed is printed, so a
+  // failure can be replayed).
+  const unsigned seed = std::random_device()();
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> moment(0.1, std::max(0.5, duration));
+  std::printf("kill moments (seed %u, clean run %.1f s):", seed, duration);
+  for (int k = 0; k < 10; ++k) {
+    const double after = moment(rng);
+    std::printf(" %.2f", after);
     RunCommand("timeout -s KILL " + std::to_string(after) + " " + Quote(FACEMVS_BINARY) + " " +
                run(ws));
   }
+  std::printf("\n");
   const Result final_run = Facemvs(run(ws));
   ASSERT_EQ(final_run.exit_code, 0) << final_run.err;
   const auto resumed = figures(ws);
@@ -128,6 +96,27 @@ TEST(Cli, RunKilledAndResumed) {
   // Nothing half-written is left behind.
   for (const auto& e : fs::recursive_directory_iterator(ws)) {
     EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
+  }
+}
+
+// One thread or two: the same bytes (depth sums per pixel in a fixed order, fusion and
+// texture charts merged in a fixed order, the mesh in a fresh process).
+TEST(Cli, RunIsDeterministicAcrossThreadCounts) {
+  const fs::path dir = Scratch("threads");
+  const std::string capture = (dir / "capture").string();
+  ASSERT_EQ(Facemvs("-q synth --builtin --views 12 --size 400x300 --calibration-views 0 --out " +
+                    Quote(capture)).exit_code, 0);
+  for (const char* threads : {"1", "2"}) {
+    const Result r = RunCommand(std::string("OMP_NUM_THREADS=") + threads + " " + Quote(FACEMVS_BINARY) +
+                                " -q run " + Quote(capture + "/images") + " --workspace " +
+                                Quote((dir / threads).string()) + " --cameras-from import --import " +
+                                Quote(capture + "/sparse") + " --holdout 4 --model none");
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+  }
+  for (const char* file : {"fused.ply", "mesh/mesh.ply", "texture/face.png", "texture/face.obj",
+                           "texture/face.glb"}) {
+    EXPECT_EQ(ReadFileToString((dir / "1" / file).string()), ReadFileToString((dir / "2" / file).string()))
+        << file << " differs between 1 and 2 threads";
   }
 }
 

@@ -19,6 +19,7 @@
 #include "facemvs/face/face_stage.h"
 #include "facemvs/mesh/reconstruct.h"
 #include "facemvs/texture/texture.h"
+#include "facemvs/core/interrupt.h"
 #include "facemvs/morph/fit_stage.h"
 #include "facemvs/mvs/depth_stage.h"
 #include "facemvs/mvs/fusion.h"
@@ -613,6 +614,7 @@ void AddTexture(CLI::App& app) {
 }
 
 int Main(int argc, char** argv) {
+  InstallInterruptHandler();
   CLI::App app{"facemvs: photographs of a face to a metric, textured 3D face, with a measured "
                "quality report. CPU only."};
   app.require_subcommand(1);

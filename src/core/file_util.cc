@@ -19,7 +19,38 @@ std::string TempPathFor(const std::string& path) {
   static std::atomic<int> counter{0};
   return StrCat(path, ".tmp.", ::getpid(), ".", counter++);
 }
+
+// Temporary files being written, in fixed storage so that a signal handler can remove them
+// (unlink is async-signal-safe; std::string and locks are not).
+constexpr int kTempSlots = 256;
+constexpr size_t kTempPathMax = 4096;
+std::atomic<int> temp_state[kTempSlots];  // 0 free, 1 claimed, 2 holds a path
+char temp_path[kTempSlots][kTempPathMax];
+
+int RegisterTemp(const std::string& path) {
+  if (path.size() >= kTempPathMax) return -1;
+  for (int i = 0; i < kTempSlots; ++i) {
+    int expected = 0;
+    if (temp_state[i].compare_exchange_strong(expected, 1)) {
+      std::copy(path.begin(), path.end(), temp_path[i]);
+      temp_path[i][path.size()] = '\0';
+      temp_state[i].store(2);
+      return i;
+    }
+  }
+  return -1;
+}
+
+void UnregisterTemp(int slot) {
+  if (slot >= 0) temp_state[slot].store(0);
+}
 }  // namespace
+
+void RemovePendingTempFiles() {
+  for (int i = 0; i < kTempSlots; ++i) {
+    if (temp_state[i].load() == 2) ::unlink(temp_path[i]);
+  }
+}
 
 AtomicOutputFile::AtomicOutputFile(const std::string& path, bool binary)
     : path_(path), temp_path_(TempPathFor(path)) {
@@ -35,6 +66,7 @@ AtomicOutputFile::AtomicOutputFile(const std::string& path, bool binary)
                "': permission denied or read-only folder; choose a writable output path.");
   }
   stream_.imbue(std::locale::classic());
+  temp_slot_ = RegisterTemp(temp_path_);
 }
 
 AtomicOutputFile::~AtomicOutputFile() {
@@ -43,6 +75,7 @@ AtomicOutputFile::~AtomicOutputFile() {
     std::error_code ec;
     fs::remove(temp_path_, ec);
   }
+  UnregisterTemp(temp_slot_);
 }
 
 void AtomicOutputFile::Commit() {

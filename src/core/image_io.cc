@@ -10,12 +10,74 @@
 namespace facemvs {
 
 namespace {
+
+// Larger photos are refused before decoding allocates them (a 30000x30000 header would ask
+// for 2.7 GB); 250 megapixels is above any phone's sensor.
+constexpr double kMaxPixels = 250e6;
+
+uint32_t BigEndian(const std::string& b, size_t at, int bytes) {
+  uint32_t v = 0;
+  for (int i = 0; i < bytes; ++i) v = (v << 8) | static_cast<uint8_t>(b[at + i]);
+  return v;
+}
+
+// Size from a PNG's IHDR or a JPEG's start-of-frame marker, and whether the file ends as its
+// format requires (IEND chunk, EOI marker): decoders fill a cut-off file with grey silently.
+// Returns false for other formats (left to the decoder).
+bool PeekImage(const std::string& b, uint32_t* width, uint32_t* height, bool* complete) {
+  static const char kPng[] = "\x89PNG\r\n\x1a\n";
+  if (b.size() >= 24 && b.compare(0, 8, kPng, 8) == 0) {
+    *width = BigEndian(b, 16, 4), *height = BigEndian(b, 20, 4);
+    *complete = b.size() >= 12 && b.find("IEND", b.size() - 12) != std::string::npos;
+    return true;
+  }
+  if (b.size() >= 4 && static_cast<uint8_t>(b[0]) == 0xFF && static_cast<uint8_t>(b[1]) == 0xD8) {
+    // Walk the markers to the first scan; the end-of-image marker must follow it somewhere
+    // (phones may append data after it, so it need not be the last bytes).
+    bool have_size = false;
+    size_t i = 2;
+    while (i + 9 < b.size()) {
+      if (static_cast<uint8_t>(b[i]) != 0xFF) return false;
+      const uint8_t marker = static_cast<uint8_t>(b[i + 1]);
+      if (marker == 0xFF) {  // fill byte
+        ++i;
+        continue;
+      }
+      if (marker == 0xDA) {
+        *complete = b.find("\xFF\xD9", i) != std::string::npos;
+        return have_size;
+      }
+      const bool sof = marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 &&
+                       marker != 0xCC;
+      if (sof) {
+        *height = BigEndian(b, i + 5, 2), *width = BigEndian(b, i + 7, 2);
+        have_size = true;
+      }
+      i += 2 + BigEndian(b, i + 2, 2);
+    }
+    *complete = false;  // no scan at all: cut off in the headers
+    return true;
+  }
+  return false;
+}
+
 cv::Mat Decode(const std::string& path, int flags) {
   if (!FileExists(path)) {
     ThrowError("Image '", path, "' does not exist; check the path.");
   }
   const std::string bytes = ReadFileToString(path);
   if (bytes.empty()) ThrowError("Image '", path, "' is empty (0 bytes); replace the file.");
+  uint32_t width = 0, height = 0;
+  bool complete = true;
+  if (PeekImage(bytes, &width, &height, &complete)) {
+    if (double(width) * height > kMaxPixels) {
+      ThrowError("Image '", path, "' claims ", width, "x", height, " pixels, more than ",
+                 kMaxPixels / 1e6, " megapixels; resize it or check that the file is intact.");
+    }
+    if (!complete) {
+      ThrowError("Image '", path, "' is truncated (its end marker is missing); replace the file.");
+    }
+  }
   cv::Mat image;
   try {
     image = cv::imdecode(cv::Mat(1, static_cast<int>(bytes.size()), CV_8U,

@@ -5,7 +5,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
+#include <csignal>
 #include <cstdlib>
 #include <cstring>
 #include <sstream>
@@ -15,6 +17,15 @@
 extern char** environ;
 
 namespace facemvs {
+
+namespace {
+std::atomic<pid_t> running_child{0};
+}  // namespace
+
+void TerminateRunningChild() {
+  const pid_t pid = running_child.load();
+  if (pid > 0) ::kill(pid, SIGTERM);
+}
 
 std::string FindOnPath(const std::string& program) {
   if (program.find('/') != std::string::npos) {
@@ -73,10 +84,15 @@ int RunProcess(const std::vector<std::string>& argv, const ProcessOptions& optio
     ::_exit(127);
   }
   if (log_fd >= 0) ::close(log_fd);
+  running_child.store(pid);
   int status = 0;
   while (::waitpid(pid, &status, 0) < 0) {
-    if (errno != EINTR) ThrowError("Lost track of '", argv[0], "'.");
+    if (errno != EINTR) {
+      running_child.store(0);
+      ThrowError("Lost track of '", argv[0], "'.");
+    }
   }
+  running_child.store(0);
   if (WIFEXITED(status)) return WEXITSTATUS(status);
   if (WIFSIGNALED(status)) return 128 + WTERMSIG(status);
   return 1;

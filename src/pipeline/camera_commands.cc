@@ -38,6 +38,21 @@ int RunImport(const ImportOptions& o) {
     }
   }
   if (model.images.empty()) ThrowError("The imported model has no images.");
+  // Every photo found is decoded and checked against its camera before anything is written.
+  {
+    size_t k = 0;
+    for (const auto& [id, image] : model.images) {
+      const std::string& src = sources[k++];
+      if (src.empty() || !FileExists(src)) continue;
+      const cv::Mat photo = ReadImage(src);
+      const Camera& camera = model.CameraOf(image);
+      if (photo.cols != camera.width || photo.rows != camera.height) {
+        ThrowError("import: photo '", src, "' is ", photo.cols, "x", photo.rows,
+                   " but its camera in the model is ", camera.width, "x", camera.height,
+                   "; use the photos the model was made from.");
+      }
+    }
+  }
   EnsureWritableDir(o.workspace);
   // Photos are copied when found; a model without photos is still useful (render, eval).
   int copied = 0;

@@ -248,6 +248,9 @@ RunSummary RunPipeline(const RunOptions& o) {
                       try {
                         RunLandmarksStage(l);
                       } catch (const Error& e) {
+                        // No face in any photo: a face tool has nothing to work on. A face in
+                        // too few views (a stylised or turned-away head) still reconstructs.
+                        if (!DirExists(at("landmarks")) || ListDirectory(at("landmarks")).empty()) throw;
                         LogWarning("run: landmarks failed (", e.what(), "); continuing without them");
                         return "skipped: no face found";
                       }

@@ -200,6 +200,59 @@ TEST(Texture, TrueMeshOfBuiltinHead) {
   fs::remove_all(dir);
 }
 
+// Photos whose exposures differ by up to +-20 % (same cameras): with levelling the texture matches the one
+// baked from evenly exposed photos much better than without (blotches where views change).
+TEST(Texture, LevellingEvensOutExposure) {
+  const fs::path dir = fs::temp_directory_path() / "texture_exposure";
+  fs::remove_all(dir);
+  SynthOptions so;
+  so.calibration_views = 0;
+  so.width = 400, so.height = 300;
+  so.out_dir = (dir / "even").string();
+  RunSynth(so, MakeBuiltinSubject());
+  so.out_dir = (dir / "uneven").string();
+  so.exposure_jitter = 0.2;
+  RunSynth(so, MakeBuiltinSubject());
+  SparseModel all = ReadSparseModelText((dir / "even/sparse").string()), kept, held;
+  SplitViews(all, &kept, &held);
+  TriangleMesh truth = ReadObjFile((dir / "even/truth/mesh.obj").string());
+  truth.texture = cv::Mat();
+  truth.texcoords.clear();
+  truth.face_texcoords.clear();
+  const TriangleMesh reference = TextureMesh(truth, Views(kept, dir / "even/images"), TextureOptions());
+  TextureOptions level, plain;
+  plain.level_colors = false;
+  TextureSummary sl;
+  const TriangleMesh levelled = TextureMesh(truth, Views(kept, dir / "uneven/images"), level, &sl);
+  const TriangleMesh unlevelled = TextureMesh(truth, Views(kept, dir / "uneven/images"), plain);
+  // Compare renders in the held-out cameras up to one global gain (levelling fixes the
+  // views relative to each other, not the absolute exposure).
+  RenderOptions ro;
+  ro.unlit = true;
+  const auto psnr_to_reference = [&](const TriangleMesh& m) {
+    auto a = CreateRenderer(RendererType::kEmbree, reference, ro);
+    auto b = CreateRenderer(RendererType::kEmbree, m, ro);
+    std::vector<double> psnr;
+    for (const auto& [id, image] : held.images) {
+      const RenderResult ra = a->Render(held.CameraOf(image), image.cam_from_world);
+      const RenderResult rb = b->Render(held.CameraOf(image), image.cam_from_world);
+      const cv::Mat mask = ReadGrayImage((dir / "even/truth/masks" / (FileStem(image.name) + ".png")).string()) & ra.mask & rb.mask;
+      const double gain = cv::mean(ra.color, mask)[1] / cv::mean(rb.color, mask)[1];
+      psnr.push_back(ComputePsnr(ra.color, rb.color * gain, mask));
+    }
+    std::sort(psnr.begin(), psnr.end());
+    return psnr[psnr.size() / 2];
+  };
+  const double with = psnr_to_reference(levelled), without = psnr_to_reference(unlevelled);
+  std::printf("exposure +-20%%: gains %.3f-%.3f; against the evenly exposed texture: PSNR %.2f dB "
+              "levelled, %.2f dB not\n", sl.gain_min, sl.gain_max, with, without);
+  EXPECT_GE(with, 45.0);
+  EXPECT_GE(with, without + 10.0);
+  EXPECT_LT(sl.gain_min, 0.95);
+  EXPECT_GT(sl.gain_max, 1.05);
+  fs::remove_all(dir);
+}
+
 TEST(Texture, BadInput) {
   const TriangleMesh mesh = HemisphereMesh();
   ExpectErrorContaining([&] { TextureMesh(mesh, {}, TextureOptions()); }, "no views");

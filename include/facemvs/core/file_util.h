@@ -28,7 +28,12 @@ class AtomicOutputFile {
   std::string temp_path_;
   std::ofstream stream_;
   bool committed_ = false;
+  int temp_slot_ = -1;  // for RemovePendingTempFiles
 };
+
+// Removes the temporary files of atomic writes still in progress. Async-signal-safe: for an
+// interrupt handler, so that Ctrl-C leaves nothing half-written behind.
+void RemovePendingTempFiles();
 
 // Writes `bytes` to `path` atomically.
 void WriteFileAtomic(const std::string& path, const std::string& bytes);

@@ -22,4 +22,7 @@ struct ProcessOptions {
 // killed). Throws when it cannot be started.
 int RunProcess(const std::vector<std::string>& argv, const ProcessOptions& options);
 
+// Sends SIGTERM to the child RunProcess is waiting for, if any. Async-signal-safe.
+void TerminateRunningChild();
+
 }  // namespace facemvs
