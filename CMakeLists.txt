@@ -23,6 +23,12 @@ if(FACEMVS_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
 endif()
+# libFuzzer builds (clang only, scripts/fuzz.sh): every library instrumented for coverage.
+option(FACEMVS_FUZZ "Build the fuzz targets with libFuzzer (needs clang)" OFF)
+if(FACEMVS_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 # Version and git commit are recorded in every run.json.
 execute_process(COMMAND git rev-parse --short HEAD

@@ -20,3 +20,20 @@ add_test(NAME texture/clients
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/clients/run_clients_test.sh $<TARGET_FILE:facemvs>
                  ${PROJECT_SOURCE_DIR}/.tools ${PROJECT_BINARY_DIR}/test_tmp/texture_clients)
 set_tests_properties(texture/clients PROPERTIES LABELS "texture" TIMEOUT 300)
+
+# Fuzz targets (tests/fuzz/fuzz_targets.cc). With FACEMVS_FUZZ (clang, scripts/fuzz.sh) they
+# are libFuzzer binaries; otherwise each replays its seed corpus and past crashes as a test.
+set(FACEMVS_FUZZ_TARGETS colmap_text colmap_binary transforms ply obj image dense)
+foreach(target ${FACEMVS_FUZZ_TARGETS})
+  if(FACEMVS_FUZZ)
+    add_executable(fuzz_${target} fuzz/fuzz_targets.cc)
+    target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+  else()
+    add_executable(fuzz_${target} fuzz/fuzz_targets.cc fuzz/replay_main.cc)
+    add_test(NAME fuzz/${target}
+             COMMAND fuzz_${target} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/${target})
+    set_tests_properties(fuzz/${target} PROPERTIES LABELS "robustness" TIMEOUT 120)
+  endif()
+  target_compile_definitions(fuzz_${target} PRIVATE FACEMVS_FUZZ_TARGET="${target}")
+  target_link_libraries(fuzz_${target} PRIVATE facemvs_core nlohmann_json::nlohmann_json)
+endforeach()

@@ -61,11 +61,16 @@ bool PeekImage(const std::string& b, uint32_t* width, uint32_t* height, bool* co
   return false;
 }
 
+cv::Mat DecodeBytes(const std::string& bytes, const std::string& path, int flags);
+
 cv::Mat Decode(const std::string& path, int flags) {
   if (!FileExists(path)) {
     ThrowError("Image '", path, "' does not exist; check the path.");
   }
-  const std::string bytes = ReadFileToString(path);
+  return DecodeBytes(ReadFileToString(path), path, flags);
+}
+
+cv::Mat DecodeBytes(const std::string& bytes, const std::string& path, int flags) {
   if (bytes.empty()) ThrowError("Image '", path, "' is empty (0 bytes); replace the file.");
   uint32_t width = 0, height = 0;
   bool complete = true;
@@ -96,6 +101,12 @@ cv::Mat Decode(const std::string& path, int flags) {
 
 cv::Mat ReadImage(const std::string& path) {
   cv::Mat image = Decode(path, cv::IMREAD_COLOR);
+  FACEMVS_CHECK(image.type() == CV_8UC3);
+  return image;
+}
+
+cv::Mat DecodeImage(const std::string& bytes, const std::string& source) {
+  cv::Mat image = DecodeBytes(bytes, source, cv::IMREAD_COLOR);
   FACEMVS_CHECK(image.type() == CV_8UC3);
   return image;
 }

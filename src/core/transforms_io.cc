@@ -140,7 +140,8 @@ nlohmann::json ModelToTransforms(const SparseModel& model, const std::string& im
   const bool shared = model.cameras.size() == 1;
   if (shared) out = intrinsics(model.cameras.begin()->second);
   out["frames"] = nlohmann::json::array();
-  for (const auto& [id, image] : model.images) {
+  for (const auto& entry : model.images) {
+    const Image& image = entry.second;  // (a structured binding cannot be captured in C++17)
     const Eigen::Matrix4d c2w_gl = [&] {
       Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
       const Rigid3d world_from_cam = image.cam_from_world.Inverse();

@@ -1,0 +1,73 @@
+// libFuzzer targets for every reader of outside files. Each feeds the bytes to one reader;
+// facemvs::Error is the expected answer to bad input, anything else (a crash, another
+// exception, a sanitizer report) is a bug. FACEMVS_FUZZ_TARGET selects the reader at compile
+// time, so that one source builds every target.
+#include <cstddef>
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+
+#include "facemvs/core/dense_io.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/core/transforms_io.h"
+
+namespace facemvs {
+namespace {
+
+std::istringstream Stream(const std::string& bytes) {
+  std::istringstream in(bytes);
+  in.imbue(std::locale::classic());
+  return in;
+}
+
+void Feed(const std::string& bytes) {
+  const std::string target = FACEMVS_FUZZ_TARGET;
+  if (target == "colmap_text") {
+    SparseModel model;
+    auto cameras = Stream(bytes);
+    ReadCamerasText(cameras, &model, "cameras.txt");
+    auto images = Stream(bytes);
+    ReadImagesText(images, &model, "images.txt");
+    auto points = Stream(bytes);
+    ReadPoints3DText(points, &model, "points3D.txt");
+  } else if (target == "colmap_binary") {
+    SparseModel model;
+    auto cameras = Stream(bytes);
+    ReadCamerasBinary(cameras, &model, "cameras.bin");
+    auto images = Stream(bytes);
+    ReadImagesBinary(images, &model, "images.bin");
+    auto points = Stream(bytes);
+    ReadPoints3DBinary(points, &model, "points3D.bin");
+  } else if (target == "transforms") {
+    const nlohmann::json j = nlohmann::json::parse(bytes, nullptr, /*allow_exceptions=*/false);
+    if (!j.is_discarded()) TransformsToModel(j, "transforms.json");
+  } else if (target == "ply") {
+    auto in = Stream(bytes);
+    ReadPly(in, "fuzz.ply").Check();
+  } else if (target == "obj") {
+    auto in = Stream(bytes);
+    std::string mtllib;
+    ReadObj(in, "fuzz.obj", &mtllib).Check();
+  } else if (target == "image") {
+    DecodeImage(bytes, "fuzz image");
+  } else if (target == "dense") {
+    auto in = Stream(bytes);
+    ReadDenseMap(in, "fuzz.bin");
+  }
+}
+
+}  // namespace
+}  // namespace facemvs
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  try {
+    facemvs::Feed(std::string(reinterpret_cast<const char*>(data), size));
+  } catch (const facemvs::Error&) {
+    // Refused with a message: the right answer.
+  }
+  return 0;
+}
