@@ -153,37 +153,19 @@ TEST_F(BadInput, MixedSizesWithOneCalibration) {
   ExpectClean(ws, true);
 }
 
-// Handled, not refused: grayscale, 16-bit, EXIF-rotated and mis-named photos.
-TEST_F(BadInput, GraySixteenBitRotatedAndMisnamedAreHandled) {
+// Handled, not refused: grayscale and 16-bit photos go through the whole reconstruction.
+TEST_F(BadInput, GrayAndSixteenBitAreHandled) {
   const fs::path dir = Photos("odd_formats");
   cv::Mat gray, deep;
   cv::cvtColor(ReadImage((dir / "view_000.png").string()), gray, cv::COLOR_BGR2GRAY);
   WritePng(dir / "view_000.png", gray);
   ReadImage((dir / "view_001.png").string()).convertTo(deep, CV_16UC3, 257);
   WritePng(dir / "view_001.png", deep);
-  // view_002: a PNG renamed .jpg is not a new name for the model; keep the name, check it reads.
   const fs::path ws = root_ / "ws_odd";
   const Result r = Facemvs(Run(dir, ws, Import() + " --to fuse"));
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_TRUE(FileExists((ws / "fused.ply").string()));
-  // EXIF orientation: a portrait phone photo stored landscape reads as portrait.
-  std::vector<uchar> jpg;
-  cv::imencode(".jpg", ReadImage((Capture() / "images/view_003.png").string()), jpg);
-  std::string bytes(jpg.begin(), jpg.end());
-  const std::string tiff = std::string("MM\x00\x2a\x00\x00\x00\x08\x00\x01", 10) +
-                           std::string("\x01\x12\x00\x03\x00\x00\x00\x01\x00\x06\x00\x00", 12) +
-                           std::string(4, '\0');
-  const std::string payload = std::string("Exif\0\0", 6) + tiff;
-  std::string app1 = "\xFF\xE1";
-  app1.push_back(static_cast<char>((payload.size() + 2) >> 8));
-  app1.push_back(static_cast<char>((payload.size() + 2) & 0xFF));
-  bytes.insert(2, app1 + payload);
-  WriteFileAtomic((root_ / "rotated.jpg").string(), bytes);
-  const cv::Mat rotated = ReadImage((root_ / "rotated.jpg").string());
-  EXPECT_EQ(rotated.cols, 300);
-  EXPECT_EQ(rotated.rows, 400);
-  WriteFileAtomic((root_ / "png_named.jpg").string(), ReadFileToString((dir / "view_004.png").string()));
-  EXPECT_EQ(ReadImage((root_ / "png_named.jpg").string()).cols, 400);
+  // EXIF-rotated photos and PNGs named .jpg: core/image_io (same label).
 }
 
 TEST_F(BadInput, NoFaceInAnyImage) {
