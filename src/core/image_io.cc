@@ -61,15 +61,6 @@ bool PeekImage(const std::string& b, uint32_t* width, uint32_t* height, bool* co
   return false;
 }
 
-cv::Mat DecodeBytes(const std::string& bytes, const std::string& path, int flags);
-
-cv::Mat Decode(const std::string& path, int flags) {
-  if (!FileExists(path)) {
-    ThrowError("Image '", path, "' does not exist; check the path.");
-  }
-  return DecodeBytes(ReadFileToString(path), path, flags);
-}
-
 cv::Mat DecodeBytes(const std::string& bytes, const std::string& path, int flags) {
   if (bytes.empty()) ThrowError("Image '", path, "' is empty (0 bytes); replace the file.");
   uint32_t width = 0, height = 0;
@@ -97,6 +88,14 @@ cv::Mat DecodeBytes(const std::string& bytes, const std::string& path, int flags
   }
   return image;
 }
+
+cv::Mat Decode(const std::string& path, int flags) {
+  if (!FileExists(path)) {
+    ThrowError("Image '", path, "' does not exist; check the path.");
+  }
+  return DecodeBytes(ReadFileToString(path), path, flags);
+}
+
 }  // namespace
 
 cv::Mat ReadImage(const std::string& path) {

@@ -30,29 +30,6 @@ std::string Join(const std::vector<double>& values) {
 }
 
 cv::Size CopyImages(const SfmOptions& o, const std::vector<std::string>& photos,
-                    const std::string& out_dir, bool same_size_required, double* scale);
-
-// Copies photos into WORKSPACE/images, resized to max_image_size; returns the common size.
-cv::Size PrepareImages(const SfmOptions& o, const std::vector<std::string>& photos,
-                       const std::string& out_dir, bool same_size_required, double* scale) {
-  // Written into a staging folder renamed at the end: a bad photo halfway leaves no
-  // half-filled images/ folder behind.
-  const std::string staging = out_dir + ".partial";
-  std::error_code ec;
-  fs::remove_all(staging, ec);
-  CreateDirs(staging);
-  try {
-    const cv::Size size = CopyImages(o, photos, staging, same_size_required, scale);
-    fs::remove_all(out_dir, ec);
-    fs::rename(staging, out_dir);
-    return size;
-  } catch (...) {
-    fs::remove_all(staging, ec);
-    throw;
-  }
-}
-
-cv::Size CopyImages(const SfmOptions& o, const std::vector<std::string>& photos,
                     const std::string& out_dir, bool same_size_required, double* scale) {
   cv::Size size;
   std::string first;
@@ -83,6 +60,26 @@ cv::Size CopyImages(const SfmOptions& o, const std::vector<std::string>& photos,
     progress.Tick();
   }
   return size;
+}
+
+// Copies photos into WORKSPACE/images, resized to max_image_size; returns the common size.
+cv::Size PrepareImages(const SfmOptions& o, const std::vector<std::string>& photos,
+                       const std::string& out_dir, bool same_size_required, double* scale) {
+  // Written into a staging folder renamed at the end: a bad photo halfway leaves no
+  // half-filled images/ folder behind.
+  const std::string staging = out_dir + ".partial";
+  std::error_code ec;
+  fs::remove_all(staging, ec);
+  CreateDirs(staging);
+  try {
+    const cv::Size size = CopyImages(o, photos, staging, same_size_required, scale);
+    fs::remove_all(out_dir, ec);
+    fs::rename(staging, out_dir);
+    return size;
+  } catch (...) {
+    fs::remove_all(staging, ec);
+    throw;
+  }
 }
 
 // Copies SIFT reads: blurred when the photos are noisy.

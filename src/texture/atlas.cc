@@ -264,14 +264,16 @@ FlatChart Flatten(const TriangleMesh& mesh, const std::vector<int>& faces) {
     }
   }
   // Metric scale: the flattened area equals the surface area.
+  std::vector<double> face_area3(faces.size()), face_area2(faces.size());
   double area3 = 0, area2 = 0;
   for (size_t i = 0; i < faces.size(); ++i) {
     const auto& f = mesh.faces[faces[i]];
-    area3 += 0.5 * (mesh.vertices[f[1]] - mesh.vertices[f[0]])
-                       .cross(mesh.vertices[f[2]] - mesh.vertices[f[0]])
-                       .cast<double>()
-                       .norm();
-    area2 += std::abs(SignedArea(c.uv[c.faces[i][0]], c.uv[c.faces[i][1]], c.uv[c.faces[i][2]]));
+    face_area3[i] = 0.5 * (mesh.vertices[f[1]] - mesh.vertices[f[0]])
+                              .cross(mesh.vertices[f[2]] - mesh.vertices[f[0]])
+                              .cast<double>()
+                              .norm();
+    face_area2[i] = std::abs(SignedArea(c.uv[c.faces[i][0]], c.uv[c.faces[i][1]], c.uv[c.faces[i][2]]));
+    area3 += face_area3[i], area2 += face_area2[i];
   }
   const double scale = area2 > 0 && area3 > 0 ? std::sqrt(area3 / area2) : 1.0;
   Eigen::Vector2d mean = Eigen::Vector2d::Zero();
@@ -289,13 +291,7 @@ FlatChart Flatten(const TriangleMesh& mesh, const std::vector<int>& faces) {
   // shrink parts of them, which then get few texels.
   std::vector<double> ratio;
   for (size_t i = 0; i < faces.size(); ++i) {
-    const auto& f = mesh.faces[faces[i]];
-    const double a3 = 0.5 * (mesh.vertices[f[1]] - mesh.vertices[f[0]])
-                                .cross(mesh.vertices[f[2]] - mesh.vertices[f[0]])
-                                .cast<double>()
-                                .norm();
-    const double a2 = std::abs(SignedArea(c.uv[c.faces[i][0]], c.uv[c.faces[i][1]], c.uv[c.faces[i][2]]));
-    if (a3 > 0) ratio.push_back(scale * scale * a2 / a3);
+    if (face_area3[i] > 0) ratio.push_back(scale * scale * face_area2[i] / face_area3[i]);
   }
   if (ratio.size() >= 10) {
     std::sort(ratio.begin(), ratio.end());
