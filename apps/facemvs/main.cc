@@ -282,21 +282,50 @@ void AddSfm(CLI::App& app) {
   cmd->add_option("--init-min-tri-angle", o->init_min_tri_angle_deg,
                   "Mapper: triangulation angle of the initial pair, degrees")->capture_default_str();
   cmd->add_option("--threads", o->num_threads, "Threads (-1: all)")->capture_default_str();
+  cmd->add_option("--init", o->init,
+                  "auto (COLMAP, then the face when COLMAP registers too few), colmap, or "
+                  "landmarks (face-aware recovery only)")
+      ->capture_default_str();
+  cmd->add_option("--model", o->face.model_path,
+                  "3DMM (HDF5) for face-aware camera recovery (default: $FACEMVS_MODEL)");
+  cmd->add_option("--focal-guess", o->face.focal_guess,
+                  "Face-aware recovery without --camera: focal length / longer image side")
+      ->capture_default_str();
   cmd->callback([=]() {
+    if (o->face.model_path.empty() && std::getenv("FACEMVS_MODEL")) {
+      o->face.model_path = std::getenv("FACEMVS_MODEL");
+    }
+    if (o->face.model_path == "none") o->face.model_path.clear();
     StageTimer timer("sfm");
     const SfmSummary s = RunSfm(*o);
     Record(o->workspace,
-           {{"images", o->images_dir}, {"camera", o->camera_json}, {"matcher", o->matcher},
-            {"mask_dir", o->mask_dir}, {"max_image_size", o->max_image_size},
+           {{"images", o->images_dir},
+            {"camera", o->camera_json},
+            {"matcher", o->matcher},
+            {"mask_dir", o->mask_dir},
+            {"max_image_size", o->max_image_size},
             {"sift_peak_threshold", o->sift_peak_threshold},
             {"init_min_inliers", o->init_min_num_inliers},
             {"init_min_tri_angle", o->init_min_tri_angle_deg},
-            {"registered", s.registered}, {"images_total", s.images}},
+            {"init", o->init},
+            {"model", o->face.model_path},
+            {"method", s.method},
+            {"colmap_registered", s.colmap_registered},
+            {"pose_source", s.source},
+            {"registered", s.registered},
+            {"images_total", s.images}},
            timer);
-    std::printf("sfm: %d of %d images registered, %d points, mean reprojection error %.3f px, "
-                "mean track length %.2f, %.1f s -> %s/sparse\n",
-                s.registered, s.images, s.points, s.mean_reprojection_error_px,
-                s.mean_track_length, s.seconds, o->workspace.c_str());
+    std::printf(
+        "sfm: %d of %d images registered (%s), %d points, mean reprojection error "
+        "%.3f px, mean track length %.2f, %.1f s -> %s/sparse\n",
+        s.registered, s.images,
+        s.method == "colmap"
+            ? "COLMAP"
+            : StrCat("face-aware: ", s.face.from_landmarks.size(), " from landmarks, ",
+                     s.face.from_features.size(), " from features; COLMAP ", s.colmap_registered)
+                  .c_str(),
+        s.points, s.mean_reprojection_error_px, s.mean_track_length, s.seconds,
+        o->workspace.c_str());
   });
 }
 
@@ -339,12 +368,25 @@ void AddLandmarks(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--inlier-px", o->triangulation.inlier_px, "Triangulation inlier threshold, px")
       ->capture_default_str();
+  cmd->add_option("--max-yaw", o->triangulation.max_yaw_deg,
+                  "Views beyond this angle from the face are not used for triangulation, degrees")
+      ->capture_default_str();
+  cmd->add_option("--box-jitter", o->detector.box_jitter,
+                  "Shape predictor averaged over boxes shifted by this fraction (0: one fit)")
+      ->capture_default_str();
+  cmd->add_flag("!--no-mirror", o->detector.mirror,
+                "Do not average the shape predictor with its fit on the mirrored photo");
   cmd->callback([=]() {
     StageTimer timer("landmarks");
     const LandmarksSummary s = RunLandmarksStage(*o);
-    Record(o->workspace, {{"predictor", o->detector.predictor_path},
-                          {"inlier_px", o->triangulation.inlier_px},
-                          {"detected", s.detected.size()}, {"no_face", s.no_face}},
+    Record(o->workspace,
+           {{"predictor", o->detector.predictor_path},
+            {"inlier_px", o->triangulation.inlier_px},
+            {"max_yaw_deg", o->triangulation.max_yaw_deg},
+            {"box_jitter", o->detector.box_jitter},
+            {"mirror", o->detector.mirror},
+            {"detected", s.detected.size()},
+            {"no_face", s.no_face}},
            timer);
     std::printf("landmarks: a face in %zu of %d views; %d landmarks triangulated, reprojection "
                 "RMS %.2f px -> %s/landmarks3d.txt\n",
@@ -359,11 +401,29 @@ void AddMask(CLI::App& app) {
       ->required();
   cmd->add_option("--skin-threshold", o->mask.skin_threshold, "Skin posterior threshold")
       ->capture_default_str();
+  cmd->add_option("--forehead", o->mask.forehead_fraction,
+                  "Forehead above the brows, fraction of the nose-bridge-to-chin distance")
+      ->capture_default_str();
+  cmd->add_option("--cheek-depth", o->cheek_depth,
+                  "Cheeks behind the jaw-line landmarks, fraction of the face width")
+      ->capture_default_str();
+  cmd->add_option("--model", o->model_path,
+                  "3DMM (HDF5) fitted to the 3D landmarks; its face region is the mask "
+                  "(default: the landmark hull)");
+  cmd->add_option("--region", o->model_region, "Face region of the model")->capture_default_str();
   cmd->callback([=]() {
     StageTimer timer("mask");
-    const int n = RunMaskStage(*o);
-    Record(o->workspace, {{"skin_threshold", o->mask.skin_threshold}}, timer);
-    std::printf("mask: %d face masks -> %s/masks\n", n, o->workspace.c_str());
+    const MaskSummary s = RunMaskStage(*o);
+    Record(o->workspace,
+           {{"skin_threshold", o->mask.skin_threshold},
+            {"forehead_fraction", o->mask.forehead_fraction},
+            {"cheek_depth", o->cheek_depth},
+            {"model", o->model_path},
+            {"from_model", s.from_model},
+            {"model_landmark_rms_mm", s.model_landmark_rms_mm}},
+           timer);
+    std::printf("mask: %d face masks (%s) -> %s/masks\n", s.written,
+                s.from_model ? "the model's face region" : "landmark hull", o->workspace.c_str());
   });
 }
 
@@ -511,6 +571,10 @@ void AddRun(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--import", o->import_path, "With import: COLMAP model folder or transforms.json");
   cmd->add_option("--model", o->model_path, "3DMM HDF5 (default: $FACEMVS_MODEL; none: no fit)");
+  cmd->add_option("--sfm-init", o->sfm_init,
+                  "auto (COLMAP, then the face when COLMAP registers too few), colmap or "
+                  "landmarks")
+      ->capture_default_str();
   cmd->add_option("--holdout", o->holdout, "Keep every K-th view for evaluation only")
       ->capture_default_str();
   cmd->add_option("--from", o->from_stage, "First stage to run");

@@ -72,6 +72,19 @@ std::string ReportHtml(const nlohmann::json& report) {
     html << "<h2>Cameras</h2>\n";
     Table(html, report["cameras"]);
   }
+  if (report.contains("pose_sources")) {
+    // Which photos COLMAP posed and which the face-aware recovery did.
+    const auto& sources = report["pose_sources"];
+    html << "<h2>Where the camera poses came from</h2>\n";
+    Table(html, sources);
+    if (sources.contains("views")) {
+      html << "<table>\n";
+      for (const auto& [name, source] : sources["views"].items()) {
+        html << "<tr><th>" << Escape(name) << "</th><td>" << Cell(source) << "</td></tr>\n";
+      }
+      html << "</table>\n";
+    }
+  }
   if (report.contains("points")) {
     html << "<h2>Points</h2>\n";
     Table(html, report["points"]);

@@ -2,7 +2,7 @@ find_package(dlib REQUIRED)
 facemvs_add_library(face
   SOURCES landmarks.cc masks.cc face_stage.cc
   DEPS facemvs_core
-  PRIVATE_DEPS dlib::dlib Ceres::ceres)
+  PRIVATE_DEPS facemvs_morph facemvs_render dlib::dlib Ceres::ceres)
 
 facemvs_add_test(face face SOURCES face_test.cc DEPS facemvs_face facemvs_synth LABELS slow)
 

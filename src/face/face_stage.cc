@@ -4,6 +4,7 @@
 #include <cmath>
 #include <filesystem>
 #include <opencv2/core/utility.hpp>
+#include <optional>
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
@@ -11,6 +12,9 @@
 #include "facemvs/core/logging.h"
 #include "facemvs/core/progress.h"
 #include "facemvs/core/sparse_model.h"
+#include "facemvs/morph/fit.h"
+#include "facemvs/morph/morphable_model.h"
+#include "facemvs/render/renderer.h"
 
 namespace facemvs {
 
@@ -221,10 +225,62 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
 
 void MaskStageOptions::Check() const {
   if (workspace.empty()) ThrowError("mask needs --workspace.");
+  if (!(cheek_depth >= 0 && cheek_depth <= 1)) ThrowError("--cheek-depth must be 0 to 1.");
+  if (!(max_yaw_deg > 0 && max_yaw_deg <= 90))
+    ThrowError("The mask's maximum yaw must be 0 to 90 degrees.");
   mask.Check();
 }
 
-int RunMaskStage(const MaskStageOptions& o) {
+namespace {
+
+// The morphable model fitted to the 3D landmarks (landmarks only: the dense cloud does not
+// exist yet), as a world mesh with a per-face flag for the face region.
+struct ModelRegion {
+  TriangleMesh mesh;
+  std::vector<uint8_t> in_region;  // per face
+  double landmark_rms_mm = 0;
+};
+
+ModelRegion FitModelRegion(const MaskStageOptions& o, const std::string& landmarks_path) {
+  const MorphableModel model = LoadMorphableModel(o.model_path);
+  std::string region = o.model_region;
+  if (!model.regions.count(region)) region = "face";
+  if (!model.regions.count(region)) {
+    ThrowError("mask: the morphable model '", o.model_path, "' has no '", o.model_region,
+               "' or 'face' region; pass a model with one or leave --model out.");
+  }
+  FitInput input;
+  // Brows left out: the detector follows the hair's edge, which sits higher or lower on the
+  // brow ridge from one person to the next, and they would move the forehead's boundary.
+  for (const Landmark3D& l : ReadLandmarks3D(landmarks_path)) {
+    if (l.id < 17 || l.id >= 27) input.landmarks.push_back(l);
+  }
+  FitOptions fit_options;
+  fit_options.nonrigid = false;
+  fit_options.region = region;
+  FitResult fit;
+  try {
+    fit = FitMorphableModel(model, input, fit_options);
+  } catch (const Error& e) {
+    LogWarning("mask: the morphable model could not be fitted to the 3D landmarks (", e.what(),
+               "); the masks come from the landmark hull");
+    return {};
+  }
+  ModelRegion out;
+  out.mesh = FittedWorldMesh(model, fit, /*refined=*/false);
+  out.in_region.resize(model.faces.size());
+  for (size_t f = 0; f < model.faces.size(); ++f) {
+    const auto& t = model.faces[f];
+    out.in_region[f] = model.InRegion(region, t[0]) && model.InRegion(region, t[1]) &&
+                       model.InRegion(region, t[2]);
+  }
+  out.landmark_rms_mm = 1000 * fit.landmark_rms * fit.world_from_model.scale;
+  return out;
+}
+
+}  // namespace
+
+MaskSummary RunMaskStage(const MaskStageOptions& o) {
   o.Check();
   const SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
   const std::string masks = JoinPath(o.workspace, "masks");
@@ -238,7 +294,24 @@ int RunMaskStage(const MaskStageOptions& o) {
   }
   Eigen::Vector3d center, forward;
   const bool framed = landmarks3d.size() == kNumLandmarks && FaceFrame(landmarks3d, &center, &forward);
-  int written = 0;
+  MaskSummary summary;
+  std::optional<ModelRegion> region_model;
+  std::unique_ptr<Renderer> renderer;
+  if (!o.model_path.empty() && framed) {
+    region_model = FitModelRegion(o, lm3d);
+    if (region_model->mesh.faces.empty()) region_model.reset();
+  }
+  if (region_model) {
+    renderer = CreateRenderer(RendererType::kEmbree, region_model->mesh);
+    summary.from_model = true;
+    summary.model_landmark_rms_mm = region_model->landmark_rms_mm;
+    LogInfo("mask: morphable model fitted to the 3D landmarks (RMS ", region_model->landmark_rms_mm,
+            " mm); its face region masks every view");
+  } else if (!o.model_path.empty() && !framed) {
+    LogWarning(
+        "mask: not all 68 landmarks were triangulated; the model is not used and the "
+        "masks come from the landmark hull");
+  }
   Progress progress("masks", model.images.size());
   for (const auto& [id, image] : model.images) {
     const std::string stem = FileStem(image.name);
@@ -246,30 +319,77 @@ int RunMaskStage(const MaskStageOptions& o) {
     const cv::Mat photo = ReadImage(JoinPath(o.workspace, "images/" + image.name));
     cv::Mat mask(photo.size(), CV_8U, cv::Scalar(0));  // no face seen in this view
     const double facing = framed ? (image.ProjectionCenter() - center).normalized().dot(forward) : -1;
-    if (framed && facing >= std::cos(o.max_yaw_deg * M_PI / 180)) {
-      const Camera& camera = model.CameraOf(image);
+    const Camera& camera = model.CameraOf(image);
+    if (region_model && facing >= std::cos(o.max_yaw_deg * M_PI / 180)) {
+      const RenderResult r = renderer->Render(camera, image.cam_from_world);
+      cv::Mat region(photo.size(), CV_8U, cv::Scalar(0));
+      for (int y = 0; y < region.rows; ++y) {
+        const int* face = r.face_id.ptr<int>(y);
+        uint8_t* out = region.ptr<uint8_t>(y);
+        for (int x = 0; x < region.cols; ++x) {
+          if (face[x] >= 0 && region_model->in_region[face[x]]) out[x] = 255;
+        }
+      }
+      const double width = (camera.Project(image.cam_from_world * landmarks3d.at(16)) -
+                            camera.Project(image.cam_from_world * landmarks3d.at(0)))
+                               .norm();
+      mask = FaceMaskInRegion(photo, region, std::max(width, 20.0), o.mask);
+      ++summary.written;
+    } else if (framed && facing >= std::cos(o.max_yaw_deg * M_PI / 180)) {
       Landmarks2D projected;
       for (int l = 0; l < kNumLandmarks; ++l) {
         projected[l] = camera.Project(image.cam_from_world * landmarks3d.at(l));
       }
-      mask = FaceMask(photo, projected, o.mask);
+      // The jaw-line landmarks mark the face's outline seen from the front; the cheeks go on
+      // round towards the ears behind it, and the forehead rises above the brows: oblique
+      // views see both.
+      std::vector<Eigen::Vector3d> extent3d;
+      const double width = (landmarks3d.at(16) - landmarks3d.at(0)).norm();
+      Eigen::Vector3d up = landmarks3d.at(27) - landmarks3d.at(8);
+      const double height = up.norm();
+      up = (up - up.dot(forward) * forward).normalized();
+      const Eigen::Vector3d eye = image.ProjectionCenter();
+      const auto near_side = [&](const Eigen::Vector3d& p, const Eigen::Vector3d& back) {
+        Eigen::Vector3d outward = p - center;
+        outward -= outward.dot(forward) * forward;
+        return (eye - back).dot(outward) > 0;  // on the far side the outline is the silhouette
+      };
+      for (int l = 0; l < 17; ++l) {
+        const Eigen::Vector3d& p = landmarks3d.at(l);
+        const Eigen::Vector3d back = p - o.cheek_depth * width * forward;
+        if (near_side(p, back)) extent3d.push_back(back);
+      }
+      for (int l = 17; l < 27; ++l) {
+        const Eigen::Vector3d raised = landmarks3d.at(l) + o.mask.forehead_fraction * height * up;
+        extent3d.push_back(raised);
+        if (l == 17 || l == 26) {
+          const Eigen::Vector3d back = raised - o.cheek_depth * width * forward;
+          if (near_side(raised, back)) extent3d.push_back(back);
+        }
+      }
+      std::vector<Eigen::Vector2d> extent;
+      for (const Eigen::Vector3d& p : extent3d) {
+        const Eigen::Vector3d pc = image.cam_from_world * p;
+        if (pc.z() > 0) extent.push_back(camera.Project(pc));
+      }
+      mask = FaceMask(photo, projected, o.mask, extent);
       // In oblique views the detected jaw line follows the visible silhouette, which the
       // projected 3D contour (seen from the front) falls short of.
       if (FileExists(lm)) mask |= FaceMask(photo, ReadLandmarks(lm), o.mask);
-      ++written;
+      ++summary.written;
     } else if (FileExists(lm)) {
       mask = FaceMask(photo, ReadLandmarks(lm), o.mask);
-      ++written;
+      ++summary.written;
     }
     WriteImage(JoinPath(masks, stem + ".png"), mask);
     progress.Tick();
   }
   progress.Finish();
-  if (written == 0) {
+  if (summary.written == 0) {
     ThrowError("mask: no landmarks in '", JoinPath(o.workspace, "landmarks"),
                "'; run 'facemvs landmarks' first.");
   }
-  return written;
+  return summary;
 }
 
 }  // namespace facemvs

@@ -1,6 +1,6 @@
 // Landmarks and masks on synthetic 3DMM subjects with known 3D landmarks and face regions.
-// Floors here are what the stage measurably achieves now; issue 4's targets (3 mm median,
-// mask IoU 0.9 up to 45 degrees) are not all met yet and are tracked there.
+// Issue 4's floors: 3D landmarks 27-67 median error <= 3 mm, reprojection RMS <= 2.5 px, face
+// mask IoU >= 0.9 in every view within 45 degrees (with the morphable model's face region).
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -76,26 +76,42 @@ TEST(Landmarks, SynthModelSubjects) {
     std::printf("seed %u: face in %zu of %d views (%zu fitted from 3D), ids 27-67 median error "
                 "%.2f mm, reprojection RMS %.2f px\n",
                 seed, s.detected.size(), s.images, s.recovered.size(), median, s.rms_px);
-    EXPECT_LE(median, 3.5);
-    EXPECT_LE(s.rms_px, 2.7);
+    EXPECT_LE(median, 3.0);
+    EXPECT_LE(s.rms_px, 2.5);
     EXPECT_TRUE(FileExists((w.dir / "landmarks5/view_012.txt").string()));
 
+    const auto mask_ious = [&w]() {
+      std::vector<double> ious;
+      for (const auto& [id, image] : w.model.images) {
+        if (std::abs(YawDeg(image)) > 45) continue;
+        const std::string name = FileStem(image.name) + ".png";
+        const cv::Mat ours = ReadGrayImage((w.dir / "masks" / name).string());
+        const cv::Mat truth = ReadGrayImage((w.dir / "truth/face_masks" / image.name).string());
+        ious.push_back(static_cast<double>(cv::countNonZero(ours & truth)) /
+                       cv::countNonZero(ours | truth));
+      }
+      std::sort(ious.begin(), ious.end());
+      return ious;
+    };
+    // The landmark hull alone (no model): frontal views are right, oblique ones miss part of
+    // the near cheek.
     MaskStageOptions m;
     m.workspace = w.dir.string();
-    RunMaskStage(m);
-    std::vector<double> ious;
-    for (const auto& [id, image] : w.model.images) {
-      if (std::abs(YawDeg(image)) > 45) continue;
-      const cv::Mat ours = ReadGrayImage((w.dir / "masks" / (FileStem(image.name) + ".png")).string());
-      const cv::Mat truth = ReadGrayImage((w.dir / "truth/face_masks" / image.name).string());
-      ious.push_back(static_cast<double>(cv::countNonZero(ours & truth)) /
-                     cv::countNonZero(ours | truth));
-    }
-    std::sort(ious.begin(), ious.end());
-    std::printf("seed %u: face mask IoU within 45 degrees: min %.3f median %.3f\n", seed,
-                ious.front(), ious[ious.size() / 2]);
-    EXPECT_GE(ious[ious.size() / 2], 0.9);
-    EXPECT_GE(ious.front(), 0.7);  // the most oblique views (issue 4 asks 0.9 for all)
+    EXPECT_FALSE(RunMaskStage(m).from_model);
+    const std::vector<double> hull = mask_ious();
+    // The model's face region, fitted to the 3D landmarks.
+    m.model_path = ModelPath();
+    const MaskSummary ms = RunMaskStage(m);
+    EXPECT_TRUE(ms.from_model);
+    const std::vector<double> ious = mask_ious();
+    std::printf(
+        "seed %u: face mask IoU within 45 degrees: hull min %.3f median %.3f; model "
+        "region (landmark RMS %.2f mm) min %.3f median %.3f\n",
+        seed, hull.front(), hull[hull.size() / 2], ms.model_landmark_rms_mm, ious.front(),
+        ious[ious.size() / 2]);
+    EXPECT_GE(hull[hull.size() / 2], 0.9);
+    EXPECT_GE(hull.front(), 0.8);
+    EXPECT_GE(ious.front(), 0.9);
     fs::remove_all(w.dir);
   }
 }
@@ -125,7 +141,30 @@ TEST(Landmarks, SharedScanCapture) {
   EXPECT_LE(s.rms_px, 2.5);
   MaskStageOptions m;
   m.workspace = dir.string();
-  EXPECT_GE(RunMaskStage(m), 10);
+  EXPECT_GE(RunMaskStage(m).written, 10);
+  // The model fits a real face too: its region covers the face in the frontal view and stays
+  // inside the subject.
+  const std::string model_path = ModelPath();
+  if (FileExists(model_path)) {
+    m.model_path = model_path;
+    const MaskSummary ms = RunMaskStage(m);
+    EXPECT_TRUE(ms.from_model);
+    EXPECT_GE(ms.written, 10);
+    std::printf("scan: model fitted to the 3D landmarks, RMS %.2f mm\n", ms.model_landmark_rms_mm);
+    EXPECT_LE(ms.model_landmark_rms_mm, 5.0);
+    for (const auto& [id, image] : model.images) {
+      if (std::abs(YawDeg(image)) > 10) continue;
+      const cv::Mat ours =
+          ReadGrayImage((dir / "masks" / (FileStem(image.name) + ".png")).string());
+      const cv::Mat subject = ReadGrayImage((dir / "truth/masks" / image.name).string());
+      const double inside =
+          static_cast<double>(cv::countNonZero(ours & subject)) / cv::countNonZero(ours);
+      std::printf("scan %s: face mask %d px, %.4f of it on the subject\n", image.name.c_str(),
+                  cv::countNonZero(ours), inside);
+      EXPECT_GE(inside, 0.995);
+      EXPECT_GE(cv::countNonZero(ours), 0.2 * cv::countNonZero(subject));
+    }
+  }
   fs::remove_all(dir);
 }
 

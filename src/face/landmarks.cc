@@ -10,6 +10,7 @@
 #include <fstream>
 #include <locale>
 #include <mutex>
+#include <opencv2/core.hpp>
 #include <sstream>
 
 #include "facemvs/core/error.h"
@@ -26,7 +27,30 @@ struct LandmarkDetector::Impl {
 
 void LandmarkDetectorOptions::Check() const {
   if (max_upsample < 0 || max_upsample > 3) ThrowError("max_upsample must be 0 to 3.");
+  if (!(box_jitter >= 0 && box_jitter <= 0.2)) ThrowError("box_jitter must be 0 to 0.2.");
 }
+
+namespace {
+
+// iBUG 68: the id each landmark takes in the mirrored face.
+const std::array<int, kNumLandmarks>& MirroredIds() {
+  static const std::array<int, kNumLandmarks> ids = [] {
+    std::array<int, kNumLandmarks> m{};
+    for (int i = 0; i < kNumLandmarks; ++i) m[i] = i;
+    const auto swap = [&m](int a, int b) { m[a] = b, m[b] = a; };
+    for (int i = 0; i < 8; ++i) swap(i, 16 - i);             // jaw
+    for (int i = 0; i < 5; ++i) swap(17 + i, 26 - i);        // brows
+    swap(31, 35), swap(32, 34);                              // nostrils
+    swap(36, 45), swap(37, 44), swap(38, 43), swap(39, 42);  // eyes
+    swap(40, 47), swap(41, 46);
+    swap(48, 54), swap(49, 53), swap(50, 52), swap(55, 59), swap(56, 58);  // outer lips
+    swap(60, 64), swap(61, 63), swap(65, 67);                              // inner lips
+    return m;
+  }();
+  return ids;
+}
+
+}  // namespace
 
 LandmarkDetector::LandmarkDetector(const LandmarkDetectorOptions& options)
     : impl_(std::make_unique<Impl>()) {
@@ -68,16 +92,13 @@ std::vector<FaceDetection> LandmarkDetector::Detect(const cv::Mat& bgr) const {
   }
   std::vector<FaceDetection> faces;
   for (const dlib::rectangle& b : boxes) {
-    const dlib::rectangle box(static_cast<long>(b.left() / scale), static_cast<long>(b.top() / scale),
-                              static_cast<long>(b.right() / scale),
-                              static_cast<long>(b.bottom() / scale));
-    const dlib::full_object_detection shape = impl_->predictor(image, box);
+    const dlib::rectangle box(
+        static_cast<long>(b.left() / scale), static_cast<long>(b.top() / scale),
+        static_cast<long>(b.right() / scale), static_cast<long>(b.bottom() / scale));
     FaceDetection face;
     face.box = cv::Rect(static_cast<int>(box.left()), static_cast<int>(box.top()),
                         static_cast<int>(box.width()), static_cast<int>(box.height()));
-    for (int i = 0; i < kNumLandmarks; ++i) {
-      face.points[i] = Eigen::Vector2d(shape.part(i).x() + 0.5, shape.part(i).y() + 0.5);
-    }
+    face.points = Fit(bgr, face.box);
     faces.push_back(face);
   }
   std::sort(faces.begin(), faces.end(),
@@ -87,14 +108,46 @@ std::vector<FaceDetection> LandmarkDetector::Detect(const cv::Mat& bgr) const {
 
 Landmarks2D LandmarkDetector::Fit(const cv::Mat& bgr, const cv::Rect& box) const {
   FACEMVS_CHECK(bgr.type() == CV_8UC3);
-  dlib::cv_image<dlib::bgr_pixel> image(bgr);
-  const dlib::rectangle rect(box.x, box.y, box.x + box.width - 1, box.y + box.height - 1);
-  const dlib::full_object_detection shape = impl_->predictor(image, rect);
-  Landmarks2D points;
-  for (int i = 0; i < kNumLandmarks; ++i) {
-    points[i] = Eigen::Vector2d(shape.part(i).x() + 0.5, shape.part(i).y() + 0.5);
+  const LandmarkDetectorOptions& o = impl_->options;
+  cv::Mat flipped;
+  if (o.mirror) cv::flip(bgr, flipped, 1);
+  const dlib::cv_image<dlib::bgr_pixel> image(bgr);
+  Landmarks2D sum;
+  for (auto& p : sum) p.setZero();
+  int fits = 0;
+  // The box as given, then shifted along each axis and scaled (the detector's own spread).
+  const double j = o.box_jitter;
+  std::vector<std::array<double, 3>> boxes = {{0, 0, 1}};
+  if (j > 0)
+    boxes.insert(boxes.end(),
+                 {{j, 0, 1}, {-j, 0, 1}, {0, j, 1}, {0, -j, 1}, {0, 0, 1 + j}, {0, 0, 1 - j}});
+  const auto rect = [&box](const std::array<double, 3>& b, double left) {
+    const double w = box.width * b[2], h = box.height * b[2];
+    const double cx = left + 0.5 * box.width + b[0] * box.width;
+    const double cy = box.y + 0.5 * box.height + b[1] * box.height;
+    const auto r = [](double v) { return static_cast<long>(std::lround(v)); };
+    return dlib::rectangle(r(cx - 0.5 * w), r(cy - 0.5 * h), r(cx + 0.5 * w) - 1,
+                           r(cy + 0.5 * h) - 1);
+  };
+  for (const auto& b : boxes) {
+    const dlib::full_object_detection shape = impl_->predictor(image, rect(b, box.x));
+    for (int i = 0; i < kNumLandmarks; ++i) {
+      sum[i] += Eigen::Vector2d(shape.part(i).x() + 0.5, shape.part(i).y() + 0.5);
+    }
+    ++fits;
+    if (!o.mirror) continue;
+    // Mirrored: x -> width - x in the pixel-centre convention; the box mirrored likewise.
+    const dlib::cv_image<dlib::bgr_pixel> mirror_image(flipped);
+    const dlib::full_object_detection m =
+        impl_->predictor(mirror_image, rect({-b[0], b[1], b[2]}, bgr.cols - box.x - box.width));
+    for (int i = 0; i < kNumLandmarks; ++i) {
+      sum[MirroredIds()[i]] +=
+          Eigen::Vector2d(bgr.cols - (m.part(i).x() + 0.5), m.part(i).y() + 0.5);
+    }
+    ++fits;
   }
-  return points;
+  for (auto& p : sum) p /= fits;
+  return sum;
 }
 
 std::array<Eigen::Vector2d, 5> FivePoints(const Landmarks2D& p) {

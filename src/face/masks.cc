@@ -135,7 +135,8 @@ void FaceMaskOptions::Check() const {
   if (forehead_fraction < 0 || dilate_fraction < 0) ThrowError("Mask fractions must not be negative.");
 }
 
-cv::Mat FaceMask(const cv::Mat& bgr, const Landmarks2D& lm, const FaceMaskOptions& options) {
+cv::Mat FaceMask(const cv::Mat& bgr, const Landmarks2D& lm, const FaceMaskOptions& options,
+                 const std::vector<Eigen::Vector2d>& extra_hull_points) {
   options.Check();
   // Hull: jaw line and brows, the brows raised by the forehead.
   const Eigen::Vector2d up_vector = lm[27] - lm[8];
@@ -147,6 +148,9 @@ cv::Mat FaceMask(const cv::Mat& bgr, const Landmarks2D& lm, const FaceMaskOption
     points.emplace_back(cvRound(p.x() - 0.5), cvRound(p.y() - 0.5));
     points.emplace_back(cvRound(lm[i].x() - 0.5), cvRound(lm[i].y() - 0.5));
   }
+  for (const Eigen::Vector2d& p : extra_hull_points) {
+    points.emplace_back(cvRound(p.x() - 0.5), cvRound(p.y() - 0.5));
+  }
   std::vector<cv::Point> hull;
   cv::convexHull(points, hull);
   cv::Mat region(bgr.size(), CV_8U, cv::Scalar(0));
@@ -155,11 +159,18 @@ cv::Mat FaceMask(const cv::Mat& bgr, const Landmarks2D& lm, const FaceMaskOption
   cv::dilate(region, region,
              cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * dilate + 1, 2 * dilate + 1)));
 
+  return FaceMaskInRegion(bgr, region, face_width, options);
+}
+
+cv::Mat FaceMaskInRegion(const cv::Mat& bgr, const cv::Mat& region, double face_width,
+                         const FaceMaskOptions& options) {
+  options.Check();
+  FACEMVS_CHECK(region.type() == CV_8U && region.size() == bgr.size());
   cv::Mat skin = SkinPosterior(bgr) > options.skin_threshold;
   cv::Mat mask = skin & region;
   const int inside = cv::countNonZero(region);
-  if (inside == 0) return region;
-  if (cv::countNonZero(mask) < options.min_skin_fraction * inside) return region;
+  if (inside == 0) return region.clone();
+  if (cv::countNonZero(mask) < options.min_skin_fraction * inside) return region.clone();
   // Clean-up: open away speckle, close gaps, keep the largest region, fill its holes.
   const int k = std::max(3, static_cast<int>(0.03 * face_width)) | 1;
   cv::morphologyEx(mask, mask, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {k, k}));
@@ -167,7 +178,7 @@ cv::Mat FaceMask(const cv::Mat& bgr, const Landmarks2D& lm, const FaceMaskOption
                    cv::getStructuringElement(cv::MORPH_ELLIPSE, {3 * k, 3 * k}));
   std::vector<std::vector<cv::Point>> contours;
   cv::findContours(mask.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
-  if (contours.empty()) return region;
+  if (contours.empty()) return region.clone();
   size_t largest = 0;
   for (size_t i = 1; i < contours.size(); ++i) {
     if (cv::contourArea(contours[i]) > cv::contourArea(contours[largest])) largest = i;

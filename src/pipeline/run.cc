@@ -111,6 +111,9 @@ const std::vector<std::string>& PipelineStages() {
 void RunOptions::Check() const {
   if (workspace.empty()) ThrowError("run needs --workspace.");
   if (images_dir.empty()) ThrowError("run needs the folder of photos.");
+  if (sfm_init != "auto" && sfm_init != "colmap" && sfm_init != "landmarks") {
+    ThrowError("--sfm-init must be auto, colmap or landmarks, not '", sfm_init, "'.");
+  }
   if (!DirExists(images_dir)) {
     ThrowError("run: the photo folder '", images_dir, "' does not exist.");
   }
@@ -176,10 +179,19 @@ RunSummary RunPipeline(const RunOptions& o) {
                       return "";
                     }});
   stages.push_back(
-      {"cameras", {{"from", o.cameras_from}, {"import", o.import_path}, {"camera", camera_json},
-                   {"holdout", o.holdout}},
-       {o.images_dir}, {at("sparse/cameras.txt"), at("eval/cameras_all/cameras.txt")},
+      {"cameras",
+       {{"from", o.cameras_from},
+        {"import", o.import_path},
+        {"camera", camera_json},
+        {"holdout", o.holdout},
+        {"model", model_path},
+        {"init", o.sfm_init}},
+       {o.images_dir},
+       {at("sparse/cameras.txt"), at("eval/cameras_all/cameras.txt")},
        [&]() -> std::string {
+         std::string note;
+         std::error_code ec;
+         fs::remove(at("pose_sources.json"), ec);
          if (o.cameras_from == "import") {
            ImportOptions im;
            im.workspace = ws;
@@ -196,10 +208,26 @@ RunSummary RunPipeline(const RunOptions& o) {
            s.workspace = ws;
            s.camera_json = camera_json;
            s.max_image_size = o.max_image_size;
+           s.face.model_path = model_path;
+           s.init = o.sfm_init;
            const SfmSummary r = RunSfm(s);
            if (r.registered < 3) {
              ThrowError("run: structure from motion registered ", r.registered, " of ", r.images,
                         " photos; at least 3 are needed.");
+           }
+           // Where each pose came from, for the report.
+           nlohmann::json sources = {{"method", r.method},
+                                     {"colmap_registered", r.colmap_registered},
+                                     {"colmap_failure", r.colmap_failure},
+                                     {"views", r.source},
+                                     {"unregistered", r.unregistered}};
+           WriteFileAtomic(at("pose_sources.json"), sources.dump(2) + "\n");
+           if (r.method != "colmap") {
+             note = StrCat("ran: face-aware recovery, ", r.face.from_landmarks.size(),
+                           " views from landmarks, ", r.face.from_features.size(), " from features",
+                           o.sfm_init == "landmarks"
+                               ? std::string(" (COLMAP not run)")
+                               : StrCat("; COLMAP registered ", r.colmap_registered));
            }
          }
          // All cameras are kept for evaluation; the reconstruction sees the others only.
@@ -234,13 +262,14 @@ RunSummary RunPipeline(const RunOptions& o) {
            }
          }
          if (fs::exists(at("sparse/cameras.bin"))) {
-           for (const char* f : {"cameras.bin", "images.bin", "points3D.bin"}) fs::remove(at(std::string("sparse/") + f));
+           for (const char* f : {"cameras.bin", "images.bin", "points3D.bin"})
+             fs::remove(at(std::string("sparse/") + f));
          }
          WriteSparseModelText(kept, at("sparse"));
          held.points3D.clear();
          for (auto& [id, image] : held.images) image.points2D.clear();
          WriteSparseModelText(held, at("eval/cameras_holdout"));
-         return "";
+         return note;
        }});
   stages.push_back({"landmarks", {}, {at("sparse")}, {at("landmarks3d.txt")}, [&]() -> std::string {
                       LandmarksStageOptions l;
@@ -256,12 +285,19 @@ RunSummary RunPipeline(const RunOptions& o) {
                       }
                       return "";
                     }});
-  stages.push_back({"mask", {}, {at("landmarks3d.txt")}, {at("masks")}, [&]() -> std::string {
+  stages.push_back({"mask",
+                    {{"model", model_path}},
+                    {at("landmarks3d.txt")},
+                    {at("masks")},
+                    [&]() -> std::string {
                       if (!FileExists(at("landmarks3d.txt"))) return "skipped: no landmarks";
                       MaskStageOptions m;
                       m.workspace = ws;
-                      RunMaskStage(m);
-                      return "";
+                      m.model_path = model_path;
+                      const MaskSummary s = RunMaskStage(m);
+                      return s.from_model || model_path.empty()
+                                 ? ""
+                                 : "ran: landmark hull (the model could not be fitted)";
                     }});
   stages.push_back({"depth", {{"max_image_size", o.max_image_size}},
                     {at("sparse"), at("masks")},
@@ -534,9 +570,12 @@ RunSummary RunPipeline(const RunOptions& o) {
     }
     report["points"] = points;
     report["figures"] = figures;
+    if (FileExists(at("pose_sources.json"))) {
+      report["pose_sources"] = nlohmann::json::parse(ReadFileToString(at("pose_sources.json")));
+    }
     report["note"] =
-        "Held-out views are kept out of every reconstruction stage. The texture stage is not "
-        "built yet: renders show the mesh's vertex colours, unlit.";
+        "Held-out views are kept out of every reconstruction stage. Renders show the textured "
+        "mesh, unlit.";
     summary.report_path = at("eval/report.json");
     WriteReport(report, summary.report_path, at("eval/report.html"));
   }

@@ -152,6 +152,10 @@ std::vector<std::string> ListImages(const std::string& dir) {
 }
 
 void SfmOptions::Check() const {
+  if (init != "auto" && init != "colmap" && init != "landmarks") {
+    ThrowError("--init must be auto, colmap or landmarks, not '", init, "'.");
+  }
+  if (init == "landmarks") face.Check();
   if (images_dir.empty()) ThrowError("sfm needs --images.");
   if (workspace.empty()) ThrowError("sfm needs --workspace.");
   if (matcher != "exhaustive" && matcher != "sequential") {
@@ -164,7 +168,7 @@ void SfmOptions::Check() const {
 SfmSummary RunSfm(const SfmOptions& o) {
   o.Check();
   const auto start = std::chrono::steady_clock::now();
-  if (FindOnPath(o.colmap).empty()) {
+  if (o.init != "landmarks" && FindOnPath(o.colmap).empty()) {
     ThrowError("sfm: COLMAP ('", o.colmap, "') is not on PATH; install the Debian package colmap ",
                "(scripts/setup.sh) or import known cameras with 'facemvs import'.");
   }
@@ -201,100 +205,154 @@ SfmSummary RunSfm(const SfmOptions& o) {
   }
 
   SfmSummary summary;
-  const std::string feature_images = PrepareFeatureImages(o, photos, images, work, &summary);
-  const std::string database = JoinPath(work, "database.db");
-  const auto run = [&](const std::string& step, std::vector<std::string> args) {
-    const std::string log = JoinPath(logs, "colmap_" + step + ".log");
-    fs::remove(log, ec);
-    LogInfo("sfm: colmap ", step, " (log: ", log, ")");
-    args.insert(args.begin(), {o.colmap, step});
-    ProcessOptions process;
-    process.log_path = log;
-    const int status = RunProcess(args, process);
-    if (status != 0 && step == "mapper") {
-      ThrowError("sfm: ", MapperHint(log), "; none of the ", photos.size(), " photos in '",
-                 o.images_dir, "' registered (log: ", log,
+  summary.images = static_cast<int>(photos.size());
+  std::string mapper_log;
+  const auto run_colmap = [&]() -> SparseModel {
+    const std::string feature_images = PrepareFeatureImages(o, photos, images, work, &summary);
+    const std::string database = JoinPath(work, "database.db");
+    const auto run = [&](const std::string& step, std::vector<std::string> args) {
+      const std::string log = JoinPath(logs, "colmap_" + step + ".log");
+      fs::remove(log, ec);
+      LogInfo("sfm: colmap ", step, " (log: ", log, ")");
+      args.insert(args.begin(), {o.colmap, step});
+      ProcessOptions process;
+      process.log_path = log;
+      const int status = RunProcess(args, process);
+      if (status != 0 && step == "mapper") {
+        ThrowError("sfm: ", MapperHint(log), "; none of the ", photos.size(), " photos in '",
+                   o.images_dir, "' registered (log: ", log,
+                   "); try more overlapping views (every 10-15 degrees), a calibration (--camera), "
+                   "diffuse light, or a textured background.");
+      }
+      if (status != 0) {
+        ThrowError("sfm: 'colmap ", step, "' failed with status ", status, "; see ", log, ".");
+      }
+      return log;
+    };
+    const std::string threads = std::to_string(o.num_threads);
+    std::vector<std::string> extract = {"--database_path",
+                                        database,
+                                        "--image_path",
+                                        feature_images,
+                                        "--ImageReader.single_camera",
+                                        "1",
+                                        "--SiftExtraction.use_gpu",
+                                        "0",
+                                        "--SiftExtraction.num_threads",
+                                        threads,
+                                        "--SiftExtraction.max_image_size",
+                                        std::to_string(o.max_image_size),
+                                        "--SiftExtraction.peak_threshold",
+                                        std::to_string(o.sift_peak_threshold)};
+    if (calibrated) {
+      extract.insert(extract.end(), {"--ImageReader.camera_model", CameraModelName(camera.model),
+                                     "--ImageReader.camera_params", Join(camera.params)});
+    } else {
+      extract.insert(extract.end(), {"--ImageReader.camera_model", "SIMPLE_RADIAL"});
+    }
+    if (!o.mask_dir.empty()) {
+      // COLMAP wants NAME.ext.png beside each image name, at the images' size.
+      const std::string masks = JoinPath(work, "masks");
+      CreateDirs(masks);
+      for (const std::string& photo : photos) {
+        const std::string name = fs::path(photo).filename().string();
+        std::string mask_path = JoinPath(o.mask_dir, FileStem(name) + ".png");
+        if (!FileExists(mask_path)) mask_path = JoinPath(o.mask_dir, name + ".png");
+        if (!FileExists(mask_path)) {
+          ThrowError("sfm: no mask for '", name, "' in '", o.mask_dir, "' (expected ",
+                     FileStem(name), ".png).");
+        }
+        cv::Mat mask = ReadGrayImage(mask_path);
+        const cv::Mat image = ReadImage(JoinPath(feature_images, name));
+        if (mask.size() != image.size()) {
+          cv::resize(mask, mask, image.size(), 0, 0, cv::INTER_NEAREST);
+        }
+        WriteImage(JoinPath(masks, name + ".png"), mask);
+      }
+      extract.insert(extract.end(), {"--ImageReader.mask_path", masks});
+    }
+    run("feature_extractor", extract);
+    run(o.matcher + "_matcher", {"--database_path", database, "--SiftMatching.use_gpu", "0",
+                                 "--SiftMatching.num_threads", threads});
+    std::vector<std::string> mapper = {"--database_path",
+                                       database,
+                                       "--image_path",
+                                       images,
+                                       "--output_path",
+                                       JoinPath(work, "models"),
+                                       "--Mapper.num_threads",
+                                       threads,
+                                       "--Mapper.init_min_num_inliers",
+                                       std::to_string(o.init_min_num_inliers),
+                                       "--Mapper.init_min_tri_angle",
+                                       std::to_string(o.init_min_tri_angle_deg)};
+    if (calibrated) {
+      mapper.insert(mapper.end(),
+                    {"--Mapper.ba_refine_focal_length", "0", "--Mapper.ba_refine_principal_point",
+                     "0", "--Mapper.ba_refine_extra_params", "0"});
+    }
+    mapper_log = run("mapper", mapper);
+
+    // The largest model, as text.
+    SparseModel best;
+    for (const auto& entry : fs::directory_iterator(JoinPath(work, "models"))) {
+      if (!entry.is_directory()) continue;
+      const std::string text = JoinPath(work, "text_" + entry.path().filename().string());
+      CreateDirs(text);
+      run("model_converter",
+          {"--input_path", entry.path().string(), "--output_path", text, "--output_type", "TXT"});
+      SparseModel model = ReadSparseModelText(text);
+      ++summary.models;
+      if (model.images.size() > best.images.size()) best = std::move(model);
+    }
+    if (best.images.empty()) {
+      ThrowError("sfm: ", MapperHint(mapper_log), " for the ", photos.size(), " photos in '",
+                 o.images_dir, "' (log: ", mapper_log,
                  "); try more overlapping views (every 10-15 degrees), a calibration (--camera), "
                  "diffuse light, or a textured background.");
     }
-    if (status != 0) {
-      ThrowError("sfm: 'colmap ", step, "' failed with status ", status, "; see ", log, ".");
+    if (summary.models > 1) {
+      LogWarning("sfm: COLMAP produced ", summary.models, " separate models; kept the largest (",
+                 best.images.size(), " images)");
     }
-    return log;
+    return best;
   };
-  const std::string threads = std::to_string(o.num_threads);
-  std::vector<std::string> extract = {
-      "--database_path", database, "--image_path", feature_images, "--ImageReader.single_camera", "1",
-      "--SiftExtraction.use_gpu", "0", "--SiftExtraction.num_threads", threads,
-      "--SiftExtraction.max_image_size", std::to_string(o.max_image_size),
-      "--SiftExtraction.peak_threshold", std::to_string(o.sift_peak_threshold)};
-  if (calibrated) {
-    extract.insert(extract.end(), {"--ImageReader.camera_model", CameraModelName(camera.model),
-                                   "--ImageReader.camera_params", Join(camera.params)});
-  } else {
-    extract.insert(extract.end(), {"--ImageReader.camera_model", "SIMPLE_RADIAL"});
-  }
-  if (!o.mask_dir.empty()) {
-    // COLMAP wants NAME.ext.png beside each image name, at the images' size.
-    const std::string masks = JoinPath(work, "masks");
-    CreateDirs(masks);
-    for (const std::string& photo : photos) {
-      const std::string name = fs::path(photo).filename().string();
-      std::string mask_path = JoinPath(o.mask_dir, FileStem(name) + ".png");
-      if (!FileExists(mask_path)) mask_path = JoinPath(o.mask_dir, name + ".png");
-      if (!FileExists(mask_path)) {
-        ThrowError("sfm: no mask for '", name, "' in '", o.mask_dir, "' (expected ",
-                   FileStem(name), ".png).");
-      }
-      cv::Mat mask = ReadGrayImage(mask_path);
-      const cv::Mat image = ReadImage(JoinPath(feature_images, name));
-      if (mask.size() != image.size()) {
-        cv::resize(mask, mask, image.size(), 0, 0, cv::INTER_NEAREST);
-      }
-      WriteImage(JoinPath(masks, name + ".png"), mask);
-    }
-    extract.insert(extract.end(), {"--ImageReader.mask_path", masks});
-  }
-  run("feature_extractor", extract);
-  run(o.matcher + "_matcher", {"--database_path", database, "--SiftMatching.use_gpu", "0",
-                               "--SiftMatching.num_threads", threads});
-  std::vector<std::string> mapper = {
-      "--database_path", database, "--image_path", images, "--output_path",
-      JoinPath(work, "models"), "--Mapper.num_threads", threads,
-      "--Mapper.init_min_num_inliers", std::to_string(o.init_min_num_inliers),
-      "--Mapper.init_min_tri_angle", std::to_string(o.init_min_tri_angle_deg)};
-  if (calibrated) {
-    mapper.insert(mapper.end(), {"--Mapper.ba_refine_focal_length", "0",
-                                 "--Mapper.ba_refine_principal_point", "0",
-                                 "--Mapper.ba_refine_extra_params", "0"});
-  }
-  const std::string mapper_log = run("mapper", mapper);
-
-  // The largest model, as text.
-  summary.images = static_cast<int>(photos.size());
+  const bool face_possible = !o.face.model_path.empty();
   SparseModel best;
-  for (const auto& entry : fs::directory_iterator(JoinPath(work, "models"))) {
-    if (!entry.is_directory()) continue;
-    const std::string text = JoinPath(work, "text_" + entry.path().filename().string());
-    CreateDirs(text);
-    run("model_converter", {"--input_path", entry.path().string(), "--output_path", text,
-                            "--output_type", "TXT"});
-    SparseModel model = ReadSparseModelText(text);
-    ++summary.models;
-    if (model.images.size() > best.images.size()) best = std::move(model);
+  if (o.init != "landmarks") {
+    try {
+      best = run_colmap();
+    } catch (const Error& e) {
+      if (o.init != "auto" || !face_possible) throw;
+      summary.colmap_failure = e.what();
+      LogWarning("sfm: COLMAP registered no photo (", e.what(),
+                 "); recovering the cameras from the face instead");
+    }
+    for (const auto& [id, image] : best.images) summary.source[image.name] = "colmap";
+    summary.colmap_registered = static_cast<int>(best.images.size());
   }
-  if (best.images.empty()) {
-    ThrowError("sfm: ", MapperHint(mapper_log), " for the ", photos.size(), " photos in '",
-               o.images_dir, "' (log: ", mapper_log,
-               "); try more overlapping views (every 10-15 degrees), a calibration (--camera), "
-               "diffuse light, or a textured background.");
-  }
-  if (summary.models > 1) {
-    LogWarning("sfm: COLMAP produced ", summary.models, " separate models; kept the largest (",
-               best.images.size(), " images)");
+  if (o.init == "landmarks" ||
+      (o.init == "auto" && face_possible && best.images.size() < photos.size())) {
+    std::vector<std::string> names;
+    for (const std::string& photo : photos) names.push_back(fs::path(photo).filename().string());
+    FaceSfmOptions face = o.face;
+    face.threads = o.num_threads;
+    SparseModel recovered =
+        RecoverCamerasFromFace(images, names, calibrated ? &camera : nullptr, face, &summary.face);
+    LogInfo("sfm: face-aware recovery registered ", recovered.images.size(), " of ", photos.size(),
+            " photos (", summary.face.from_landmarks.size(), " from landmarks, ",
+            summary.face.from_features.size(), " from features)");
+    if (recovered.images.size() > best.images.size()) {
+      best = std::move(recovered);
+      summary.method = "landmarks";
+      summary.source.clear();
+      for (const auto& n : summary.face.from_landmarks) summary.source[n] = "landmarks";
+      for (const auto& n : summary.face.from_features) summary.source[n] = "features";
+    }
   }
   std::map<std::string, bool> registered;
   for (const auto& [id, image] : best.images) registered[image.name] = true;
+  summary.unregistered.clear();
   for (const std::string& photo : photos) {
     const std::string name = fs::path(photo).filename().string();
     if (!registered.count(name)) summary.unregistered.push_back(name);

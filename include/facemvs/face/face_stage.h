@@ -34,10 +34,23 @@ struct MaskStageOptions {
   FaceMaskOptions mask;
   // With 3D landmarks: views within this yaw of the face get a mask from their projection.
   double max_yaw_deg = 60;
+  // How far the cheeks reach behind the jaw-line landmarks, as a fraction of the face width
+  // (landmark 0 to 16): widens the mask of oblique views.
+  double cheek_depth = 0.2;
+  // A 3D morphable model (HDF5) with a face region: fitted to the 3D landmarks, its face
+  // region rendered into each view (hidden parts removed) replaces the landmark hull. Empty:
+  // the hull.
+  std::string model_path;
+  std::string model_region = "face_narrow";  // falls back to "face"
   void Check() const;
 };
 
-// Returns the number of masks written (views with landmarks).
-int RunMaskStage(const MaskStageOptions& options);
+struct MaskSummary {
+  int written = 0;                   // views with a face mask
+  bool from_model = false;           // the model's face region, not the landmark hull
+  double model_landmark_rms_mm = 0;  // the model fitted to the 3D landmarks
+};
+
+MaskSummary RunMaskStage(const MaskStageOptions& options);
 
 }  // namespace facemvs

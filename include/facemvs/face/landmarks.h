@@ -26,6 +26,12 @@ struct LandmarkDetectorOptions {
   std::string predictor_path = "/usr/share/dlib/shape_predictor_68_face_landmarks.dat";
   // Pyramid up-sampling steps when no face is found at the original size.
   int max_upsample = 1;
+  // Test-time averaging of the shape predictor: the image mirrored (landmark ids swapped
+  // left-right) and the box shifted and scaled by this fraction; the 68 points are the mean
+  // over all fits. The regression trees' errors depend on the box and on the side, so the mean
+  // is steadier than one fit. 0 turns it off.
+  double box_jitter = 0.04;
+  bool mirror = true;
   void Check() const;
 };
 

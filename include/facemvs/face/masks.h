@@ -30,7 +30,14 @@ struct FaceMaskOptions {
 };
 
 // Skin posterior above the threshold, inside the landmarks' extended hull, cleaned up (holes
-// of eyes, brows and lips filled, the largest region kept). 8-bit, 255 = face.
-cv::Mat FaceMask(const cv::Mat& bgr, const Landmarks2D& landmarks, const FaceMaskOptions& options);
+// of eyes, brows and lips filled, the largest region kept). 8-bit, 255 = face. Extra points
+// (pixels) widen the hull: the projection of the face's 3D extent where it is known.
+cv::Mat FaceMask(const cv::Mat& bgr, const Landmarks2D& landmarks, const FaceMaskOptions& options,
+                 const std::vector<Eigen::Vector2d>& extra_hull_points = {});
+
+// The same skin test and clean-up inside a given face region (8-bit, 255 = face), e.g. a
+// morphable model's face region rendered into the view. `face_width_px` scales the clean-up.
+cv::Mat FaceMaskInRegion(const cv::Mat& bgr, const cv::Mat& region, double face_width_px,
+                         const FaceMaskOptions& options);
 
 }  // namespace facemvs

@@ -17,6 +17,9 @@ struct RunOptions {
   std::string cameras_from = "colmap";  // colmap (structure from motion) | import
   std::string import_path;      // with import: a COLMAP model folder or a transforms.json
   std::string model_path;       // 3DMM; empty: FACEMVS_MODEL; neither or "none": no fit
+  // With colmap: auto (face-aware recovery when COLMAP registers too few photos and a model
+  // is given), colmap, or landmarks (face-aware recovery only); see SfmOptions::init.
+  std::string sfm_init = "auto";
   int holdout = 0;              // every K-th view (by name) only for evaluation; 0: none
   std::string from_stage, to_stage;  // run only this range (earlier outputs must exist)
   bool force = false;           // rerun stages even when their outputs are up to date

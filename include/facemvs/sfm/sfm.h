@@ -3,12 +3,13 @@
 // incremental mapper, and the largest model converted to text in WORKSPACE/sparse.
 #pragma once
 
+#include <map>
+#include <opencv2/core/mat.hpp>
 #include <string>
 #include <vector>
 
-#include <opencv2/core/mat.hpp>
-
 #include "facemvs/core/camera.h"
+#include "facemvs/sfm/face_sfm.h"
 
 namespace facemvs {
 
@@ -35,6 +36,11 @@ struct SfmOptions {
   double feature_noise_threshold = 0.8 / 255;
   int num_threads = -1;
   std::string colmap = "colmap";
+  // Camera recovery: "colmap"; "landmarks" (face-aware recovery, COLMAP not run); "auto":
+  // COLMAP, then face-aware recovery when COLMAP fails or registers fewer than all photos
+  // and face.model_path is set (its result is kept when it registers more photos).
+  std::string init = "auto";
+  FaceSfmOptions face;
   void Check() const;
 };
 
@@ -48,6 +54,13 @@ struct SfmSummary {
   double mean_track_length = 0;
   double estimated_noise = 0;  // median over images, [0, 1] units
   double feature_blur_px = 0;  // what was applied
+  // "colmap" or "landmarks" (the face-aware recovery), and where each registered photo's
+  // pose came from: colmap, landmarks or features.
+  std::string method = "colmap";
+  int colmap_registered = 0;
+  std::string colmap_failure;  // COLMAP's error when it registered nothing
+  std::map<std::string, std::string> source;
+  FaceSfmSummary face;
   double seconds = 0;
 };
 

@@ -1,0 +1,74 @@
+// Face-aware camera recovery for captures where COLMAP finds too few matches on smooth skin:
+// each view's pose from its 68 landmarks against a 3D morphable model's mean landmarks (PnP
+// with RANSAC), bundle adjustment of all poses with the model's identity and expression
+// coefficients and the 3D landmarks (Blanz & Vetter 1999 priors), then SIFT matches (Lowe,
+// IJCV 2004) verified by the epipolar geometry, triangulated and adjusted together with the
+// landmarks; views without a detected face register by PnP against those points.
+#pragma once
+
+#include <map>
+#include <string>
+#include <vector>
+
+#include "facemvs/core/camera.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/face/landmarks.h"
+
+namespace facemvs {
+
+struct FaceSfmOptions {
+  // 3DMM in the Basel Face Model 2017 layout with an ibug68 landmark list.
+  std::string model_path;
+  LandmarkDetectorOptions detector;
+  // Without a calibration: focal length guess as a multiple of the longer image side (1.37 is
+  // a 40 degree horizontal field of view at 4:3), refined with the feature tracks.
+  double focal_guess = 1.2;
+  bool refine_focal = true;  // ignored with a calibration
+  // Model coefficients refined with the poses (clamped to the model's).
+  int identity_modes = 40;
+  int expression_modes = 20;
+  // Noise of a detected landmark (dlib on 800x600 photos: about 3 px), and how far the
+  // detector's point may sit from the model's landmark vertex (its definition differs).
+  double landmark_sigma_px = 3;
+  double landmark_offset_sigma_m = 0.003;
+  // Weight of the landmarks (relative to the above) in adjustments with feature tracks.
+  double landmark_weight_with_features = 0.3;
+  // Jaw-line landmarks 0-16 follow the silhouette in turned views: used only up to this angle.
+  double contour_max_yaw_deg = 25;
+  // SIFT on the photos (masked to the face's neighbourhood where landmarks are known).
+  int max_features = 8000;
+  // OpenCV's contrast threshold (COLMAP's peak threshold x 6): low, for smooth skin.
+  double sift_contrast = 0.005;
+  double ratio = 0.8;              // Lowe's ratio test
+  double epipolar_px = 3;          // RANSAC threshold of the fundamental matrix
+  int min_pair_inliers = 15;       // a verified image pair
+  double max_reprojection_px = 3;  // feature observations beyond are dropped
+  int min_pnp_inliers = 25;        // to register a view without landmarks
+  int min_pnp_landmarks = 20;      // landmark inliers to initialize a view
+  int threads = -1;
+  void Check() const;
+};
+
+struct FaceSfmSummary {
+  std::vector<std::string> from_landmarks;  // initialized from their landmarks
+  std::vector<std::string> from_features;   // registered by SIFT points alone
+  std::vector<std::string> unregistered;
+  int points = 0;
+  double landmark_rms_px = 0;  // after the final adjustment
+  double feature_rms_px = 0;
+  double focal_px = 0;
+  double seconds = 0;
+};
+
+// Recovers the cameras of the photos `names` in `images_dir` (all of one size). `calibration`
+// holds the intrinsics (kept fixed) or is null (a pinhole from focal_guess, refined). The
+// model's frame is the world frame: metres, +Y up, the face looking along +Z. Throws
+// facemvs::Error when fewer than two views show a face or nothing can be registered.
+// `landmarks`, when given, replaces the detector: the 68 points (pixels) of each view that
+// shows a face, by photo name.
+SparseModel RecoverCamerasFromFace(const std::string& images_dir,
+                                   const std::vector<std::string>& names, const Camera* calibration,
+                                   const FaceSfmOptions& options, FaceSfmSummary* summary,
+                                   const std::map<std::string, Landmarks2D>* landmarks = nullptr);
+
+}  // namespace facemvs

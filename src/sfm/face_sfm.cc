@@ -1,0 +1,751 @@
+#include "facemvs/sfm/face_sfm.h"
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <numeric>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/logging.h"
+#include "facemvs/core/progress.h"
+#include "facemvs/morph/morphable_model.h"
+#include "facemvs/sfm/sfm.h"
+
+namespace facemvs {
+
+void FaceSfmOptions::Check() const {
+  if (model_path.empty()) {
+    ThrowError(
+        "Face-aware camera recovery needs a morphable model (--model, e.g. "
+        "../shared/models/ict_face_light.h5).");
+  }
+  detector.Check();
+  if (!(focal_guess > 0.2 && focal_guess < 10)) ThrowError("--focal-guess must be 0.2 to 10.");
+  if (identity_modes < 0 || expression_modes < 0) ThrowError("Model modes must not be negative.");
+  if (!(landmark_sigma_px > 0 && landmark_offset_sigma_m > 0)) {
+    ThrowError("Landmark noise levels must be positive.");
+  }
+  if (!(ratio > 0 && ratio < 1)) ThrowError("The SIFT ratio must be in (0, 1).");
+  if (!(epipolar_px > 0 && max_reprojection_px > 0))
+    ThrowError("Pixel thresholds must be positive.");
+  if (max_features < 100) ThrowError("At least 100 SIFT features per view are needed.");
+}
+
+namespace {
+
+// Compile-time sizes of the coefficient blocks (autodiff); a model with fewer modes pads with
+// zero columns, whose coefficients the prior keeps at zero.
+constexpr int kIdentity = 40;
+constexpr int kExpression = 20;
+
+struct View {
+  std::string name;
+  bool has_landmarks = false;
+  Landmarks2D landmarks;                  // undistorted pixels
+  std::vector<Eigen::Vector2d> features;  // undistorted pixels
+  std::vector<Eigen::Vector2d> raw;       // as detected (the written model's points2D)
+  cv::Mat descriptors;
+  std::vector<cv::Vec3b> colors;
+  bool registered = false;
+  double pose[6] = {0, 0, 0, 0, 0, 0};  // angle-axis, translation: cam_from_world
+  std::string source;
+
+  Eigen::Vector3d Center() const {
+    double r[3] = {-pose[0], -pose[1], -pose[2]}, t[3] = {pose[3], pose[4], pose[5]}, c[3];
+    ceres::AngleAxisRotatePoint(r, t, c);
+    return -Eigen::Vector3d(c[0], c[1], c[2]);
+  }
+  Eigen::Vector3d ToCamera(const Eigen::Vector3d& p) const {
+    double in[3] = {p.x(), p.y(), p.z()}, out[3];
+    ceres::AngleAxisRotatePoint(pose, in, out);
+    return Eigen::Vector3d(out[0] + pose[3], out[1] + pose[4], out[2] + pose[5]);
+  }
+};
+
+struct Pinhole {
+  double fx, fy, cx, cy;
+  Eigen::Vector2d Project(const Eigen::Vector3d& p, double focal_scale) const {
+    return {focal_scale * fx * p.x() / p.z() + cx, focal_scale * fy * p.y() / p.z() + cy};
+  }
+};
+
+// Reprojection in undistorted pixels, divided by the observation's noise.
+struct ReprojectionCost {
+  ReprojectionCost(const Pinhole& k, const Eigen::Vector2d& uv, double sigma)
+      : k(k), uv(uv), sigma(sigma) {}
+  template <typename T>
+  bool operator()(const T* pose, const T* point, const T* focal_scale, T* r) const {
+    T p[3];
+    ceres::AngleAxisRotatePoint(pose, point, p);
+    p[0] += pose[3], p[1] += pose[4], p[2] += pose[5];
+    if (p[2] < T(1e-6)) p[2] = T(1e-6);
+    r[0] = (focal_scale[0] * T(k.fx) * p[0] / p[2] + T(k.cx) - T(uv.x())) / T(sigma);
+    r[1] = (focal_scale[0] * T(k.fy) * p[1] / p[2] + T(k.cy) - T(uv.y())) / T(sigma);
+    return true;
+  }
+  static ceres::CostFunction* Create(const Pinhole& k, const Eigen::Vector2d& uv, double sigma) {
+    return new ceres::AutoDiffCostFunction<ReprojectionCost, 2, 6, 3, 1>(
+        new ReprojectionCost(k, uv, sigma));
+  }
+  Pinhole k;
+  Eigen::Vector2d uv;
+  double sigma;
+};
+
+// A 3D landmark near the model's landmark vertex for the current coefficients.
+struct LandmarkPriorCost {
+  LandmarkPriorCost(const Eigen::Vector3d& mean, const Eigen::Matrix<double, 3, kIdentity>& id,
+                    const Eigen::Matrix<double, 3, kExpression>& ex, double sigma)
+      : mean(mean), id(id), ex(ex), sigma(sigma) {}
+  template <typename T>
+  bool operator()(const T* point, const T* alpha, const T* beta, T* r) const {
+    for (int i = 0; i < 3; ++i) {
+      T v = T(mean[i]);
+      for (int k = 0; k < kIdentity; ++k) v += T(id(i, k)) * alpha[k];
+      for (int k = 0; k < kExpression; ++k) v += T(ex(i, k)) * beta[k];
+      r[i] = (point[i] - v) / T(sigma);
+    }
+    return true;
+  }
+  static ceres::CostFunction* Create(const Eigen::Vector3d& mean,
+                                     const Eigen::Matrix<double, 3, kIdentity>& id,
+                                     const Eigen::Matrix<double, 3, kExpression>& ex,
+                                     double sigma) {
+    return new ceres::AutoDiffCostFunction<LandmarkPriorCost, 3, 3, kIdentity, kExpression>(
+        new LandmarkPriorCost(mean, id, ex, sigma));
+  }
+  Eigen::Vector3d mean;
+  Eigen::Matrix<double, 3, kIdentity> id;
+  Eigen::Matrix<double, 3, kExpression> ex;
+  double sigma;
+};
+
+// Standardised coefficients ~ N(0, 1).
+template <int N>
+struct CoefficientPrior {
+  template <typename T>
+  bool operator()(const T* c, T* r) const {
+    for (int k = 0; k < N; ++k) r[k] = c[k];
+    return true;
+  }
+  static ceres::CostFunction* Create() {
+    return new ceres::AutoDiffCostFunction<CoefficientPrior, N, N>(new CoefficientPrior);
+  }
+};
+
+struct FaceLandmarkModel {
+  std::array<Eigen::Vector3d, kNumLandmarks> mean;
+  std::array<Eigen::Matrix<double, 3, kIdentity>, kNumLandmarks> identity;
+  std::array<Eigen::Matrix<double, 3, kExpression>, kNumLandmarks> expression;
+};
+
+FaceLandmarkModel LoadLandmarkModel(const FaceSfmOptions& o) {
+  const MorphableModel model = LoadMorphableModel(o.model_path);
+  if (model.landmarks_ibug68.size() != kNumLandmarks) {
+    ThrowError("The morphable model '", o.model_path,
+               "' has no landmarks/ibug68 list; face-aware camera recovery needs one.");
+  }
+  FaceLandmarkModel m;
+  const int k_id = std::min({o.identity_modes, kIdentity, model.NumIdentityModes()});
+  const int k_ex = std::min({o.expression_modes, kExpression, model.NumExpressionModes()});
+  for (int l = 0; l < kNumLandmarks; ++l) {
+    const int v = model.landmarks_ibug68[l];
+    m.identity[l].setZero();
+    m.expression[l].setZero();
+    for (int i = 0; i < 3; ++i) {
+      const int row = 3 * v + i;
+      m.mean[l][i] = model.shape_mean[row] +
+                     (model.expression_mean.size() ? model.expression_mean[row] : 0.0f);
+      for (int k = 0; k < k_id; ++k) {
+        m.identity[l](i, k) = model.shape_basis(row, k) * std::sqrt(model.shape_variance[k]);
+      }
+      for (int k = 0; k < k_ex; ++k) {
+        m.expression[l](i, k) =
+            model.expression_basis(row, k) * std::sqrt(model.expression_variance[k]);
+      }
+    }
+  }
+  return m;
+}
+
+struct Track {
+  std::vector<std::pair<int, int>> observations;  // (view, feature)
+  bool triangulated = false;
+  Eigen::Vector3d point = Eigen::Vector3d::Zero();
+};
+
+class FaceSfm {
+ public:
+  FaceSfm(const FaceSfmOptions& o, const Camera& camera) : o_(o), camera_(camera) {
+    const Intrinsics k = camera.GetIntrinsics();
+    k_ = {k.fx, k.fy, k.cx, k.cy};
+    model_ = LoadLandmarkModel(o);
+    alpha_.fill(0);
+    beta_.fill(0);
+    for (int l = 0; l < kNumLandmarks; ++l) {
+      for (int i = 0; i < 3; ++i) landmarks3d_[l][i] = model_.mean[l][i];
+    }
+  }
+
+  void LoadViews(const std::string& dir, const std::vector<std::string>& names,
+                 const std::map<std::string, Landmarks2D>* given) {
+    std::unique_ptr<LandmarkDetector> detector;
+    if (!given) detector = std::make_unique<LandmarkDetector>(o_.detector);
+    views_.resize(names.size());
+    std::vector<std::string> errors(names.size());
+    Progress progress("face sfm: landmarks and features", names.size());
+    cv::parallel_for_(cv::Range(0, static_cast<int>(names.size())), [&](const cv::Range& range) {
+      for (int i = range.start; i < range.end; ++i) {
+        View& v = views_[i];
+        v.name = names[i];
+        cv::Mat bgr;
+        try {
+          bgr = ReadImage(JoinPath(dir, names[i]));
+        } catch (const Error& e) {
+          errors[i] = e.what();
+          continue;
+        }
+        if (bgr.cols != camera_.width || bgr.rows != camera_.height) {
+          errors[i] = StrCat("sfm: '", JoinPath(dir, names[i]), "' is ", bgr.cols, "x", bgr.rows,
+                             " but the camera is ", camera_.width, "x", camera_.height,
+                             "; all photos must have one size.");
+          continue;
+        }
+        std::vector<FaceDetection> faces;
+        if (detector) {
+          faces = detector->Detect(bgr);
+        } else if (given->count(v.name)) {
+          FaceDetection face;
+          face.points = given->at(v.name);
+          Eigen::AlignedBox2d box;
+          for (const auto& p : face.points) box.extend(p);
+          face.box = cv::Rect(cvRound(box.min().x()), cvRound(box.min().y()),
+                              cvRound(box.sizes().x()), cvRound(box.sizes().y()));
+          faces.push_back(face);
+        }
+        cv::Mat mask;
+        if (!faces.empty()) {
+          v.has_landmarks = true;
+          for (int l = 0; l < kNumLandmarks; ++l) v.landmarks[l] = Undistort(faces[0].points[l]);
+          // Features on and around the face: the background may move between shots.
+          std::vector<cv::Point> pts;
+          for (const auto& p : faces[0].points) pts.emplace_back(cvRound(p.x()), cvRound(p.y()));
+          std::vector<cv::Point> hull;
+          cv::convexHull(pts, hull);
+          mask = cv::Mat(bgr.size(), CV_8U, cv::Scalar(0));
+          cv::fillConvexPoly(mask, hull, cv::Scalar(255));
+          const int grow = std::max(3, faces[0].box.width / 4) | 1;
+          cv::dilate(mask, mask, cv::getStructuringElement(cv::MORPH_ELLIPSE, {grow, grow}));
+        }
+        cv::Mat gray;
+        cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
+        // Noisy photos: a slight blur keeps SIFT on the skin's texture, not on the noise.
+        if (EstimateImageNoise(bgr) > 0.8 / 255) cv::GaussianBlur(gray, gray, {0, 0}, 1.0);
+        const cv::Ptr<cv::SIFT> sift =
+            cv::SIFT::create(o_.max_features, 3, o_.sift_contrast, 10, 1.6);
+        std::vector<cv::KeyPoint> keypoints;
+        sift->detectAndCompute(gray, mask, keypoints, v.descriptors);
+        for (const cv::KeyPoint& kp : keypoints) {
+          const Eigen::Vector2d xy(kp.pt.x + 0.5, kp.pt.y + 0.5);
+          v.raw.push_back(xy);
+          v.features.push_back(Undistort(xy));
+          v.colors.push_back(bgr.at<cv::Vec3b>(cvRound(kp.pt.y), cvRound(kp.pt.x)));
+        }
+        progress.Tick();
+      }
+    });
+    progress.Finish();
+    for (const std::string& e : errors) {
+      if (!e.empty()) ThrowError(e);
+    }
+  }
+
+  int NumWithLandmarks() const {
+    return static_cast<int>(
+        std::count_if(views_.begin(), views_.end(), [](const View& v) { return v.has_landmarks; }));
+  }
+
+  // Each view with landmarks: PnP against the mean model's landmarks.
+  void InitializeFromLandmarks() {
+    for (View& v : views_) {
+      if (!v.has_landmarks) continue;
+      std::vector<cv::Point3d> object;
+      std::vector<cv::Point2d> image;
+      for (int l = 0; l < kNumLandmarks; ++l) {
+        object.emplace_back(model_.mean[l].x(), model_.mean[l].y(), model_.mean[l].z());
+        image.emplace_back(v.landmarks[l].x(), v.landmarks[l].y());
+      }
+      if (SolvePose(object, image, 300, 3 * o_.landmark_sigma_px * Scale(), o_.min_pnp_landmarks,
+                    &v) == 0) {
+        LogInfo("face sfm: ", v.name, ": the landmarks give no consistent pose");
+        continue;
+      }
+      if (v.ToCamera(model_.mean[30]).z() <= 0) continue;
+      v.registered = true;
+      v.source = "landmarks";
+    }
+  }
+
+  // Verified SIFT matches between all pairs of views, merged into tracks.
+  void MatchAndBuildTracks() {
+    const int n = static_cast<int>(views_.size());
+    std::vector<std::pair<int, int>> pairs;
+    for (int i = 0; i < n; ++i) {
+      for (int j = i + 1; j < n; ++j) pairs.emplace_back(i, j);
+    }
+    std::vector<std::vector<std::pair<int, int>>> matches(pairs.size());
+    Progress progress("face sfm: matching", pairs.size());
+    cv::parallel_for_(cv::Range(0, static_cast<int>(pairs.size())), [&](const cv::Range& range) {
+      for (int p = range.start; p < range.end; ++p) {
+        matches[p] = MatchPair(views_[pairs[p].first], views_[pairs[p].second]);
+        progress.Tick();
+      }
+    });
+    progress.Finish();
+    // Union-find over (view, feature).
+    std::vector<int> offset(n + 1, 0);
+    for (int i = 0; i < n; ++i)
+      offset[i + 1] = offset[i] + static_cast<int>(views_[i].features.size());
+    std::vector<int> parent(offset[n]);
+    std::iota(parent.begin(), parent.end(), 0);
+    const std::function<int(int)> find = [&](int x) {
+      while (parent[x] != x) x = parent[x] = parent[parent[x]];
+      return x;
+    };
+    int verified_pairs = 0;
+    for (size_t p = 0; p < pairs.size(); ++p) {
+      if (!matches[p].empty()) ++verified_pairs;
+      for (const auto& [a, b] : matches[p]) {
+        const int x = find(offset[pairs[p].first] + a), y = find(offset[pairs[p].second] + b);
+        if (x != y) parent[std::max(x, y)] = std::min(x, y);
+      }
+    }
+    std::map<int, Track> by_root;
+    for (int i = 0; i < n; ++i) {
+      for (int f = 0; f < static_cast<int>(views_[i].features.size()); ++f) {
+        const int root = find(offset[i] + f);
+        by_root[root].observations.emplace_back(i, f);
+      }
+    }
+    tracks_.clear();
+    for (auto& [root, t] : by_root) {
+      if (t.observations.size() < 2) continue;
+      // A track seeing one view twice merged two different points: drop it.
+      std::vector<int> seen;
+      for (const auto& ob : t.observations) seen.push_back(ob.first);
+      std::sort(seen.begin(), seen.end());
+      if (std::adjacent_find(seen.begin(), seen.end()) != seen.end()) continue;
+      tracks_.push_back(std::move(t));
+    }
+    LogInfo("face sfm: ", verified_pairs, " of ", pairs.size(), " image pairs verified, ",
+            tracks_.size(), " tracks");
+  }
+
+  // Triangulates every track from its registered observations; keeps observations that agree.
+  void TriangulateTracks() {
+    for (Track& t : tracks_) {
+      std::vector<std::pair<int, int>> obs;
+      for (const auto& ob : t.observations) {
+        if (views_[ob.first].registered) obs.push_back(ob);
+      }
+      t.triangulated = false;
+      if (obs.size() < 2) continue;
+      // The pair with the widest angle between rays.
+      double best_angle = 0;
+      Eigen::Vector3d best_point;
+      bool found = false;
+      for (size_t a = 0; a < obs.size(); ++a) {
+        for (size_t b = a + 1; b < obs.size(); ++b) {
+          Eigen::Vector3d p;
+          if (!TriangulatePair(obs[a], obs[b], &p)) continue;
+          const Eigen::Vector3d ra = (views_[obs[a].first].Center() - p).normalized();
+          const Eigen::Vector3d rb = (views_[obs[b].first].Center() - p).normalized();
+          const double angle = std::acos(std::clamp(ra.dot(rb), -1.0, 1.0));
+          int agree = 0;
+          for (const auto& ob : obs) agree += Residual(ob, p) < o_.max_reprojection_px * Scale();
+          if (agree >= 2 && angle > best_angle) best_angle = angle, best_point = p, found = true;
+        }
+      }
+      // Points seen under less than 2 degrees are poorly placed in depth.
+      if (!found || best_angle < 2 * M_PI / 180) continue;
+      t.point = best_point;
+      t.triangulated = true;
+    }
+  }
+
+  // Views without a pose: PnP from their features' tracks with triangulated points.
+  int RegisterByFeatures() {
+    int added = 0;
+    std::vector<std::vector<std::pair<int, Eigen::Vector3d>>> corr(views_.size());
+    for (const Track& t : tracks_) {
+      if (!t.triangulated) continue;
+      for (const auto& [v, f] : t.observations) {
+        if (!views_[v].registered) corr[v].emplace_back(f, t.point);
+      }
+    }
+    for (size_t i = 0; i < views_.size(); ++i) {
+      View& v = views_[i];
+      if (v.registered || static_cast<int>(corr[i].size()) < o_.min_pnp_inliers) continue;
+      std::vector<cv::Point3d> object;
+      std::vector<cv::Point2d> image;
+      for (const auto& [f, p] : corr[i]) {
+        object.emplace_back(p.x(), p.y(), p.z());
+        image.emplace_back(v.features[f].x(), v.features[f].y());
+      }
+      const int inliers =
+          SolvePose(object, image, 500, o_.max_reprojection_px * Scale(), o_.min_pnp_inliers, &v);
+      if (inliers == 0) continue;
+      v.registered = true;
+      v.source = "features";
+      ++added;
+      LogInfo("face sfm: ", v.name, " registered by ", inliers, " feature points");
+    }
+    return added;
+  }
+
+  // Joint adjustment of poses, 3D landmarks, model coefficients and (optionally) feature
+  // points and the focal length.
+  void Adjust(bool with_features, bool refine_focal) {
+    // Once feature tracks exist they fix the poses; the landmarks, whose definition differs
+    // from the model's by a few pixels, then only hold the scale and the frame.
+    const double landmark_weight = with_features ? o_.landmark_weight_with_features : 1.0;
+    ceres::Problem problem;
+    const Eigen::Vector3d center = FaceCenter();
+    Eigen::Vector3d forward = FaceForward();
+    const double contour_cos = std::cos(o_.contour_max_yaw_deg * M_PI / 180);
+    for (View& v : views_) {
+      if (!v.registered || !v.has_landmarks) continue;
+      const bool frontal = (v.Center() - center).normalized().dot(forward) >= contour_cos;
+      for (int l = 0; l < kNumLandmarks; ++l) {
+        if (l < 17 && !frontal) continue;
+        problem.AddResidualBlock(
+            ReprojectionCost::Create(k_, v.landmarks[l],
+                                     o_.landmark_sigma_px * Scale() / landmark_weight),
+            new ceres::CauchyLoss(2.0), v.pose, landmarks3d_[l].data(), &focal_scale_);
+      }
+    }
+    for (int l = 0; l < kNumLandmarks; ++l) {
+      if (!problem.HasParameterBlock(landmarks3d_[l].data())) continue;
+      problem.AddResidualBlock(
+          LandmarkPriorCost::Create(model_.mean[l], model_.identity[l], model_.expression[l],
+                                    o_.landmark_offset_sigma_m),
+          nullptr, landmarks3d_[l].data(), alpha_.data(), beta_.data());
+    }
+    if (problem.HasParameterBlock(alpha_.data())) {
+      problem.AddResidualBlock(CoefficientPrior<kIdentity>::Create(), nullptr, alpha_.data());
+      problem.AddResidualBlock(CoefficientPrior<kExpression>::Create(), nullptr, beta_.data());
+    }
+    if (with_features) {
+      for (Track& t : tracks_) {
+        if (!t.triangulated) continue;
+        for (const auto& [vi, f] : t.observations) {
+          View& v = views_[vi];
+          if (!v.registered || Residual({vi, f}, t.point) > o_.max_reprojection_px * Scale())
+            continue;
+          problem.AddResidualBlock(ReprojectionCost::Create(k_, v.features[f], 1.0),
+                                   new ceres::CauchyLoss(1.0), v.pose, t.point.data(),
+                                   &focal_scale_);
+        }
+      }
+    }
+    if (!problem.HasParameterBlock(&focal_scale_)) return;
+    if (!refine_focal) problem.SetParameterBlockConstant(&focal_scale_);
+    ceres::Solver::Options solver;
+    solver.linear_solver_type = ceres::SPARSE_SCHUR;
+    solver.max_num_iterations = 100;
+    solver.num_threads = o_.threads > 0 ? o_.threads : 2;
+    ceres::Solver::Summary summary;
+    ceres::Solve(solver, &problem, &summary);
+    LogDebug("face sfm: adjustment ", summary.BriefReport());
+  }
+
+  // Drops feature observations that disagree after an adjustment.
+  void FilterTracks() {
+    for (Track& t : tracks_) {
+      if (!t.triangulated) continue;
+      int agree = 0;
+      for (const auto& ob : t.observations) {
+        if (views_[ob.first].registered &&
+            Residual(ob, t.point) <= o_.max_reprojection_px * Scale())
+          ++agree;
+      }
+      if (agree < 2) t.triangulated = false;
+    }
+  }
+
+  SparseModel ToModel(const Camera& out_camera, FaceSfmSummary* s) const {
+    SparseModel model;
+    Camera cam = out_camera;
+    cam.camera_id = 1;
+    model.cameras[1] = cam;
+    int next = 1;
+    std::vector<int> image_id(views_.size(), -1);
+    for (size_t i = 0; i < views_.size(); ++i) {
+      const View& v = views_[i];
+      if (!v.registered) {
+        s->unregistered.push_back(v.name);
+        continue;
+      }
+      (v.source == "landmarks" ? s->from_landmarks : s->from_features).push_back(v.name);
+      Image image;
+      image.image_id = image_id[i] = next++;
+      image.camera_id = 1;
+      image.name = v.name;
+      const Eigen::Vector3d aa(v.pose[0], v.pose[1], v.pose[2]);
+      const double angle = aa.norm();
+      image.cam_from_world.rotation = angle > 0
+                                          ? Eigen::Quaterniond(Eigen::AngleAxisd(angle, aa / angle))
+                                          : Eigen::Quaterniond::Identity();
+      image.cam_from_world.translation = Eigen::Vector3d(v.pose[3], v.pose[4], v.pose[5]);
+      model.images[image.image_id] = image;
+    }
+    std::map<std::pair<int, int>, int> point2d_index;
+    int64_t next_point = 1;
+    double sum = 0;
+    int count = 0;
+    for (const Track& t : tracks_) {
+      if (!t.triangulated) continue;
+      Point3D p;
+      p.point3D_id = next_point;
+      p.xyz = t.point;
+      double error = 0;
+      cv::Vec3d color(0, 0, 0);
+      for (const auto& [vi, f] : t.observations) {
+        if (!views_[vi].registered) continue;
+        const double e = Residual({vi, f}, t.point);
+        if (e > o_.max_reprojection_px * Scale()) continue;
+        Image& image = model.images.at(image_id[vi]);
+        p.track.push_back({image.image_id, static_cast<int>(image.points2D.size())});
+        image.points2D.push_back({views_[vi].raw[f], p.point3D_id});
+        error += e, sum += e * e, ++count;
+        color += cv::Vec3d(views_[vi].colors[f]);
+      }
+      if (p.track.size() < 2) {
+        for (const TrackElement& te : p.track)
+          model.images.at(te.image_id).points2D[te.point2D_idx].point3D_id = -1;
+        continue;
+      }
+      color /= static_cast<double>(p.track.size());
+      p.color = {static_cast<uint8_t>(color[2]), static_cast<uint8_t>(color[1]),
+                 static_cast<uint8_t>(color[0])};
+      p.error = error / p.track.size();
+      model.points3D[p.point3D_id] = p;
+      ++next_point;
+    }
+    s->points = static_cast<int>(model.points3D.size());
+    s->feature_rms_px = count ? std::sqrt(sum / count) : 0;
+    s->landmark_rms_px = LandmarkRms();
+    return model;
+  }
+
+  double FocalScale() const { return focal_scale_; }
+
+ private:
+  double Scale() const { return std::max(camera_.width, camera_.height) / 800.0; }
+
+  // PnP with RANSAC (EPnP), refined on the inliers; sets the view's pose and returns the
+  // number of inliers, or 0 (pose untouched) below `min_inliers`.
+  int SolvePose(const std::vector<cv::Point3d>& object, const std::vector<cv::Point2d>& image,
+                int iterations, double threshold_px, int min_inliers, View* v) const {
+    cv::Mat rvec, tvec;
+    std::vector<int> inliers;
+    if (!cv::solvePnPRansac(object, image, K(), cv::noArray(), rvec, tvec, false, iterations,
+                            threshold_px, 0.999, inliers, cv::SOLVEPNP_EPNP) ||
+        static_cast<int>(inliers.size()) < min_inliers) {
+      return 0;
+    }
+    std::vector<cv::Point3d> in_object;
+    std::vector<cv::Point2d> in_image;
+    for (int i : inliers) in_object.push_back(object[i]), in_image.push_back(image[i]);
+    cv::solvePnP(in_object, in_image, K(), cv::noArray(), rvec, tvec, true, cv::SOLVEPNP_ITERATIVE);
+    for (int i = 0; i < 3; ++i)
+      v->pose[i] = rvec.at<double>(i), v->pose[3 + i] = tvec.at<double>(i);
+    return static_cast<int>(inliers.size());
+  }
+
+  cv::Mat K() const {
+    return (cv::Mat_<double>(3, 3) << focal_scale_ * k_.fx, 0, k_.cx, 0, focal_scale_ * k_.fy,
+            k_.cy, 0, 0, 1);
+  }
+
+  Eigen::Vector2d Undistort(const Eigen::Vector2d& pixel) const {
+    if (!camera_.HasDistortion()) return pixel;
+    const Eigen::Vector2d n = camera_.CamFromImg(pixel);
+    return {k_.fx * n.x() + k_.cx, k_.fy * n.y() + k_.cy};
+  }
+
+  Eigen::Vector3d FaceCenter() const {
+    return 0.25 * (landmarks3d_[36] + landmarks3d_[45] + landmarks3d_[48] + landmarks3d_[54]);
+  }
+  Eigen::Vector3d FaceForward() const {
+    const Eigen::Vector3d eyes = 0.5 * (landmarks3d_[36] + landmarks3d_[45]);
+    const Eigen::Vector3d mouth = 0.5 * (landmarks3d_[48] + landmarks3d_[54]);
+    Eigen::Vector3d f = (landmarks3d_[45] - landmarks3d_[36]).cross(mouth - eyes).normalized();
+    if ((landmarks3d_[30] - FaceCenter()).dot(f) < 0) f = -f;
+    return f;
+  }
+
+  double Residual(const std::pair<int, int>& ob, const Eigen::Vector3d& p) const {
+    const View& v = views_[ob.first];
+    const Eigen::Vector3d pc = v.ToCamera(p);
+    if (pc.z() <= 0) return 1e9;
+    return (k_.Project(pc, focal_scale_) - v.features[ob.second]).norm();
+  }
+
+  bool TriangulatePair(const std::pair<int, int>& a, const std::pair<int, int>& b,
+                       Eigen::Vector3d* point) const {
+    Eigen::Matrix4d A;
+    int row = 0;
+    for (const auto& ob : {a, b}) {
+      const View& v = views_[ob.first];
+      const Eigen::Vector2d& uv = v.features[ob.second];
+      const Eigen::Vector2d n((uv.x() - k_.cx) / (focal_scale_ * k_.fx),
+                              (uv.y() - k_.cy) / (focal_scale_ * k_.fy));
+      Eigen::Matrix<double, 3, 4> P;
+      const Eigen::Vector3d aa(v.pose[0], v.pose[1], v.pose[2]);
+      const double angle = aa.norm();
+      P.leftCols<3>() = angle > 0 ? Eigen::AngleAxisd(angle, aa / angle).toRotationMatrix()
+                                  : Eigen::Matrix3d::Identity();
+      P.col(3) = Eigen::Vector3d(v.pose[3], v.pose[4], v.pose[5]);
+      A.row(row++) = n.x() * P.row(2) - P.row(0);
+      A.row(row++) = n.y() * P.row(2) - P.row(1);
+    }
+    const Eigen::JacobiSVD<Eigen::Matrix4d> svd(A, Eigen::ComputeFullV);
+    const Eigen::Vector4d x = svd.matrixV().col(3);
+    if (std::abs(x[3]) < 1e-12) return false;
+    *point = x.head<3>() / x[3];
+    return views_[a.first].ToCamera(*point).z() > 0 && views_[b.first].ToCamera(*point).z() > 0;
+  }
+
+  std::vector<std::pair<int, int>> MatchPair(const View& a, const View& b) const {
+    std::vector<std::pair<int, int>> out;
+    if (a.descriptors.rows < 8 || b.descriptors.rows < 8) return out;
+    cv::FlannBasedMatcher matcher;
+    std::vector<std::vector<cv::DMatch>> ab, ba;
+    matcher.knnMatch(a.descriptors, b.descriptors, ab, 2);
+    matcher.knnMatch(b.descriptors, a.descriptors, ba, 2);
+    std::vector<int> best_ba(b.descriptors.rows, -1);
+    for (const auto& m : ba) {
+      if (m.size() == 2 && m[0].distance < o_.ratio * m[1].distance)
+        best_ba[m[0].queryIdx] = m[0].trainIdx;
+    }
+    std::vector<cv::Point2f> pa, pb;
+    std::vector<std::pair<int, int>> candidates;
+    for (const auto& m : ab) {
+      if (m.size() < 2 || m[0].distance >= o_.ratio * m[1].distance) continue;
+      if (best_ba[m[0].trainIdx] != m[0].queryIdx) continue;  // mutual
+      candidates.emplace_back(m[0].queryIdx, m[0].trainIdx);
+      pa.emplace_back(a.features[m[0].queryIdx].x(), a.features[m[0].queryIdx].y());
+      pb.emplace_back(b.features[m[0].trainIdx].x(), b.features[m[0].trainIdx].y());
+    }
+    if (static_cast<int>(candidates.size()) < o_.min_pair_inliers) return out;
+    std::vector<uint8_t> inlier;
+    const cv::Mat F =
+        cv::findFundamentalMat(pa, pb, cv::FM_RANSAC, o_.epipolar_px * Scale(), 0.999, inlier);
+    if (F.empty()) return out;
+    for (size_t i = 0; i < candidates.size(); ++i) {
+      if (inlier[i]) out.push_back(candidates[i]);
+    }
+    if (static_cast<int>(out.size()) < o_.min_pair_inliers) out.clear();
+    return out;
+  }
+
+  double LandmarkRms() const {
+    double sum = 0;
+    int n = 0;
+    for (const View& v : views_) {
+      if (!v.registered || !v.has_landmarks) continue;
+      for (int l = 17; l < kNumLandmarks; ++l) {
+        const Eigen::Vector3d pc = v.ToCamera(landmarks3d_[l]);
+        if (pc.z() <= 0) continue;
+        sum += (k_.Project(pc, focal_scale_) - v.landmarks[l]).squaredNorm(), ++n;
+      }
+    }
+    return n ? std::sqrt(sum / n) : 0;
+  }
+
+  const FaceSfmOptions& o_;
+  Camera camera_;
+  Pinhole k_;
+  FaceLandmarkModel model_;
+  std::vector<View> views_;
+  std::vector<Track> tracks_;
+  std::array<Eigen::Vector3d, kNumLandmarks> landmarks3d_;
+  std::array<double, kIdentity> alpha_;
+  std::array<double, kExpression> beta_;
+  double focal_scale_ = 1;
+};
+
+}  // namespace
+
+SparseModel RecoverCamerasFromFace(const std::string& images_dir,
+                                   const std::vector<std::string>& names, const Camera* calibration,
+                                   const FaceSfmOptions& o, FaceSfmSummary* summary,
+                                   const std::map<std::string, Landmarks2D>* landmarks) {
+  o.Check();
+  const auto start = std::chrono::steady_clock::now();
+  if (names.size() < 2) ThrowError("sfm: face-aware recovery needs at least 2 photos.");
+  Camera camera;
+  if (calibration) {
+    camera = *calibration;
+  } else {
+    const cv::Mat first = ReadImage(JoinPath(images_dir, names[0]));
+    Intrinsics k;
+    k.fx = k.fy = o.focal_guess * std::max(first.cols, first.rows);
+    k.cx = 0.5 * first.cols, k.cy = 0.5 * first.rows;
+    camera = Camera::Create(CameraModel::kSimplePinhole, first.cols, first.rows, k);
+  }
+  FaceSfm sfm(o, camera);
+  sfm.LoadViews(images_dir, names, landmarks);
+  if (sfm.NumWithLandmarks() < 2) {
+    ThrowError("sfm: a face was found in ", sfm.NumWithLandmarks(), " of ", names.size(),
+               " photos in '", images_dir,
+               "'; face-aware camera recovery needs at least 2 views of the face (frontal to "
+               "about 40 degrees).");
+  }
+  sfm.InitializeFromLandmarks();
+  sfm.Adjust(/*with_features=*/false, /*refine_focal=*/false);
+  sfm.MatchAndBuildTracks();
+  const bool refine_focal = calibration == nullptr && o.refine_focal;
+  for (int round = 0; round < 20; ++round) {
+    sfm.TriangulateTracks();
+    sfm.Adjust(/*with_features=*/true, refine_focal);
+    sfm.TriangulateTracks();
+    sfm.FilterTracks();
+    if (sfm.RegisterByFeatures() == 0) break;
+  }
+  sfm.Adjust(/*with_features=*/true, refine_focal);
+  sfm.TriangulateTracks();
+  sfm.FilterTracks();
+  sfm.Adjust(/*with_features=*/true, refine_focal);
+  // The written camera: the calibration, or the refined pinhole.
+  Camera out = camera;
+  if (!calibration) {
+    Intrinsics k = camera.GetIntrinsics();
+    k.fx *= sfm.FocalScale(), k.fy *= sfm.FocalScale();
+    out = Camera::Create(CameraModel::kSimplePinhole, camera.width, camera.height, k);
+  }
+  FaceSfmSummary s;
+  const SparseModel model = sfm.ToModel(out, &s);
+  s.focal_px = out.GetIntrinsics().fx;
+  if (model.images.size() < 2) {
+    ThrowError("sfm: face-aware recovery registered ", model.images.size(), " of ", names.size(),
+               " photos in '", images_dir, "'; more views of the face are needed.");
+  }
+  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (summary) *summary = s;
+  return model;
+}
+
+}  // namespace facemvs

@@ -1,0 +1,239 @@
+// Issue 10: face-aware camera recovery where COLMAP fails. 10 views over 180 degrees with
+// noise and a plain background; COLMAP with its own defaults finds no initial pair there.
+// Floors: every view recovered, rotation error median <= 1 degree, camera-centre error <= 1 %
+// of the camera distance after the aligning similarity, dense accuracy median <= 1 mm; the
+// same with 5 % of the landmarks moved by 20 px; where COLMAP succeeds its result is kept.
+#include "facemvs/sfm/face_sfm.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <opencv2/core.hpp>
+#include <random>
+
+#include "expect_error.h"
+#include "facemvs/core/error.h"
+#include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/mesh_io.h"
+#include "facemvs/eval/camera_metrics.h"
+#include "facemvs/eval/geometry_metrics.h"
+#include "facemvs/mvs/depth_stage.h"
+#include "facemvs/mvs/fusion.h"
+#include "facemvs/sfm/sfm.h"
+#include "facemvs/synth/synth.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string ModelPath() { return std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5"; }
+std::string ScanPath() {
+  return std::string(FACEMVS_SHARED_DIR) + "/scans/lee_perry_smith/head.obj";
+}
+
+struct Capture {
+  fs::path dir;
+  SparseModel truth;
+  double distance = 0;
+};
+
+SynthSubject ModelSubject(uint32_t identity_seed) {
+  ModelSubjectOptions m;
+  m.model_path = ModelPath();
+  m.identity_seed = identity_seed;
+  return MakeModelSubject(m);
+}
+
+Capture Synthesize(const std::string& name, const SynthSubject& subject) {
+  Capture c;
+  c.dir = fs::temp_directory_path() / ("facemvs_face_sfm_" + name);
+  SynthOptions o;
+  o.out_dir = c.dir.string();
+  o.views = 10;
+  o.arc_deg = 180;
+  o.noise_sigma = 0.01;
+  o.calibration_views = 0;
+  RunSynth(o, subject);
+  c.truth = ReadSparseModelText((c.dir / "sparse").string());
+  c.distance = o.distance;
+  return c;
+}
+
+// COLMAP as it comes (SIFT peak threshold 0.0067, 100 inliers and 16 degrees for the initial
+// pair), then the face when it fails.
+SfmOptions ColmapDefaults(const Capture& c, const std::string& workspace) {
+  SfmOptions o;
+  o.images_dir = (c.dir / "images").string();
+  o.workspace = (c.dir / workspace).string();
+  o.sift_peak_threshold = 0.0067;
+  o.init_min_num_inliers = 100;
+  o.init_min_tri_angle_deg = 16;
+  o.face.model_path = ModelPath();
+  return o;
+}
+
+CameraErrors Check(const Capture& c, const SparseModel& estimated, const char* what) {
+  const CameraErrors e = CompareCameras(estimated, c.truth);
+  std::printf(
+      "%s: %d of %zu views; rotation median %.3f deg (max %.3f), centre median %.2f mm "
+      "= %.3f %% of the distance (max %.3f %%)\n",
+      what, e.matched, c.truth.images.size(), e.rotation_median_deg, e.rotation_max_deg,
+      1000 * e.center_median_m, 100 * e.center_median_m / c.distance,
+      100 * e.center_max_m / c.distance);
+  EXPECT_EQ(e.matched, static_cast<int>(c.truth.images.size())) << what;
+  EXPECT_LE(e.rotation_median_deg, 1.0) << what;
+  EXPECT_LE(e.center_median_m, 0.01 * c.distance) << what;
+  EXPECT_LE(e.center_max_m, 0.02 * c.distance) << what;
+  return e;
+}
+
+// Depth maps and fusion on the recovered cameras; accuracy of the fused points against the
+// subject after the similarity that aligns the camera centres.
+double DenseAccuracyMedian(const Capture& c, const std::string& workspace) {
+  DepthStageOptions d;
+  d.workspace = (c.dir / workspace).string();
+  RunDepthStage(d);
+  FusionOptions f;
+  f.workspace = d.workspace;
+  TriangleMesh cloud;
+  RunFusion(f, &cloud);
+  const SparseModel estimated = ReadSparseModelText((c.dir / workspace / "sparse").string());
+  const TriangleMesh truth = ReadMeshFile((c.dir / "truth/mesh.obj").string());
+  std::vector<double> d2 = DistancesToMesh(truth, cloud, AlignCameraCenters(estimated, c.truth));
+  EXPECT_GT(d2.size(), 10000u);
+  std::nth_element(d2.begin(), d2.begin() + d2.size() / 2, d2.end());
+  return 1000 * d2[d2.size() / 2];
+}
+
+void RecoversWhereColmapFails(const std::string& name, const SynthSubject& subject) {
+  const Capture c = Synthesize(name, subject);
+  const SfmSummary s = RunSfm(ColmapDefaults(c, "ws"));
+  std::printf("%s: COLMAP alone: %s\n", name.c_str(),
+              s.colmap_failure.empty() ? "succeeded" : s.colmap_failure.c_str());
+  EXPECT_FALSE(s.colmap_failure.empty()) << "COLMAP with its defaults was expected to fail here";
+  EXPECT_EQ(s.method, "landmarks");
+  EXPECT_EQ(s.registered, 10);
+  std::printf(
+      "%s: %zu views from landmarks, %zu from features, %d points, landmark RMS %.2f px, "
+      "feature RMS %.2f px, focal %.1f px (true %.1f), %.1f s\n",
+      name.c_str(), s.face.from_landmarks.size(), s.face.from_features.size(), s.points,
+      s.face.landmark_rms_px, s.face.feature_rms_px, s.face.focal_px,
+      c.truth.cameras.begin()->second.GetIntrinsics().fx, s.face.seconds);
+  EXPECT_EQ(s.source.size(), 10u);
+  Check(c, ReadSparseModelText((c.dir / "ws/sparse").string()), name.c_str());
+  const double accuracy = DenseAccuracyMedian(c, "ws");
+  std::printf("%s: dense accuracy median %.3f mm\n", name.c_str(), accuracy);
+  EXPECT_LE(accuracy, 1.0);
+  fs::remove_all(c.dir);
+}
+
+TEST(FaceSfm, ModelSubjectWhereColmapFails) {
+  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  RecoversWhereColmapFails("model", ModelSubject(1));
+}
+
+TEST(FaceSfm, SharedScanWhereColmapFails) {
+  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  if (!FileExists(ScanPath())) GTEST_SKIP() << "shared scan not found at " << ScanPath();
+  RecoversWhereColmapFails("scan", LoadMeshSubject(ScanPath()));
+}
+
+// Bad detections: 5 % of all detected landmarks moved by 20 px in a random direction.
+TEST(FaceSfm, PerturbedLandmarks) {
+  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  const Capture c = Synthesize("perturbed", ModelSubject(2));
+  const LandmarkDetector detector;
+  std::map<std::string, Landmarks2D> landmarks;
+  std::vector<std::string> names;
+  for (const auto& [id, image] : c.truth.images) {
+    names.push_back(image.name);
+    const std::vector<FaceDetection> faces =
+        detector.Detect(ReadImage((c.dir / "images" / image.name).string()));
+    if (!faces.empty()) landmarks[image.name] = faces[0].points;
+  }
+  std::mt19937 rng(10);
+  std::uniform_real_distribution<double> unit(0, 1);
+  int moved = 0, total = 0;
+  for (auto& [name, points] : landmarks) {
+    for (auto& p : points) {
+      ++total;
+      if (unit(rng) >= 0.05) continue;
+      const double angle = 2 * M_PI * unit(rng);
+      p += 20 * Eigen::Vector2d(std::cos(angle), std::sin(angle));
+      ++moved;
+    }
+  }
+  std::printf("perturbed: %d of %d landmarks in %zu views moved by 20 px\n", moved, total,
+              landmarks.size());
+  FaceSfmOptions o;
+  o.model_path = ModelPath();
+  FaceSfmSummary s;
+  const SparseModel model =
+      RecoverCamerasFromFace((c.dir / "images").string(), names, nullptr, o, &s, &landmarks);
+  Check(c, model, "perturbed");
+  // The dense stages on these cameras.
+  fs::create_directories(c.dir / "ws/images");
+  for (const std::string& name : names) {
+    fs::copy_file(c.dir / "images" / name, c.dir / "ws/images" / name);
+  }
+  WriteSparseModelText(model, (c.dir / "ws/sparse").string());
+  const double accuracy = DenseAccuracyMedian(c, "ws");
+  std::printf("perturbed: dense accuracy median %.3f mm\n", accuracy);
+  EXPECT_LE(accuracy, 1.0);
+  fs::remove_all(c.dir);
+}
+
+// Where COLMAP (with facemvs's settings for skin) registers every view, its model is kept;
+// the face-aware recovery forced on the same photos is within the same floors.
+TEST(FaceSfm, KeepsColmapWhereItSucceeds) {
+  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  const Capture c = Synthesize("colmap_ok", ModelSubject(1));
+  SfmOptions o;
+  o.images_dir = (c.dir / "images").string();
+  o.workspace = (c.dir / "auto").string();
+  o.face.model_path = ModelPath();
+  const SfmSummary s = RunSfm(o);
+  EXPECT_EQ(s.method, "colmap");
+  EXPECT_EQ(s.registered, 10);
+  const CameraErrors colmap =
+      Check(c, ReadSparseModelText((c.dir / "auto/sparse").string()), "auto (COLMAP)");
+  o.workspace = (c.dir / "forced").string();
+  o.init = "landmarks";
+  const SfmSummary f = RunSfm(o);
+  EXPECT_EQ(f.method, "landmarks");
+  const CameraErrors face =
+      Check(c, ReadSparseModelText((c.dir / "forced/sparse").string()), "forced landmarks");
+  std::printf("rotation median: COLMAP %.3f deg, face-aware %.3f deg\n", colmap.rotation_median_deg,
+              face.rotation_median_deg);
+  fs::remove_all(c.dir);
+}
+
+TEST(FaceSfm, ClearErrors) {
+  const fs::path dir = fs::temp_directory_path() / "facemvs_face_sfm_errors";
+  SynthOptions o;
+  o.out_dir = dir.string();
+  o.views = 4;
+  o.width = 320, o.height = 240;
+  o.calibration_views = 0;
+  RunSynth(o, MakeBuiltinSubject());
+  for (const auto& entry : fs::directory_iterator(dir / "images")) {  // plain grey: no face
+    WriteImage(entry.path().string(), cv::Mat(240, 320, CV_8UC3, cv::Scalar(128, 128, 128)));
+  }
+  SfmOptions s;
+  s.images_dir = (dir / "images").string();
+  s.workspace = (dir / "ws").string();
+  s.init = "landmarks";
+  ExpectErrorContaining([&] { RunSfm(s); }, "morphable model");
+  if (FileExists(ModelPath())) {
+    s.face.model_path = ModelPath();
+    ExpectErrorContaining([&] { RunSfm(s); }, "a face was found in 0 of 4");
+  }
+  s.init = "faces";
+  ExpectErrorContaining([&] { RunSfm(s); }, "--init must be");
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace facemvs
