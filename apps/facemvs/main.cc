@@ -288,6 +288,9 @@ void AddSfm(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--model", o->face.model_path,
                   "3DMM (HDF5) for face-aware camera recovery (default: $FACEMVS_MODEL)");
+  cmd->add_flag("--guided-matching", o->face.guided_matching,
+                "Face-aware recovery: match again under the recovered epipolar geometry (very "
+                "noisy or blurred photos)");
   cmd->add_option("--focal-guess", o->face.focal_guess,
                   "Face-aware recovery without --camera: focal length / longer image side")
       ->capture_default_str();

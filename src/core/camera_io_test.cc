@@ -140,6 +140,19 @@ TEST(Transforms, MissingKeysAndBadMatricesAreErrors) {
   expect_error({{"fl_x", 500}, {"fl_y", 500}, {"cx", 1}, {"cy", 1}, {"w", 4}, {"h", 4},
                 {"frames", {no_matrix}}},
                "transform_matrix");
+  // Wrong JSON types (found by fuzzing: a number as camera_model aborted the reader).
+  expect_error({{"camera_model", 742254792},
+                {"fl_x", 500},
+                {"fl_y", 500},
+                {"cx", 1},
+                {"cy", 1},
+                {"w", 4},
+                {"h", 4},
+                {"frames", {frame}}},
+               "'camera_model' is not a string");
+  expect_error(
+      {{"fl_x", 500}, {"fl_y", 500}, {"cx", 1}, {"cy", 1}, {"w", 4}, {"h", 4}, {"frames", {42}}},
+      "is not a JSON object");
 }
 
 // Crops move the principal point by the offset and resizes scale continuous coordinates:

@@ -32,10 +32,37 @@ double Number(const nlohmann::json& frame, const nlohmann::json& global, const c
   return v;
 }
 
+// A string setting of the frame, else of the file, else `fallback`.
+std::string Text(const nlohmann::json& frame, const nlohmann::json& t, const char* key,
+                 const std::string& where, const std::string& fallback) {
+  const nlohmann::json* value = frame.contains(key) ? &frame[key]
+                                : t.contains(key)   ? &t[key]
+                                                    : nullptr;
+  if (!value) return fallback;
+  if (!value->is_string()) ThrowError(where, ": '", key, "' is not a string.");
+  return value->get<std::string>();
+}
+
+SparseModel TransformsToModelUnchecked(const nlohmann::json& t, const std::string& source,
+                                       std::vector<std::string>* file_paths);
+
 }  // namespace
 
 SparseModel TransformsToModel(const nlohmann::json& t, const std::string& source,
                               std::vector<std::string>* file_paths) {
+  // Every field is checked by type below; a JSON type error that still escapes is reported as
+  // malformed input, not as a crash.
+  try {
+    return TransformsToModelUnchecked(t, source, file_paths);
+  } catch (const nlohmann::json::exception& e) {
+    ThrowError("'", source, "' is not a valid nerfstudio transforms.json (", e.what(), ").");
+  }
+}
+
+namespace {
+
+SparseModel TransformsToModelUnchecked(const nlohmann::json& t, const std::string& source,
+                                       std::vector<std::string>* file_paths) {
   if (!t.is_object() || !t.contains("frames") || !t["frames"].is_array() || t["frames"].empty()) {
     ThrowError("'", source, "' has no 'frames' list; it is not a nerfstudio transforms.json.");
   }
@@ -45,10 +72,11 @@ SparseModel TransformsToModel(const nlohmann::json& t, const std::string& source
   for (const auto& frame : t["frames"]) {
     ++image_id;
     const std::string where = StrCat("'", source, "' frame ", image_id);
+    if (!frame.is_object()) ThrowError(where, " is not a JSON object.");
     if (!frame.contains("file_path") || !frame["file_path"].is_string()) {
       ThrowError(where, " lacks 'file_path'.");
     }
-    const std::string model_name = frame.value("camera_model", t.value("camera_model", "OPENCV"));
+    const std::string model_name = Text(frame, t, "camera_model", where, "OPENCV");
     Intrinsics k;
     k.fx = Number(frame, t, "fl_x", where, true);
     k.fy = Number(frame, t, "fl_y", where, model_name != "SIMPLE_PINHOLE", k.fx);
@@ -117,6 +145,8 @@ SparseModel TransformsToModel(const nlohmann::json& t, const std::string& source
   }
   return model;
 }
+
+}  // namespace
 
 nlohmann::json ModelToTransforms(const SparseModel& model, const std::string& image_prefix) {
   const auto intrinsics = [](const Camera& c) {

@@ -298,7 +298,9 @@ class FaceSfm {
   }
 
   // Verified SIFT matches between all pairs of views, merged into tracks.
-  void MatchAndBuildTracks() {
+  // guided: pairs of registered views are matched again with a looser ratio test and
+  // verified by the epipolar geometry of their current poses (no RANSAC).
+  void MatchAndBuildTracks(bool guided) {
     const int n = static_cast<int>(views_.size());
     std::vector<std::pair<int, int>> pairs;
     for (int i = 0; i < n; ++i) {
@@ -308,7 +310,7 @@ class FaceSfm {
     Progress progress("face sfm: matching", pairs.size());
     cv::parallel_for_(cv::Range(0, static_cast<int>(pairs.size())), [&](const cv::Range& range) {
       for (int p = range.start; p < range.end; ++p) {
-        matches[p] = MatchPair(views_[pairs[p].first], views_[pairs[p].second]);
+        matches[p] = MatchPair(views_[pairs[p].first], views_[pairs[p].second], guided);
         progress.Tick();
       }
     });
@@ -628,7 +630,9 @@ class FaceSfm {
     return views_[a.first].ToCamera(*point).z() > 0 && views_[b.first].ToCamera(*point).z() > 0;
   }
 
-  std::vector<std::pair<int, int>> MatchPair(const View& a, const View& b) const {
+  std::vector<std::pair<int, int>> MatchPair(const View& a, const View& b, bool guided) const {
+    guided = guided && a.registered && b.registered;
+    const double ratio = guided ? o_.guided_ratio : o_.ratio;
     std::vector<std::pair<int, int>> out;
     if (a.descriptors.rows < 8 || b.descriptors.rows < 8) return out;
     cv::FlannBasedMatcher matcher;
@@ -637,19 +641,28 @@ class FaceSfm {
     matcher.knnMatch(b.descriptors, a.descriptors, ba, 2);
     std::vector<int> best_ba(b.descriptors.rows, -1);
     for (const auto& m : ba) {
-      if (m.size() == 2 && m[0].distance < o_.ratio * m[1].distance)
+      if (m.size() == 2 && m[0].distance < ratio * m[1].distance)
         best_ba[m[0].queryIdx] = m[0].trainIdx;
     }
     std::vector<cv::Point2f> pa, pb;
     std::vector<std::pair<int, int>> candidates;
     for (const auto& m : ab) {
-      if (m.size() < 2 || m[0].distance >= o_.ratio * m[1].distance) continue;
+      if (m.size() < 2 || m[0].distance >= ratio * m[1].distance) continue;
       if (best_ba[m[0].trainIdx] != m[0].queryIdx) continue;  // mutual
       candidates.emplace_back(m[0].queryIdx, m[0].trainIdx);
       pa.emplace_back(a.features[m[0].queryIdx].x(), a.features[m[0].queryIdx].y());
       pb.emplace_back(b.features[m[0].trainIdx].x(), b.features[m[0].trainIdx].y());
     }
     if (static_cast<int>(candidates.size()) < o_.min_pair_inliers) return out;
+    if (guided) {
+      const Eigen::Matrix3d F = Fundamental(a, b);
+      for (const auto& [i, j] : candidates) {
+        if (Sampson(F, a.features[i], b.features[j]) < o_.epipolar_px * Scale())
+          out.emplace_back(i, j);
+      }
+      if (static_cast<int>(out.size()) < o_.min_pair_inliers) out.clear();
+      return out;
+    }
     std::vector<uint8_t> inlier;
     const cv::Mat F =
         cv::findFundamentalMat(pa, pb, cv::FM_RANSAC, o_.epipolar_px * Scale(), 0.999, inlier);
@@ -659,6 +672,36 @@ class FaceSfm {
     }
     if (static_cast<int>(out.size()) < o_.min_pair_inliers) out.clear();
     return out;
+  }
+
+  // x_b^T F x_a = 0 for the current poses and intrinsics.
+  Eigen::Matrix3d Fundamental(const View& a, const View& b) const {
+    const auto rotation = [](const View& v) {
+      const Eigen::Vector3d aa(v.pose[0], v.pose[1], v.pose[2]);
+      const double angle = aa.norm();
+      return angle > 0 ? Eigen::AngleAxisd(angle, aa / angle).toRotationMatrix()
+                       : Eigen::Matrix3d::Identity();
+    };
+    const Eigen::Matrix3d ra = rotation(a), rb = rotation(b);
+    const Eigen::Matrix3d r = rb * ra.transpose();
+    const Eigen::Vector3d t = Eigen::Vector3d(b.pose[3], b.pose[4], b.pose[5]) -
+                              r * Eigen::Vector3d(a.pose[3], a.pose[4], a.pose[5]);
+    Eigen::Matrix3d tx;
+    tx << 0, -t.z(), t.y(), t.z(), 0, -t.x(), -t.y(), t.x(), 0;
+    Eigen::Matrix3d k;
+    k << focal_scale_ * k_.fx, 0, k_.cx, 0, focal_scale_ * k_.fy, k_.cy, 0, 0, 1;
+    const Eigen::Matrix3d k_inv = k.inverse();
+    return k_inv.transpose() * tx * r * k_inv;
+  }
+
+  // First-order geometric distance of a correspondence to the epipolar constraint, px.
+  static double Sampson(const Eigen::Matrix3d& F, const Eigen::Vector2d& xa,
+                        const Eigen::Vector2d& xb) {
+    const Eigen::Vector3d a = xa.homogeneous(), b = xb.homogeneous();
+    const Eigen::Vector3d fa = F * a, fb = F.transpose() * b;
+    const double e = b.dot(fa);
+    return std::abs(e) /
+           std::sqrt(fa.x() * fa.x() + fa.y() * fa.y() + fb.x() * fb.x() + fb.y() * fb.y());
   }
 
   double LandmarkRms() const {
@@ -716,7 +759,7 @@ SparseModel RecoverCamerasFromFace(const std::string& images_dir,
   }
   sfm.InitializeFromLandmarks();
   sfm.Adjust(/*with_features=*/false, /*refine_focal=*/false);
-  sfm.MatchAndBuildTracks();
+  sfm.MatchAndBuildTracks(/*guided=*/false);
   const bool refine_focal = calibration == nullptr && o.refine_focal;
   for (int round = 0; round < 20; ++round) {
     sfm.TriangulateTracks();
@@ -725,7 +768,14 @@ SparseModel RecoverCamerasFromFace(const std::string& images_dir,
     sfm.FilterTracks();
     if (sfm.RegisterByFeatures() == 0) break;
   }
+  // Once every view has a pose, matches found again under the epipolar geometry make longer
+  // tracks than the first, RANSAC-verified ones.
   sfm.Adjust(/*with_features=*/true, refine_focal);
+  if (o.guided_matching) {
+    sfm.MatchAndBuildTracks(/*guided=*/true);
+    sfm.TriangulateTracks();
+    sfm.Adjust(/*with_features=*/true, refine_focal);
+  }
   sfm.TriangulateTracks();
   sfm.FilterTracks();
   sfm.Adjust(/*with_features=*/true, refine_focal);

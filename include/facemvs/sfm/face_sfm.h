@@ -40,6 +40,11 @@ struct FaceSfmOptions {
   // OpenCV's contrast threshold (COLMAP's peak threshold x 6): low, for smooth skin.
   double sift_contrast = 0.005;
   double ratio = 0.8;              // Lowe's ratio test
+  // Matching again once all views have poses: a looser ratio test, verified by the poses'
+  // epipolar geometry. Off by default: it helped the hardest captures measured (noise 0.04 and
+  // a 1.5 px blur: 0.61 instead of 0.88 degrees) and slightly hurt easier ones.
+  bool guided_matching = false;
+  double guided_ratio = 0.9;
   double epipolar_px = 3;          // RANSAC threshold of the fundamental matrix
   int min_pair_inliers = 15;       // a verified image pair
   double max_reprojection_px = 3;  // feature observations beyond are dropped
