@@ -7,6 +7,24 @@
 
 namespace facemvs {
 
+bool TriangulatePoint(const Rigid3d& cam1_from_world, const Eigen::Vector2d& normalized1,
+                      const Rigid3d& cam2_from_world, const Eigen::Vector2d& normalized2,
+                      Eigen::Vector3d* point_in_world) {
+  Eigen::Matrix4d A;
+  const auto rows = [&A](const Rigid3d& cam_from_world, const Eigen::Vector2d& n, int row) {
+    const Eigen::Matrix<double, 3, 4> p = cam_from_world.ToMatrix();
+    A.row(row) = n.x() * p.row(2) - p.row(0);
+    A.row(row + 1) = n.y() * p.row(2) - p.row(1);
+  };
+  rows(cam1_from_world, normalized1, 0);
+  rows(cam2_from_world, normalized2, 2);
+  const Eigen::JacobiSVD<Eigen::Matrix4d> svd(A, Eigen::ComputeFullV);
+  const Eigen::Vector4d x = svd.matrixV().col(3);
+  if (std::abs(x[3]) < 1e-12) return false;
+  *point_in_world = x.head<3>() / x[3];
+  return (cam1_from_world * *point_in_world).z() > 0 && (cam2_from_world * *point_in_world).z() > 0;
+}
+
 Sim3d Sim3d::Estimate(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst) {
   if (src.cols() < 3 || src.cols() != dst.cols()) {
     ThrowError("A similarity needs at least 3 matching points (got ", src.cols(), " and ",

@@ -199,22 +199,6 @@ struct Observation {
   Eigen::Vector2d normalized;  // undistorted
 };
 
-bool TriangulatePair(const Observation& a, const Observation& b, Eigen::Vector3d* point) {
-  Eigen::Matrix4d A;
-  const auto rows = [](const Observation& o, Eigen::Matrix4d* m, int row) {
-    const Eigen::Matrix<double, 3, 4> p = o.cam_from_world.ToMatrix();
-    m->row(row) = o.normalized.x() * p.row(2) - p.row(0);
-    m->row(row + 1) = o.normalized.y() * p.row(2) - p.row(1);
-  };
-  rows(a, &A, 0);
-  rows(b, &A, 2);
-  const Eigen::JacobiSVD<Eigen::Matrix4d> svd(A, Eigen::ComputeFullV);
-  const Eigen::Vector4d x = svd.matrixV().col(3);
-  if (std::abs(x[3]) < 1e-12) return false;
-  *point = x.head<3>() / x[3];
-  return (a.cam_from_world * *point).z() > 0 && (b.cam_from_world * *point).z() > 0;
-}
-
 double Reprojection(const Observation& o, const Eigen::Vector3d& p) {
   const Eigen::Vector3d pc = o.cam_from_world * p;
   if (pc.z() <= 0) return 1e9;
@@ -231,7 +215,10 @@ bool TriangulateOne(const std::vector<Observation>& obs, const TriangulationOpti
   for (size_t i = 0; i < obs.size(); ++i) {
     for (size_t j = i + 1; j < obs.size(); ++j) {
       Eigen::Vector3d p;
-      if (!TriangulatePair(obs[i], obs[j], &p)) continue;
+      if (!TriangulatePoint(obs[i].cam_from_world, obs[i].normalized, obs[j].cam_from_world,
+                            obs[j].normalized, &p)) {
+        continue;
+      }
       int inliers = 0;
       double error = 0;
       for (const Observation& o : obs) {

@@ -61,6 +61,13 @@ struct View {
   double pose[6] = {0, 0, 0, 0, 0, 0};  // angle-axis, translation: cam_from_world
   std::string source;
 
+  Rigid3d CamFromWorld() const {
+    const Eigen::Vector3d aa(pose[0], pose[1], pose[2]);
+    const double angle = aa.norm();
+    return {angle > 0 ? Eigen::Quaterniond(Eigen::AngleAxisd(angle, aa / angle))
+                      : Eigen::Quaterniond::Identity(),
+            Eigen::Vector3d(pose[3], pose[4], pose[5])};
+  }
   Eigen::Vector3d Center() const {
     double r[3] = {-pose[0], -pose[1], -pose[2]}, t[3] = {pose[3], pose[4], pose[5]}, c[3];
     ceres::AngleAxisRotatePoint(r, t, c);
@@ -321,7 +328,7 @@ class FaceSfm {
       offset[i + 1] = offset[i] + static_cast<int>(views_[i].features.size());
     std::vector<int> parent(offset[n]);
     std::iota(parent.begin(), parent.end(), 0);
-    const std::function<int(int)> find = [&](int x) {
+    const auto find = [&parent](int x) {
       while (parent[x] != x) x = parent[x] = parent[parent[x]];
       return x;
     };
@@ -374,9 +381,8 @@ class FaceSfm {
           const Eigen::Vector3d ra = (views_[obs[a].first].Center() - p).normalized();
           const Eigen::Vector3d rb = (views_[obs[b].first].Center() - p).normalized();
           const double angle = std::acos(std::clamp(ra.dot(rb), -1.0, 1.0));
-          int agree = 0;
-          for (const auto& ob : obs) agree += Residual(ob, p) < o_.max_reprojection_px * Scale();
-          if (agree >= 2 && angle > best_angle) best_angle = angle, best_point = p, found = true;
+          if (Agreeing(obs, p) >= 2 && angle > best_angle)
+            best_angle = angle, best_point = p, found = true;
         }
       }
       // Points seen under less than 2 degrees are poorly placed in depth.
@@ -406,7 +412,7 @@ class FaceSfm {
         image.emplace_back(v.features[f].x(), v.features[f].y());
       }
       const int inliers =
-          SolvePose(object, image, 500, o_.max_reprojection_px * Scale(), o_.min_pnp_inliers, &v);
+          SolvePose(object, image, 500, FeatureThresholdPx(), o_.min_pnp_inliers, &v);
       if (inliers == 0) continue;
       v.registered = true;
       v.source = "features";
@@ -453,8 +459,7 @@ class FaceSfm {
         if (!t.triangulated) continue;
         for (const auto& [vi, f] : t.observations) {
           View& v = views_[vi];
-          if (!v.registered || Residual({vi, f}, t.point) > o_.max_reprojection_px * Scale())
-            continue;
+          if (!v.registered || Residual({vi, f}, t.point) > FeatureThresholdPx()) continue;
           problem.AddResidualBlock(ReprojectionCost::Create(k_, v.features[f], 1.0),
                                    new ceres::CauchyLoss(1.0), v.pose, t.point.data(),
                                    &focal_scale_);
@@ -475,14 +480,7 @@ class FaceSfm {
   // Drops feature observations that disagree after an adjustment.
   void FilterTracks() {
     for (Track& t : tracks_) {
-      if (!t.triangulated) continue;
-      int agree = 0;
-      for (const auto& ob : t.observations) {
-        if (views_[ob.first].registered &&
-            Residual(ob, t.point) <= o_.max_reprojection_px * Scale())
-          ++agree;
-      }
-      if (agree < 2) t.triangulated = false;
+      if (t.triangulated && Agreeing(t.observations, t.point) < 2) t.triangulated = false;
     }
   }
 
@@ -504,15 +502,9 @@ class FaceSfm {
       image.image_id = image_id[i] = next++;
       image.camera_id = 1;
       image.name = v.name;
-      const Eigen::Vector3d aa(v.pose[0], v.pose[1], v.pose[2]);
-      const double angle = aa.norm();
-      image.cam_from_world.rotation = angle > 0
-                                          ? Eigen::Quaterniond(Eigen::AngleAxisd(angle, aa / angle))
-                                          : Eigen::Quaterniond::Identity();
-      image.cam_from_world.translation = Eigen::Vector3d(v.pose[3], v.pose[4], v.pose[5]);
+      image.cam_from_world = v.CamFromWorld();
       model.images[image.image_id] = image;
     }
-    std::map<std::pair<int, int>, int> point2d_index;
     int64_t next_point = 1;
     double sum = 0;
     int count = 0;
@@ -526,7 +518,7 @@ class FaceSfm {
       for (const auto& [vi, f] : t.observations) {
         if (!views_[vi].registered) continue;
         const double e = Residual({vi, f}, t.point);
-        if (e > o_.max_reprojection_px * Scale()) continue;
+        if (e > FeatureThresholdPx()) continue;
         Image& image = model.images.at(image_id[vi]);
         p.track.push_back({image.image_id, static_cast<int>(image.points2D.size())});
         image.points2D.push_back({views_[vi].raw[f], p.point3D_id});
@@ -576,9 +568,27 @@ class FaceSfm {
     return static_cast<int>(inliers.size());
   }
 
+  Eigen::Matrix3d Calibration() const {
+    Eigen::Matrix3d k;
+    k << focal_scale_ * k_.fx, 0, k_.cx, 0, focal_scale_ * k_.fy, k_.cy, 0, 0, 1;
+    return k;
+  }
   cv::Mat K() const {
-    return (cv::Mat_<double>(3, 3) << focal_scale_ * k_.fx, 0, k_.cx, 0, focal_scale_ * k_.fy,
-            k_.cy, 0, 0, 1);
+    cv::Mat k;
+    cv::eigen2cv(Calibration(), k);
+    return k;
+  }
+
+  double FeatureThresholdPx() const { return o_.max_reprojection_px * Scale(); }
+
+  // Registered observations of a track within the feature threshold of `point`.
+  int Agreeing(const std::vector<std::pair<int, int>>& observations,
+               const Eigen::Vector3d& point) const {
+    int agree = 0;
+    for (const auto& ob : observations) {
+      agree += views_[ob.first].registered && Residual(ob, point) <= FeatureThresholdPx();
+    }
+    return agree;
   }
 
   Eigen::Vector2d Undistort(const Eigen::Vector2d& pixel) const {
@@ -607,27 +617,13 @@ class FaceSfm {
 
   bool TriangulatePair(const std::pair<int, int>& a, const std::pair<int, int>& b,
                        Eigen::Vector3d* point) const {
-    Eigen::Matrix4d A;
-    int row = 0;
-    for (const auto& ob : {a, b}) {
-      const View& v = views_[ob.first];
-      const Eigen::Vector2d& uv = v.features[ob.second];
-      const Eigen::Vector2d n((uv.x() - k_.cx) / (focal_scale_ * k_.fx),
-                              (uv.y() - k_.cy) / (focal_scale_ * k_.fy));
-      Eigen::Matrix<double, 3, 4> P;
-      const Eigen::Vector3d aa(v.pose[0], v.pose[1], v.pose[2]);
-      const double angle = aa.norm();
-      P.leftCols<3>() = angle > 0 ? Eigen::AngleAxisd(angle, aa / angle).toRotationMatrix()
-                                  : Eigen::Matrix3d::Identity();
-      P.col(3) = Eigen::Vector3d(v.pose[3], v.pose[4], v.pose[5]);
-      A.row(row++) = n.x() * P.row(2) - P.row(0);
-      A.row(row++) = n.y() * P.row(2) - P.row(1);
-    }
-    const Eigen::JacobiSVD<Eigen::Matrix4d> svd(A, Eigen::ComputeFullV);
-    const Eigen::Vector4d x = svd.matrixV().col(3);
-    if (std::abs(x[3]) < 1e-12) return false;
-    *point = x.head<3>() / x[3];
-    return views_[a.first].ToCamera(*point).z() > 0 && views_[b.first].ToCamera(*point).z() > 0;
+    return TriangulatePoint(views_[a.first].CamFromWorld(), Normalized(a),
+                            views_[b.first].CamFromWorld(), Normalized(b), point);
+  }
+
+  Eigen::Vector2d Normalized(const std::pair<int, int>& ob) const {
+    const Eigen::Vector2d& uv = views_[ob.first].features[ob.second];
+    return {(uv.x() - k_.cx) / (focal_scale_ * k_.fx), (uv.y() - k_.cy) / (focal_scale_ * k_.fy)};
   }
 
   std::vector<std::pair<int, int>> MatchPair(const View& a, const View& b, bool guided) const {
@@ -676,21 +672,12 @@ class FaceSfm {
 
   // x_b^T F x_a = 0 for the current poses and intrinsics.
   Eigen::Matrix3d Fundamental(const View& a, const View& b) const {
-    const auto rotation = [](const View& v) {
-      const Eigen::Vector3d aa(v.pose[0], v.pose[1], v.pose[2]);
-      const double angle = aa.norm();
-      return angle > 0 ? Eigen::AngleAxisd(angle, aa / angle).toRotationMatrix()
-                       : Eigen::Matrix3d::Identity();
-    };
-    const Eigen::Matrix3d ra = rotation(a), rb = rotation(b);
-    const Eigen::Matrix3d r = rb * ra.transpose();
-    const Eigen::Vector3d t = Eigen::Vector3d(b.pose[3], b.pose[4], b.pose[5]) -
-                              r * Eigen::Vector3d(a.pose[3], a.pose[4], a.pose[5]);
+    const Rigid3d b_from_a = b.CamFromWorld() * a.CamFromWorld().Inverse();
+    const Eigen::Matrix3d r = b_from_a.rotation.toRotationMatrix();
+    const Eigen::Vector3d& t = b_from_a.translation;
     Eigen::Matrix3d tx;
     tx << 0, -t.z(), t.y(), t.z(), 0, -t.x(), -t.y(), t.x(), 0;
-    Eigen::Matrix3d k;
-    k << focal_scale_ * k_.fx, 0, k_.cx, 0, focal_scale_ * k_.fy, k_.cy, 0, 0, 1;
-    const Eigen::Matrix3d k_inv = k.inverse();
+    const Eigen::Matrix3d k_inv = Calibration().inverse();
     return k_inv.transpose() * tx * r * k_inv;
   }
 

@@ -352,7 +352,6 @@ SfmSummary RunSfm(const SfmOptions& o) {
   }
   std::map<std::string, bool> registered;
   for (const auto& [id, image] : best.images) registered[image.name] = true;
-  summary.unregistered.clear();
   for (const std::string& photo : photos) {
     const std::string name = fs::path(photo).filename().string();
     if (!registered.count(name)) summary.unregistered.push_back(name);
@@ -373,7 +372,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
     std::string names;
     for (const auto& n : summary.unregistered) names += (names.empty() ? "" : ", ") + n;
     LogWarning("sfm: ", summary.unregistered.size(), " of ", photos.size(),
-               " images did not register: ", names, " (log: ", mapper_log, ")");
+               " images did not register: ", names,
+               mapper_log.empty() ? std::string() : StrCat(" (log: ", mapper_log, ")"));
   }
   summary.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

@@ -53,6 +53,13 @@ struct Sim3d {
   static Sim3d Estimate(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst);
 };
 
+// Linear (DLT) triangulation of a point seen by two cameras, from undistorted normalized image
+// coordinates (Hartley & Zisserman, "Multiple View Geometry", 12.2); false when degenerate or
+// behind either camera.
+bool TriangulatePoint(const Rigid3d& cam1_from_world, const Eigen::Vector2d& normalized1,
+                      const Rigid3d& cam2_from_world, const Eigen::Vector2d& normalized2,
+                      Eigen::Vector3d* point_in_world);
+
 // The camera looking from `center` at `target` with image up along `up` (y points down in
 // the image, z forward).
 Rigid3d LookAt(const Eigen::Vector3d& center, const Eigen::Vector3d& target,
