@@ -12,6 +12,13 @@ if(FACEMVS_PYTHON)
   set_tests_properties(eval/skimage_agreement PROPERTIES LABELS "eval" SKIP_RETURN_CODE 77
                        TIMEOUT 300
                        ENVIRONMENT "TMPDIR=${PROJECT_BINARY_DIR}/test_tmp/eval_skimage_agreement")
+  # Real photos with real cameras (../shared/real/buddha; skips when absent).
+  add_test(NAME real/buddha
+           COMMAND ${FACEMVS_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/real/buddha_test.py
+                   $<TARGET_FILE:facemvs> ${FACEMVS_SHARED_DIR}
+                   ${PROJECT_BINARY_DIR}/test_tmp/real_buddha)
+  set_tests_properties(real/buddha PROPERTIES LABELS "real;slow;regression" SKIP_RETURN_CODE 77
+                       TIMEOUT 1500)
 endif()
 
 # Real clients read the outputs: trimesh (PyPI) and the Khronos glTF validator (npm), both

@@ -168,6 +168,7 @@ TEST_F(BadInput, GrayAndSixteenBitAreHandled) {
   // EXIF-rotated photos and PNGs named .jpg: core/image_io (same label).
 }
 
+// Without a face the run goes on as for any object; noise photos then share no surface.
 TEST_F(BadInput, NoFaceInAnyImage) {
   const fs::path dir = Photos("noface");
   cv::RNG rng(1);
@@ -177,7 +178,7 @@ TEST_F(BadInput, NoFaceInAnyImage) {
     WritePng(dir / name, noise);
   }
   const fs::path ws = root_ / "ws_noface";
-  ExpectOneSentence(Facemvs(Run(dir, ws, Import())), "no face was found in any");
+  ExpectOneSentence(Facemvs(Run(dir, ws, Import())), "show no common surface");
   ExpectClean(ws, false);
 }
 

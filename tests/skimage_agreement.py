@@ -54,7 +54,9 @@ with tempfile.TemporaryDirectory() as tmp:
                                   use_sample_covariance=False, data_range=1, channel_axis=2),
         )
     out = os.path.join(tmp, "report.json")
-    subprocess.run([facemvs, "-q", "eval", "--photos", a_dir, "--renders", b_dir, "--out", out],
+    # scikit-image compares the pixels as they are: no exposure gain fitted first.
+    subprocess.run([facemvs, "-q", "eval", "--photos", a_dir, "--renders", b_dir,
+                    "--no-exposure-match", "--out", out],
                    check=True, stdout=subprocess.DEVNULL)
     report = json.load(open(out))
     worst_psnr = worst_ssim = 0.0

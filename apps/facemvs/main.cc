@@ -115,8 +115,81 @@ void AddSynth(CLI::App& app) {
   cmd->add_option("--board-square", o->board_square, "Chessboard square, metres")
       ->capture_default_str();
   AddLightingOptions(cmd, &o->lighting, light.get());
+  // Photo realism: each effect alone, or --realistic for a plausible mix (explicit options
+  // override its values).
+  PhotoRealism& pr = o->realism;
+  auto realistic = std::make_shared<bool>(false);
+  auto jpeg = std::make_shared<std::string>("");
+  cmd->add_flag("--realistic", *realistic,
+                "A phone in a room: every effect below, exposure jitter 0.12, read noise 0.004, "
+                "a cluttered background");
+  cmd->add_option("--specular", pr.specular, "Specular lobe strength (skin sheen; --realistic 0.3)")
+      ->capture_default_str();
+  cmd->add_option("--roughness", pr.roughness, "Specular roughness (0-1)")->capture_default_str();
+  cmd->add_option("--roughness-variation", pr.roughness_variation,
+                  "Roughness map: +- this fraction over the surface")
+      ->capture_default_str();
+  cmd->add_option("--subsurface", pr.subsurface, "Wrap-lighting width for a subsurface look "
+                                                 "(--realistic 0.4)")
+      ->capture_default_str();
+  cmd->add_flag("--environment", pr.environment,
+                "A room's light (key with shadows, fill, ceiling, window, sky)");
+  cmd->add_option("--white-balance-jitter", pr.white_balance_jitter,
+                  "Per-photo channel gains in 1 +- jitter (--realistic 0.04)")
+      ->capture_default_str();
+  cmd->add_option("--vignetting", pr.vignetting, "Brightness lost at the corners (--realistic 0.3)")
+      ->capture_default_str();
+  cmd->add_option("--defocus", pr.defocus_max_px,
+                  "Per-photo defocus blur sigma up to this, px (--realistic 1)")
+      ->capture_default_str();
+  cmd->add_option("--shot-noise", pr.shot_noise,
+                  "Signal-dependent noise variance per unit signal (--realistic 0.0004)")
+      ->capture_default_str();
+  cmd->add_option("--jpeg", *jpeg, "JPEG quality range MIN-MAX per photo, e.g. 85-92 (default PNG)");
+  cmd->add_option("--motion", pr.motion_px,
+                  "Subject moves up to this many px between shots (--realistic 2)")
+      ->capture_default_str();
+  cmd->add_option("--expression-jitter", pr.expression_jitter,
+                  "Blinks and breathing between shots: blendshape weight, or mm for meshes "
+                  "(--realistic 0.25)")
+      ->capture_default_str();
   cmd->callback([=]() {
     StageTimer timer("synth");
+    if (*realistic) {
+      SynthOptions mix = *o;
+      mix.MakeRealistic();
+      const auto take = [&](const char* flag, auto member) {
+        if (cmd->count(flag) == 0) (*o).*member = mix.*member;
+      };
+      const auto take_realism = [&](const char* flag, auto member) {
+        if (cmd->count(flag) == 0) o->realism.*member = mix.realism.*member;
+      };
+      take("--exposure-jitter", &SynthOptions::exposure_jitter);
+      take("--noise", &SynthOptions::noise_sigma);
+      if (cmd->count("--background") == 0) *background = "clutter";
+      take_realism("--specular", &PhotoRealism::specular);
+      take_realism("--subsurface", &PhotoRealism::subsurface);
+      take_realism("--environment", &PhotoRealism::environment);
+      take_realism("--white-balance-jitter", &PhotoRealism::white_balance_jitter);
+      take_realism("--vignetting", &PhotoRealism::vignetting);
+      take_realism("--defocus", &PhotoRealism::defocus_max_px);
+      take_realism("--shot-noise", &PhotoRealism::shot_noise);
+      take_realism("--jpeg", &PhotoRealism::jpeg_quality_min);
+      take_realism("--jpeg", &PhotoRealism::jpeg_quality_max);
+      take_realism("--motion", &PhotoRealism::motion_px);
+      take_realism("--expression-jitter", &PhotoRealism::expression_jitter);
+    }
+    if (!jpeg->empty()) {
+      const auto dash = jpeg->find('-');
+      try {
+        o->realism.jpeg_quality_min = std::stoi(jpeg->substr(0, dash));
+        o->realism.jpeg_quality_max = dash == std::string::npos
+                                          ? o->realism.jpeg_quality_min
+                                          : std::stoi(jpeg->substr(dash + 1));
+      } catch (const std::exception&) {
+        ThrowError("--jpeg must be a quality or a range MIN-MAX, e.g. 85-92 (got '", *jpeg, "').");
+      }
+    }
     ParseSize(*size, &o->width, &o->height);
     o->lighting.light_direction_in_world = ParseVector(*light, "--light");
     if (*background == "plain") {
@@ -193,6 +266,8 @@ void AddEval(CLI::App& app) {
   cmd->add_option("--renders", o->renders_dir, "Folder of renders with the photos' names");
   cmd->add_option("--masks", o->masks_dir, "Folder of 8-bit masks limiting the pixels measured");
   cmd->add_option("--holdout", *holdout, "Comma-separated image names to measure");
+  cmd->add_flag("!--no-exposure-match", o->match_exposure,
+                "Measure renders as they are, without the photo's exposure (per-channel gain)");
   cmd->add_option("--reference", o->reference_mesh, "Reference mesh (ground truth)");
   cmd->add_option("--target", o->target, "Reconstruction: mesh or point cloud");
   cmd->add_option("--region", *region, "face or all")->capture_default_str();
@@ -277,6 +352,10 @@ void AddSfm(CLI::App& app) {
   cmd->add_option("--sift-peak-threshold", o->sift_peak_threshold,
                   "SIFT detection threshold (COLMAP's default 0.0067 is too high for skin)")
       ->capture_default_str();
+  cmd->add_option("--features", o->features,
+                  "COLMAP features: sift, affine (DSP-SIFT with affine shapes and guided "
+                  "matching: wide baselines), or auto (SIFT, then affine if photos are left)")
+      ->capture_default_str();
   cmd->add_option("--init-min-inliers", o->init_min_num_inliers,
                   "Mapper: inliers of the initial pair")->capture_default_str();
   cmd->add_option("--init-min-tri-angle", o->init_min_tri_angle_deg,
@@ -339,6 +418,10 @@ void AddImport(CLI::App& app) {
   cmd->add_option("--colmap", o->colmap_dir, "A COLMAP model folder (text or binary)");
   cmd->add_option("--transforms", o->transforms_path, "A nerfstudio transforms.json");
   cmd->add_option("--images", o->images_dir, "Folder of the photos (copied into the workspace)");
+  cmd->add_option("--triangulate", o->triangulate,
+                  "Sparse points from the photos with the known cameras: auto (when the model "
+                  "has none), always or never")
+      ->capture_default_str();
   cmd->callback([=]() {
     StageTimer timer("import");
     const int n = RunImport(*o);
@@ -431,35 +514,72 @@ void AddMask(CLI::App& app) {
 }
 
 void AddDepth(CLI::App& app) {
-  auto* cmd = app.add_subcommand("depth", "Plane-sweep depth maps on every view (CPU)");
+  auto* cmd = app.add_subcommand("depth", "Depth and normal maps on every view (CPU)");
   auto o = std::make_shared<DepthStageOptions>();
   auto bench = std::make_shared<bool>(false);
+  // Options shared by both methods: unset (-1) keeps the chosen method's default.
+  auto views = std::make_shared<int>(-1), best_k = std::make_shared<int>(-1);
+  auto max_cost = std::make_shared<double>(-1);
+  PatchMatchOptions& pm = o->patch_match;
   cmd->add_option("--workspace", o->workspace, "Workspace with images/ and sparse/")->required();
+  cmd->add_option("--method", o->method, "patchmatch or sweep (fronto-parallel plane sweep)")
+      ->capture_default_str();
   cmd->add_option("--max-image-size", o->max_image_size, "Longer image side for stereo, px")
       ->capture_default_str();
-  cmd->add_option("--views", o->sweep.num_sources, "Source views per reference view")
+  cmd->add_option("--views", *views, "Source views per reference view (default: patchmatch " +
+                                         std::to_string(pm.num_sources) + ", sweep " +
+                                         std::to_string(o->sweep.num_sources) + ")");
+  cmd->add_option("--best-k", *best_k, "Costs averaged over the best k sources (default: " +
+                                           std::to_string(pm.best_k) + ", sweep " +
+                                           std::to_string(o->sweep.best_k) + ")");
+  cmd->add_option("--max-cost", *max_cost, "Largest aggregated 1 - NCC accepted (default: " +
+                                               StrCat(pm.max_cost) + ", sweep " +
+                                               StrCat(o->sweep.max_cost) + ")");
+  cmd->add_option("--window-radius", pm.window_radius, "patchmatch: patch half side, px")
       ->capture_default_str();
-  cmd->add_option("--planes", o->sweep.num_planes, "Depth planes")->capture_default_str();
-  cmd->add_option("--window", o->sweep.window, "ZNCC window side, px (odd)")->capture_default_str();
-  cmd->add_option("--best-k", o->sweep.best_k, "Costs averaged over the best k sources")
+  cmd->add_option("--window-step", pm.window_step, "patchmatch: sample every step-th pixel")
       ->capture_default_str();
-  cmd->add_option("--max-cost", o->sweep.max_cost, "Largest 1 - ZNCC accepted")->capture_default_str();
+  cmd->add_option("--sigma-color", pm.sigma_color, "patchmatch: bilateral intensity sigma (0-1)")
+      ->capture_default_str();
+  cmd->add_option("--levels", pm.levels, "patchmatch: pyramid levels, coarse to fine")
+      ->capture_default_str();
+  cmd->add_option("--iterations", pm.coarse_iterations, "patchmatch: sweeps at the coarsest level")
+      ->capture_default_str();
+  cmd->add_option("--fine-iterations", pm.fine_iterations, "patchmatch: sweeps at finer levels")
+      ->capture_default_str();
+  cmd->add_option("--geometric-iterations", pm.geometric_iterations,
+                  "patchmatch: sweeps of the geometric-consistency pass (0: off)")
+      ->capture_default_str();
+  cmd->add_option("--max-angle", pm.max_angle_deg, "patchmatch: largest triangulation angle, deg")
+      ->capture_default_str();
+  cmd->add_option("--planes", o->sweep.num_planes, "sweep: depth planes")->capture_default_str();
+  cmd->add_option("--window", o->sweep.window, "sweep: ZNCC window side, px (odd)")
+      ->capture_default_str();
+  cmd->add_option("--min-consistent", o->consistency.min_consistent,
+                  "Source depth maps that must confirm a depth")
+      ->capture_default_str();
   cmd->add_flag("!--no-masks", o->use_masks, "Ignore WS/masks");
-  cmd->add_flag("--bench", *bench, "Print pixel x plane x view evaluations per second");
+  cmd->add_flag("!--no-align", o->align_views,
+                "patchmatch: keep the cameras' poses (no alignment of the views to each other)");
+  cmd->add_flag("!--no-subject", o->use_subject,
+                "Match every pixel, not only those whose ray meets the subject's sphere");
+  cmd->add_flag("--bench", *bench, "Print pixel x hypothesis x view evaluations per second");
   cmd->callback([=]() {
+    if (*views >= 0) o->patch_match.num_sources = o->sweep.num_sources = *views;
+    if (*best_k >= 0) o->patch_match.best_k = o->sweep.best_k = *best_k;
+    if (*max_cost >= 0) o->patch_match.max_cost = o->sweep.max_cost = *max_cost;
     StageTimer timer("depth");
     const DepthStageSummary s = RunDepthStage(*o);
-    Record(o->workspace, {{"max_image_size", o->max_image_size}, {"views", o->sweep.num_sources},
-                          {"planes", o->sweep.num_planes}, {"window", o->sweep.window},
-                          {"best_k", o->sweep.best_k}, {"range", s.range_source},
-                          {"skipped", s.skipped}},
+    Record(o->workspace, {{"method", o->method}, {"max_image_size", o->max_image_size},
+                          {"views", o->method == "sweep" ? o->sweep.num_sources : pm.num_sources},
+                          {"range", s.range_source}, {"skipped", s.skipped}},
            timer);
     std::printf("depth: %d depth maps (%zu views skipped), range from %s, %.1f s -> %s/dense/stereo\n",
                 s.views, s.skipped.size(), s.range_source.c_str(), s.seconds, o->workspace.c_str());
     if (*bench) {
-      std::printf("depth --bench: %.1f M pixel x plane x view evaluations per second (window %d, "
-                  "both passes, %d threads)\n",
-                  s.evaluations_per_second / 1e6, o->sweep.window, cv::getNumThreads());
+      std::printf("depth --bench: %s, %.1f M pixel x hypothesis x view evaluations per second "
+                  "(%d threads)\n",
+                  o->method.c_str(), s.evaluations_per_second / 1e6, cv::getNumThreads());
     }
   });
 }
@@ -469,6 +589,9 @@ void AddFuse(CLI::App& app) {
   auto o = std::make_shared<FusionOptions>();
   cmd->add_option("--workspace", o->workspace, "Workspace with dense/ from depth")->required();
   cmd->add_option("--depth-type", o->depth_type, "geometric or photometric")->capture_default_str();
+  cmd->add_option("--min-frustum-fraction", o->min_frustum_fraction,
+                  "Keep points inside the images of at least this fraction of the views (0: all)")
+      ->capture_default_str();
   cmd->add_option("--min-views", o->min_views, "Views that must agree on a point")
       ->capture_default_str();
   cmd->add_option("--max-reprojection", o->max_reprojection_px, "Pixels")->capture_default_str();
@@ -481,8 +604,10 @@ void AddFuse(CLI::App& app) {
     Record(o->workspace, {{"depth_type", o->depth_type}, {"min_views", o->min_views},
                           {"points", s.points}},
            timer);
-    std::printf("fuse: %ld points from %d depth maps in %.1f s -> %s/fused.ply\n",
-                static_cast<long>(s.points), s.views, s.seconds, o->workspace.c_str());
+    std::printf("fuse: %ld points from %d depth maps (%ld outside the subject dropped) in %.1f s "
+                "-> %s/fused.ply\n",
+                static_cast<long>(s.points), s.views, static_cast<long>(s.outside_subject),
+                s.seconds, o->workspace.c_str());
   });
 }
 
@@ -537,9 +662,15 @@ void AddMesh(CLI::App& app) {
   cmd->add_option("--workspace", o->workspace, "Workspace with fused(_regularized).ply")->required();
   cmd->add_option("--input", o->input, "Point cloud (default: WS/fused_regularized.ply or fused.ply)");
   cmd->add_option("--method", o->mesh.method, "advancing_front or poisson")->capture_default_str();
-  cmd->add_option("--grid", o->mesh.grid, "Thin input points to one per cell of this size, m")
+  cmd->add_option("--grid", o->mesh.grid,
+                  "Thin input points to one per cell of this size (0: none; < 0: automatic)")
+      ->capture_default_str();
+  cmd->add_option("--max-points", o->mesh.max_points, "Automatic grid: at most this many points")
       ->capture_default_str();
   cmd->add_option("--trim", o->mesh.trim_spacings, "Cut faces this many spacings from the data")
+      ->capture_default_str();
+  cmd->add_option("--max-edge", o->mesh.max_edge_spacings,
+                  "Cut faces with an edge longer than this many spacings")
       ->capture_default_str();
   cmd->add_option("--max-hole-edges", o->mesh.max_hole_edges, "Fill holes up to this many edges")
       ->capture_default_str();
@@ -550,14 +681,15 @@ void AddMesh(CLI::App& app) {
   cmd->callback([=]() {
     StageTimer timer("mesh");
     const MeshSummary s = RunMeshStage(*o);
-    Record(o->workspace, {{"method", o->mesh.method}, {"grid", o->mesh.grid},
+    Record(o->workspace, {{"method", o->mesh.method}, {"grid", s.grid},
                           {"faces", s.faces}, {"holes_filled", s.holes_filled},
                           {"manifold", s.manifold}},
            timer);
-    std::printf("mesh: %ld faces, %ld vertices from %ld points (%ld trimmed, %ld holes filled, "
-                "%s) in %.1f s -> %s/mesh/mesh.ply\n",
+    std::printf("mesh: %ld faces, %ld vertices from %ld points (grid %.3g; %ld trimmed, %ld long "
+                "cut, %ld holes filled, %s) in %.1f s -> %s/mesh/mesh.ply\n",
                 static_cast<long>(s.faces), static_cast<long>(s.vertices),
-                static_cast<long>(s.used_points), static_cast<long>(s.faces_trimmed),
+                static_cast<long>(s.used_points), s.grid, static_cast<long>(s.faces_trimmed),
+                static_cast<long>(s.long_faces_cut),
                 static_cast<long>(s.holes_filled), s.manifold ? "manifold" : "NOT manifold",
                 s.seconds, o->workspace.c_str());
   });

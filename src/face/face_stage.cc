@@ -30,6 +30,9 @@ void WriteFive(const Landmarks2D& points, const std::string& path) {
 
 void LandmarksStageOptions::Check() const {
   if (workspace.empty()) ThrowError("landmarks needs --workspace.");
+  if (!(min_face_fraction >= 0 && min_face_fraction <= 1)) {
+    ThrowError("--min-face-fraction must be in [0, 1].");
+  }
   detector.Check();
   triangulation.Check();
 }
@@ -39,7 +42,11 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
   const SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
   const LandmarkDetector detector(o.detector);
   const std::string images = JoinPath(o.workspace, "images");
-  // The stage owns these folders: files of an earlier run must not outlive it.
+  // The stage owns these files: those of an earlier run must not outlive it.
+  {
+    std::error_code ec;
+    std::filesystem::remove(JoinPath(o.workspace, "landmarks3d.txt"), ec);
+  }
   for (const char* dir : {"landmarks", "landmarks5"}) {
     std::error_code ec;
     std::filesystem::remove_all(JoinPath(o.workspace, dir), ec);
@@ -77,10 +84,14 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
     ThrowError("landmarks: no face was found in any of the ", order.size(), " images in '", images,
                "'; the face must be visible, upright and at least 80 pixels wide.");
   }
-  if (summary.detected.size() < 3) {
+  // A statue, a poster or a false detection in a few photos of an object: not a face capture.
+  const size_t needed = std::max<size_t>(
+      3, static_cast<size_t>(std::ceil(o.min_face_fraction * static_cast<double>(order.size()))));
+  if (summary.detected.size() < needed) {
     ThrowError("landmarks: a face was found in only ", summary.detected.size(), " of ",
-               order.size(), " images in '", images,
-               "'; at least 3 views of the face are needed (more frontal views help).");
+               order.size(), " images in '", images, "'; a face capture needs it in at least ",
+               needed, " (3, and ", std::lround(100 * o.min_face_fraction),
+               "% of the photos; more frontal views help).");
   }
   std::vector<Landmark3D> landmarks = TriangulateLandmarks(model, per_image, o.triangulation);
   // Several faces in a view (a poster, a bystander): keep the one where the 3D landmarks,
@@ -282,8 +293,9 @@ ModelRegion FitModelRegion(const MaskStageOptions& o, const std::string& landmar
 
 MaskSummary RunMaskStage(const MaskStageOptions& o) {
   o.Check();
-  const SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
-  const std::string masks = JoinPath(o.workspace, "masks");
+  const SparseModel model =
+      ReadSparseModel(o.sparse_dir.empty() ? JoinPath(o.workspace, "sparse") : o.sparse_dir);
+  const std::string masks = o.out_dir.empty() ? JoinPath(o.workspace, "masks") : o.out_dir;
   CreateDirs(masks);
   // With 3D landmarks, every view's hull comes from their projection: consistent across
   // views, and available where the detector found nothing.
@@ -385,7 +397,7 @@ MaskSummary RunMaskStage(const MaskStageOptions& o) {
     progress.Tick();
   }
   progress.Finish();
-  if (summary.written == 0) {
+  if (summary.written == 0 && o.require_any) {
     ThrowError("mask: no landmarks in '", JoinPath(o.workspace, "landmarks"),
                "'; run 'facemvs landmarks' first.");
   }

@@ -188,4 +188,91 @@ cv::Mat FaceMaskInRegion(const cv::Mat& bgr, const cv::Mat& region, double face_
   return out & region;
 }
 
+void SubjectMaskOptions::Check() const {
+  if (max_size < 64 || iterations < 1 || !(density_cell > 0) || !(density_fraction > 0) ||
+      !(band > 0)) {
+    ThrowError("Subject mask options must be positive (max size at least 64).");
+  }
+}
+
+namespace {
+
+// The largest region, its holes filled (8-bit, 255).
+cv::Mat LargestFilledRegion(const cv::Mat& binary) {
+  std::vector<std::vector<cv::Point>> contours;
+  cv::findContours(binary.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);
+  cv::Mat filled(binary.size(), CV_8U, cv::Scalar(0));
+  if (contours.empty()) return filled;
+  size_t largest = 0;
+  for (size_t i = 1; i < contours.size(); ++i) {
+    if (cv::contourArea(contours[i]) > cv::contourArea(contours[largest])) largest = i;
+  }
+  cv::drawContours(filled, contours, static_cast<int>(largest), cv::Scalar(255), cv::FILLED);
+  return filled;
+}
+
+}  // namespace
+
+cv::Mat SubjectMask(const cv::Mat& bgr, const std::vector<Eigen::Vector2d>& subject_pixels,
+                    const SubjectMaskOptions& o) {
+  o.Check();
+  const double scale = std::min(1.0, static_cast<double>(o.max_size) / std::max(bgr.cols, bgr.rows));
+  cv::Mat small;
+  cv::resize(bgr, small, cv::Size(), scale, scale, scale < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
+  if (small.channels() == 1) cv::cvtColor(small, small, cv::COLOR_GRAY2BGR);
+  // Where the points crowd: the subject's surface carries most of them, the table and walls
+  // around it few, scattered ones. Their density on a coarse grid, smoothed, the largest
+  // dense region.
+  const double cell = std::max(2.0, o.density_cell * std::max(small.cols, small.rows));
+  const cv::Size grid(static_cast<int>(std::ceil(small.cols / cell)),
+                      static_cast<int>(std::ceil(small.rows / cell)));
+  cv::Mat density(grid, CV_32F, cv::Scalar(0));
+  int inside = 0;
+  for (const Eigen::Vector2d& p : subject_pixels) {
+    const double x = p.x() * scale, y = p.y() * scale;  // pixel centres at +0.5 (COLMAP)
+    if (x < 0 || y < 0 || x >= small.cols || y >= small.rows) continue;
+    density.at<float>(static_cast<int>(y / cell), static_cast<int>(x / cell)) += 1;
+    ++inside;
+  }
+  if (inside < 3) return cv::Mat();
+  cv::GaussianBlur(density, density, cv::Size(0, 0), 2.0);
+  std::vector<float> values;
+  for (int y = 0; y < density.rows; ++y) {
+    for (int x = 0; x < density.cols; ++x) {
+      if (density.at<float>(y, x) > 0) values.push_back(density.at<float>(y, x));
+    }
+  }
+  std::nth_element(values.begin(), values.begin() + values.size() * 95 / 100, values.end());
+  const float threshold = static_cast<float>(o.density_fraction) * values[values.size() * 95 / 100];
+  cv::Mat dense = LargestFilledRegion(density > threshold);
+  // Bays where few features were found (a shadowed side) closed: the subject is one body.
+  const cv::Rect cells = cv::boundingRect(dense);
+  const int close = std::max(1, static_cast<int>(std::lround(0.1 * std::max(cells.width, cells.height))));
+  cv::morphologyEx(dense, dense, cv::MORPH_CLOSE,
+                   cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * close + 1, 2 * close + 1}));
+  dense = LargestFilledRegion(dense);
+  cv::resize(dense, dense, small.size(), 0, 0, cv::INTER_LINEAR);
+  dense = dense > 127;
+  if (cv::countNonZero(dense) == 0) return cv::Mat();
+  // GrabCut (Rother et al., "GrabCut", SIGGRAPH 2004) settles the outline: the dense region's
+  // core is subject, a band around its edge either, the rest of the photo background.
+  const cv::Rect box = cv::boundingRect(dense);
+  const int band = std::max(2, static_cast<int>(std::lround(o.band * std::max(box.width, box.height))));
+  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * band + 1, 2 * band + 1});
+  cv::Mat grown, core;
+  cv::dilate(dense, grown, disc);
+  cv::erode(dense, core, disc);
+  cv::Mat labels(small.size(), CV_8U, cv::Scalar(cv::GC_BGD));
+  labels.setTo(cv::GC_PR_BGD, grown);
+  labels.setTo(cv::GC_PR_FGD, dense);
+  labels.setTo(cv::GC_FGD, core);
+  cv::Mat background, foreground;
+  cv::theRNG().state = 0x5eed;  // GrabCut seeds its k-means from it: the same mask every run
+  cv::grabCut(small, labels, cv::Rect(), background, foreground, o.iterations, cv::GC_INIT_WITH_MASK);
+  cv::Mat out;
+  cv::resize(LargestFilledRegion((labels == cv::GC_FGD) | (labels == cv::GC_PR_FGD)), out,
+             bgr.size(), 0, 0, cv::INTER_LINEAR);
+  return out > 127;
+}
+
 }  // namespace facemvs

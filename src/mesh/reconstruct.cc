@@ -7,6 +7,8 @@
 #include <CGAL/Surface_mesh.h>
 #include <CGAL/compute_average_spacing.h>
 #include <CGAL/grid_simplify_point_set.h>
+#include <CGAL/jet_smooth_point_set.h>
+#include <CGAL/remove_outliers.h>
 #include <CGAL/Polygon_mesh_processing/border.h>
 #include <CGAL/Polygon_mesh_processing/triangulate_hole.h>
 #include <CGAL/poisson_surface_reconstruction.h>
@@ -19,6 +21,7 @@
 #include <algorithm>
 #include <chrono>
 #include <map>
+#include <numeric>
 #include <queue>
 
 #include "facemvs/core/error.h"
@@ -220,7 +223,8 @@ void MeshOptions::Check() const {
   if (method != "poisson" && method != "advancing_front") {
     ThrowError("--method must be poisson or advancing_front, not '", method, "'.");
   }
-  if (grid < 0 || !(trim_spacings > 0) || min_component_fraction < 0 || max_hole_edges < 0 ||
+  if (!(grid_spacings > 0) || max_points < 100 || !(trim_spacings > 0) ||
+      !(max_edge_spacings > 0) || min_component_fraction < 0 || max_hole_edges < 0 ||
       taubin_iterations < 0 || target_faces < 0) {
     ThrowError("Mesh options must not be negative.");
   }
@@ -241,6 +245,25 @@ std::vector<std::vector<int>> BoundaryLoops(const TriangleMesh& mesh) {
     out.push_back(ids);
   }
   return out;
+}
+
+// The median distance from a point to its nearest neighbour, over up to 20,000 points spread
+// evenly through the cloud.
+double MedianNeighbourDistance(const std::vector<PointNormal>& points) {
+  std::vector<Point> xyz;
+  for (const auto& p : points) xyz.push_back(p.first);
+  const NeighborSearch::Tree tree(xyz.begin(), xyz.end());
+  const size_t step = std::max<size_t>(1, xyz.size() / 20000);
+  std::vector<double> distances;
+  for (size_t i = 0; i < xyz.size(); i += step) {
+    NeighborSearch search(tree, xyz[i], 2);
+    for (auto it = search.begin(); it != search.end(); ++it) {
+      if (it->second > 0) distances.push_back(std::sqrt(it->second));
+    }
+  }
+  if (distances.empty()) return 0;
+  std::nth_element(distances.begin(), distances.begin() + distances.size() / 2, distances.end());
+  return distances[distances.size() / 2];
 }
 
 TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& o,
@@ -269,13 +292,56 @@ TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& o,
   {
     std::map<Point, int> index;
     for (size_t i = 0; i < points.size(); ++i) index.emplace(points[i].first, static_cast<int>(i));
+    const auto map = CGAL::parameters::point_map(CGAL::First_of_pair_property_map<PointNormal>());
     if (o.grid > 0) {
-      points.erase(CGAL::grid_simplify_point_set(
-                       points, o.grid,
-                       CGAL::parameters::point_map(CGAL::First_of_pair_property_map<PointNormal>())),
-                   points.end());
+      s.grid = o.grid;
+      points.erase(CGAL::grid_simplify_point_set(points, o.grid, map), points.end());
+    } else if (o.grid < 0) {
+      s.grid = o.grid_spacings * MedianNeighbourDistance(points);
+      std::vector<PointNormal> kept;
+      for (int attempt = 0; attempt < 20; ++attempt, s.grid *= 1.25) {
+        kept = points;
+        kept.erase(CGAL::grid_simplify_point_set(kept, s.grid, map), kept.end());
+        if (static_cast<int64_t>(kept.size()) <= o.max_points) break;
+      }
+      points = std::move(kept);
     }
     for (const auto& p : points) original.push_back(index.at(p.first));
+  }
+  // Real clouds carry stray points and a depth noise of a few tenths of a pixel's footprint:
+  // the farthest few from their neighbours go, and the rest settle onto a local jet surface
+  // (Cazals & Pouget, "Estimating differential quantities using polynomial fitting of
+  // osculating jets", SGP 2003) before any triangle is made. Indices keep each point's
+  // input colour and normal.
+  if ((o.outlier_fraction > 0 || o.smooth_neighbours > 0) && points.size() > 100) {
+    std::vector<Point> xyz;
+    for (const auto& p : points) xyz.push_back(p.first);
+    std::vector<std::size_t> order(points.size());
+    std::iota(order.begin(), order.end(), 0);
+    const auto map = CGAL::make_property_map(xyz);
+    if (o.outlier_fraction > 0) {
+      order.erase(CGAL::remove_outliers<CGAL::Sequential_tag>(
+                      order, 24,
+                      CGAL::parameters::point_map(map)
+                          .threshold_percent(100.0 * o.outlier_fraction)
+                          .threshold_distance(0.0)),
+                  order.end());
+      s.outliers_removed = static_cast<int64_t>(points.size() - order.size());
+    }
+    // remove_outliers reorders; the input order keeps the result independent of it.
+    std::sort(order.begin(), order.end());
+    if (o.smooth_neighbours > 0 && order.size() > static_cast<size_t>(o.smooth_neighbours)) {
+      CGAL::jet_smooth_point_set<CGAL::Sequential_tag>(order, o.smooth_neighbours,
+                                                       CGAL::parameters::point_map(map));
+    }
+    std::vector<PointNormal> kept;
+    std::vector<int> kept_original;
+    for (std::size_t i : order) {
+      kept.emplace_back(xyz[i], points[i].second);
+      kept_original.push_back(original[i]);
+    }
+    points = std::move(kept);
+    original = std::move(kept_original);
   }
   s.used_points = static_cast<int64_t>(points.size());
   s.spacing = CGAL::compute_average_spacing<CGAL::Sequential_tag>(
@@ -309,11 +375,13 @@ TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& o,
   }
   s.faces_reconstructed = static_cast<int64_t>(raw.faces.size());
 
-  // Trim faces far from the data: the invented parts of a closed Poisson surface.
+  // Trim faces far from the data (the invented parts of a closed Poisson surface) and faces
+  // that bridge gaps.
   const NearestPoint nearest(points);
   {
     std::vector<Eigen::Vector3i> kept;
     const double limit = o.trim_spacings * s.spacing;
+    const double max_edge2 = std::pow(o.max_edge_spacings * s.spacing, 2);
     for (const auto& f : raw.faces) {
       double worst = 0, d = 0;
       for (int k = 0; k < 3; ++k) {
@@ -321,9 +389,21 @@ TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& o,
         nearest.Find(Point(v.x(), v.y(), v.z()), &d);
         worst = std::max(worst, d);
       }
-      if (worst <= limit) kept.push_back(f);
+      if (worst > limit) {
+        ++s.faces_trimmed;
+        continue;
+      }
+      double longest2 = 0;
+      for (int k = 0; k < 3; ++k) {
+        longest2 = std::max<double>(
+            longest2, (raw.vertices[f[k]] - raw.vertices[f[(k + 1) % 3]]).squaredNorm());
+      }
+      if (longest2 > max_edge2) {
+        ++s.long_faces_cut;
+        continue;
+      }
+      kept.push_back(f);
     }
-    s.faces_trimmed = s.faces_reconstructed - static_cast<int64_t>(kept.size());
     raw.faces = kept;
   }
 

@@ -9,7 +9,7 @@ facemvs_add_test(morph morphable_model SOURCES morphable_model_test.cc DEPS face
 facemvs_add_test(morph fit SOURCES fit_test.cc DEPS facemvs_morph Ceres::ceres CGAL::CGAL)
 facemvs_add_test(morph fit_capture SOURCES fit_capture_test.cc
                  DEPS facemvs_morph facemvs_face facemvs_mvs facemvs_synth facemvs_eval
-                 LABELS slow TIMEOUT 900)
+                 LABELS slow regression TIMEOUT 900)
 if(FACEMVS_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
   add_executable(fit_benchmark fit_benchmark.cc)

@@ -125,6 +125,7 @@ TEST(DenseScan, NoiseExposureJitterAndBlur) {
   s.noise_sigma = 2.0 / 255;
   s.exposure_jitter = 0.1;
   s.blur_sigma = 0.7;
+  s.views = 12;  // 15 degrees apart: the photometric robustness, not the view count
   const fs::path dir = ScanCapture("dense_scan_noise", s);
   DepthStageOptions d;
   d.workspace = dir.string();

@@ -16,6 +16,9 @@
 #include "facemvs/core/logging.h"
 #include "facemvs/core/progress.h"
 #include "facemvs/core/sparse_model.h"
+#include "facemvs/core/subject.h"
+#include "facemvs/core/undistort.h"
+#include "facemvs/mvs/view_alignment.h"
 
 namespace facemvs {
 namespace {
@@ -26,29 +29,7 @@ SparseModel Undistort(const SparseModel& model, const std::string& workspace, in
   SparseModel out = model;
   out.points3D.clear();
   for (auto& [id, image] : out.images) image.points2D.clear();
-  std::map<int, Camera> pinholes;
-  std::map<int, std::pair<cv::Mat, cv::Mat>> maps;
-  for (const auto& [id, camera] : model.cameras) {
-    Camera pinhole = camera.Undistorted();
-    const int long_side = std::max(camera.width, camera.height);
-    if (long_side > max_size) {
-      const double s = static_cast<double>(max_size) / long_side;
-      pinhole = ResizeCamera(pinhole, static_cast<int>(std::lround(camera.width * s)),
-                             static_cast<int>(std::lround(camera.height * s)));
-    }
-    pinhole.camera_id = id;
-    cv::Mat mx(pinhole.height, pinhole.width, CV_32F), my(pinhole.height, pinhole.width, CV_32F);
-    for (int y = 0; y < pinhole.height; ++y) {
-      for (int x = 0; x < pinhole.width; ++x) {
-        const Eigen::Vector2d p = camera.ImgFromCam(pinhole.CamFromImg({x + 0.5, y + 0.5}));
-        mx.at<float>(y, x) = static_cast<float>(p.x() - 0.5);
-        my.at<float>(y, x) = static_cast<float>(p.y() - 0.5);
-      }
-    }
-    maps[id] = {mx, my};
-    pinholes[id] = pinhole;
-  }
-  out.cameras = pinholes;
+  for (auto& [id, camera] : out.cameras) camera = UndistortedCamera(model.cameras.at(id), max_size);
   const std::string dir = JoinPath(workspace, "dense/images");
   CreateDirs(dir);
   for (const auto& [id, image] : model.images) {
@@ -63,18 +44,85 @@ SparseModel Undistort(const SparseModel& model, const std::string& workspace, in
       ThrowError("depth: image '", path, "' is ", photo.cols, "x", photo.rows, " but its camera is ",
                  camera.width, "x", camera.height, ".");
     }
-    cv::Mat undistorted;
-    const auto& m = maps.at(image.camera_id);
-    // INTER_AREA is not available in remap: pre-blur when shrinking to limit aliasing.
-    cv::Mat source = photo;
-    const double shrink = static_cast<double>(camera.width) / out.cameras.at(image.camera_id).width;
-    if (shrink > 1.2) cv::GaussianBlur(photo, source, cv::Size(0, 0), 0.5 * shrink);
-    cv::remap(source, undistorted, m.first, m.second, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    const cv::Mat undistorted = UndistortPhoto(photo, camera, out.CameraOf(image));
     WriteImage(JoinPath(dir, image.name), undistorted);
     (*images)[id] = undistorted;
   }
   WriteSparseModelText(out, JoinPath(workspace, "dense/sparse"));
   return out;
+}
+
+// Where the subject is: a sphere around the sparse points that most cameras frame, or around
+// the head from the 3D landmarks. Depth is wanted only on pixels whose ray meets it.
+struct SubjectSphere {
+  bool known = false;
+  Eigen::Vector3d center = Eigen::Vector3d::Zero();
+  double radius = 0;
+  std::string source;
+};
+
+SubjectSphere FindSubjectSphere(const SparseModel& model, const std::string& workspace,
+                                double margin) {
+  // The sphere around points: their median, out to a percentile of their distances.
+  const auto around = [](const std::vector<Eigen::Vector3d>& points, double percentile,
+                         double scale, const std::string& source) {
+    SubjectSphere sphere;
+    if (points.size() < 20) return sphere;
+    for (int k = 0; k < 3; ++k) {
+      std::vector<double> c;
+      for (const auto& p : points) c.push_back(p[k]);
+      std::nth_element(c.begin(), c.begin() + c.size() / 2, c.end());
+      sphere.center[k] = c[c.size() / 2];
+    }
+    std::vector<double> r;
+    for (const auto& p : points) r.push_back((p - sphere.center).norm());
+    std::sort(r.begin(), r.end());
+    sphere.radius = scale * r[std::min(r.size() - 1, static_cast<size_t>(percentile * r.size()))];
+    sphere.known = sphere.radius > 0;
+    sphere.source = source;
+    return sphere;
+  };
+  SubjectSphere from_points, from_landmarks;
+  if (model.points3D.size() >= 50) {
+    std::vector<Eigen::Vector3d> points;
+    for (int64_t id : SubjectPointIds(model, SubjectOptions())) points.push_back(model.points3D.at(id).xyz);
+    // The subject and what it stands on, not the whole table: the far tenth is left out.
+    from_points = around(points, 0.9, 1.25 * (1 + margin), "sparse points");
+  }
+  const std::string lm = JoinPath(workspace, "landmarks3d.txt");
+  if (FileExists(lm)) {
+    std::vector<Eigen::Vector3d> points;
+    for (const Landmark3D& l : ReadLandmarks3D(lm)) points.push_back(l.point);
+    // Landmarks span the face; the head reaches about as far again behind it.
+    from_landmarks = around(points, 1.0, 2.2 * (1 + margin), "3D landmarks");
+  }
+  // A face capture's sparse points may lie on the face alone: the larger sphere holds the head.
+  if (from_landmarks.known && (!from_points.known || from_landmarks.radius > from_points.radius)) {
+    return from_landmarks;
+  }
+  return from_points;
+}
+
+// The pixels of a view whose ray passes through the sphere (CV_8U, 255), and the depth range
+// it spans; false when the view does not see it.
+bool SphereInView(const SubjectSphere& sphere, const Camera& camera, const Image& image,
+                  cv::Mat* mask, DepthRange* range) {
+  const Eigen::Vector3d c = image.cam_from_world * sphere.center;
+  if (c.z() <= 0) return false;
+  const double r2 = sphere.radius * sphere.radius;
+  const Eigen::Matrix3d k_inv = camera.CalibrationMatrix().inverse();
+  *mask = cv::Mat(camera.height, camera.width, CV_8U, cv::Scalar(0));
+  for (int y = 0; y < camera.height; ++y) {
+    uint8_t* row = mask->ptr<uint8_t>(y);
+    for (int x = 0; x < camera.width; ++x) {
+      const Eigen::Vector3d ray = (k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1)).normalized();
+      const double along = ray.dot(c);
+      if (along > 0 && (c - along * ray).squaredNorm() <= r2) row[x] = 255;
+    }
+  }
+  range->min_depth = std::max(0.05 * c.z(), c.z() - sphere.radius);
+  range->max_depth = c.z() + sphere.radius;
+  return cv::countNonZero(*mask) > 0;
 }
 
 DepthRange RangeFor(const SparseModel& model, const Image& image, const std::string& workspace,
@@ -92,11 +140,13 @@ DepthRange RangeFor(const SparseModel& model, const Image& image, const std::str
         if (z > 0) depths.push_back(z);
       }
       if (depths.size() >= 20) {
-        // Landmarks span the face; the head reaches a little further.
+        // Landmarks span the face; the head reaches a little further, in proportion to the
+        // face's size (the model's unit need not be metres).
         std::sort(depths.begin(), depths.end());
+        const double extent = depths.back() - depths.front();
         *source = "3D landmarks";
-        return {std::max(0.01, depths.front() - 0.05) * (1 - margin),
-                (depths.back() + 0.08) * (1 + margin)};
+        return {std::max(0.05 * depths.front(), depths.front() - 0.6 * extent) * (1 - margin),
+                (depths.back() + 1.0 * extent) * (1 + margin)};
       }
       depths.clear();
     }
@@ -106,8 +156,7 @@ DepthRange RangeFor(const SparseModel& model, const Image& image, const std::str
     const double lo = depths[depths.size() / 100], hi = depths[depths.size() * 99 / 100];
     return {lo * (1 - margin), hi * (1 + margin)};
   }
-  // The camera arrangement: the point nearest to all optical axes is the head; a head is
-  // within 0.2 m of its centre.
+  // The camera arrangement: the point nearest to all optical axes is the subject.
   Eigen::Vector3d center, forward;
   if (!EstimateCaptureFrame(model, &center, &forward)) {
     ThrowError("depth: no depth range can be found for '", image.name,
@@ -115,12 +164,13 @@ DepthRange RangeFor(const SparseModel& model, const Image& image, const std::str
                "common point; run sfm or landmarks first.");
   }
   const double z = (image.cam_from_world * center).z();
-  if (z <= 0.2) {
+  if (z <= 0) {
     ThrowError("depth: the scene centre lies behind or too close to camera of '", image.name,
                "'; no depth range can be found.");
   }
+  // Nothing known of the scene's size or unit: half to twice the distance.
   *source = "camera arrangement";
-  return {(z - 0.2) * (1 - margin), (z + 0.2) * (1 + margin)};
+  return {0.5 * z * (1 - margin), 2 * z * (1 + margin)};
 }
 
 // Tie points for `colmap stereo_fusion`: COLMAP 3.8 fuses a pixel only across the views that
@@ -174,11 +224,80 @@ void AddTiePoints(const std::map<int, cv::Mat>& geometric, int step, SparseModel
   }
 }
 
+struct PlanInput {
+  std::vector<int> sources;
+  DepthRange range;
+  cv::Mat mask;
+};
+
+// A quick photometric pass on small copies, its confident points per view, and the rigid
+// corrections that align the views' points with each other: the subject's sway between shots
+// and small camera errors, taken out before the full-size matching.
+ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
+                                         const std::map<int, cv::Mat>& images,
+                                         const std::map<int, PlanInput>& plans, SparseModel* model) {
+  SparseModel small = *model;
+  std::map<int, cv::Mat> small_images;
+  for (auto& [id, camera] : small.cameras) camera = UndistortedCamera(camera, o.align_max_size);
+  for (const auto& [id, image] : model->images) {
+    const Camera& c = small.CameraOf(small.images.at(id));
+    cv::resize(images.at(id), small_images[id], cv::Size(c.width, c.height), 0, 0, cv::INTER_AREA);
+  }
+  PatchMatchOptions pm = o.patch_match;
+  pm.levels = std::min(pm.levels, 2);
+  pm.geometric_iterations = 0;
+  std::map<int, cv::Mat> depths, normals;
+  Progress progress("depth: alignment pass", plans.size());
+  for (const auto& [id, plan] : plans) {
+    cv::Mat mask;
+    if (!plan.mask.empty()) {
+      const Camera& c = small.CameraOf(small.images.at(id));
+      cv::resize(plan.mask, mask, cv::Size(c.width, c.height), 0, 0, cv::INTER_NEAREST);
+    }
+    const PatchMatchResult r =
+        ComputePatchMatchDepth(small, small_images, id, plan.sources, plan.range, pm, mask);
+    depths[id] = r.depth;
+    normals[id] = r.normal;
+    progress.Tick();
+  }
+  progress.Finish();
+  ConsistencyOptions consistency = o.consistency;
+  consistency.min_consistent = 1;
+  std::map<int, ViewCloud> clouds;
+  for (const auto& [id, plan] : plans) {
+    const cv::Mat kept = FilterConsistent(small, depths, id, plan.sources, consistency);
+    const Eigen::Matrix3d k_inv = small.CameraOf(small.images.at(id)).CalibrationMatrix().inverse();
+    ViewCloud& cloud = clouds[id];
+    for (int y = 0; y < kept.rows; ++y) {
+      for (int x = 0; x < kept.cols; ++x) {
+        const float d = kept.at<float>(y, x);
+        const cv::Vec3f nv = normals.at(id).at<cv::Vec3f>(y, x);
+        if (d <= 0 || nv[2] >= 0) continue;
+        cloud.points.push_back(d * (k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1)));
+        cloud.normals.push_back(Eigen::Vector3d(nv[0], nv[1], nv[2]).normalized());
+      }
+    }
+  }
+  ViewAlignmentSummary summary;
+  const std::map<int, Rigid3d> corrections = AlignViews(*model, clouds, o.alignment, &summary);
+  for (auto& [id, image] : model->images) {
+    image.cam_from_world = image.cam_from_world * corrections.at(id).Inverse();
+  }
+  LogInfo("depth: views aligned to each other (", summary.aligned, " of ", summary.views,
+          "; corrections median ", summary.rotation_median_deg, " deg, ", summary.translation_median,
+          "; residual ", summary.residual_before, " -> ", summary.residual_after, ")");
+  return summary;
+}
+
 }  // namespace
 
 void DepthStageOptions::Check() const {
   if (workspace.empty()) ThrowError("depth needs --workspace.");
   if (max_image_size < 64) ThrowError("--max-image-size must be at least 64.");
+  if (method != "patchmatch" && method != "sweep") {
+    ThrowError("--method must be patchmatch or sweep, not '", method, "'.");
+  }
+  patch_match.Check();
   sweep.Check();
   consistency.Check();
 }
@@ -194,54 +313,127 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
   const SparseModel original = ReadSparseModel(sparse);
   if (original.images.size() < 2) ThrowError("depth: the workspace needs at least 2 posed images.");
   std::map<int, cv::Mat> images;
-  const SparseModel model = Undistort(original, o.workspace, o.max_image_size, &images);
+  SparseModel model = Undistort(original, o.workspace, o.max_image_size, &images);
   const std::string stereo = JoinPath(o.workspace, "dense/stereo");
   for (const char* d : {"depth_maps", "normal_maps", "confidence_maps"}) {
     CreateDirs(JoinPath(stereo, d));
   }
+  const bool patch_match = o.method == "patchmatch";
+  const double min_angle = patch_match ? o.patch_match.min_angle_deg : o.sweep.min_angle_deg;
+  const double max_angle = patch_match ? o.patch_match.max_angle_deg : o.sweep.max_angle_deg;
 
+  const SubjectSphere sphere = FindSubjectSphere(original, o.workspace, o.range_margin);
+  if (sphere.known) {
+    LogInfo("depth: the subject lies within ", sphere.radius, " of (", sphere.center.transpose(),
+            ") by its ", sphere.source, "; pixels outside are not matched");
+  }
+  // Per view: sources, depth range and mask.
+  struct Plan {
+    std::vector<int> sources;
+    DepthRange range;
+    cv::Mat mask;
+  };
   DepthStageSummary summary;
-  std::map<int, cv::Mat> photometric;
-  std::map<int, std::vector<int>> sources;
-  double evaluations = 0, sweep_seconds = 0;
-  Progress progress("depth", model.images.size());
+  std::map<int, Plan> plans;
   for (const auto& [id, image] : model.images) {
-    const std::vector<int> src = SelectSourceViews(model, id, o.sweep);
-    if (src.empty()) {
-      LogWarning("depth: ", image.name, " has no source view within ", o.sweep.min_angle_deg, "-",
-                 o.sweep.max_angle_deg, " degrees; skipped");
+    Plan plan;
+    std::string range_source;
+    cv::Mat subject;
+    if (sphere.known && o.use_subject &&
+        SphereInView(sphere, model.CameraOf(image), image, &subject, &plan.range)) {
+      range_source = "subject sphere from " + sphere.source;
+    } else {
+      subject.release();
+      plan.range = RangeFor(original, image, o.workspace, o.range_margin, &range_source);
+    }
+    plan.sources = patch_match ? SelectPatchMatchSources(model, id,
+                                                         std::sqrt(plan.range.min_depth *
+                                                                   plan.range.max_depth),
+                                                         o.patch_match)
+                               : SelectSourceViews(model, id, o.sweep);
+    if (plan.sources.empty()) {
+      LogWarning("depth: ", image.name, " has no source view within ", min_angle, "-", max_angle,
+                 " degrees; skipped");
       summary.skipped.push_back(image.name);
-      progress.Tick();
       continue;
     }
-    std::string range_source;
-    const DepthRange range = RangeFor(original, image, o.workspace, o.range_margin,
-                                      &range_source);
     summary.range_source = range_source;
-    cv::Mat mask;
     const std::string mask_path = JoinPath(o.workspace, "masks/" + FileStem(image.name) + ".png");
     if (o.use_masks && FileExists(mask_path)) {
-      mask = ReadGrayImage(mask_path);
+      plan.mask = ReadGrayImage(mask_path);
       const cv::Size size = images.at(id).size();
-      if (mask.size() != size) cv::resize(mask, mask, size, 0, 0, cv::INTER_NEAREST);
+      if (plan.mask.size() != size) cv::resize(plan.mask, plan.mask, size, 0, 0, cv::INTER_NEAREST);
     }
+    if (!subject.empty()) plan.mask = plan.mask.empty() ? subject : (plan.mask & subject);
+    plans[id] = plan;
+  }
+  if (plans.empty()) {
+    ThrowError("depth: no view has a neighbour within ", min_angle, "-", max_angle,
+               " degrees; the capture needs overlapping views.");
+  }
+
+  if (patch_match && o.align_views) {
+    std::map<int, PlanInput> inputs;
+    for (const auto& [id, plan] : plans) inputs[id] = {plan.sources, plan.range, plan.mask};
+    summary.alignment = AlignBeforeMatching(o, images, inputs, &model);
+  }
+  std::map<int, cv::Mat> photometric, normals, confidence;
+  std::map<int, std::vector<int>> sources;
+  double evaluations = 0, sweep_seconds = 0;
+  const bool geometric_pass = patch_match && o.patch_match.geometric_iterations > 0;
+  Progress progress("depth", plans.size() * (geometric_pass ? 2 : 1));
+  std::map<int, PatchMatchResult> first_pass;
+  for (const auto& [id, plan] : plans) {
+    const Image& image = model.images.at(id);
     const auto t0 = std::chrono::steady_clock::now();
-    DepthMapResult r = ComputeDepthMap(model, images, id, src, range, o.sweep, mask);
-    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    sweep_seconds += dt;
-    evaluations += r.evaluations;
-    WriteDenseMapFile(r.depth, JoinPath(stereo, "depth_maps/" + image.name + ".photometric.bin"));
-    cv::Mat confidence = 1.0f - cv::min(r.cost, 1.0f);
-    confidence.setTo(0, r.depth == 0);
-    WriteDenseMapFile(confidence, JoinPath(stereo, "confidence_maps/" + image.name + ".bin"));
-    photometric[id] = r.depth;
-    sources[id] = src;
+    cv::Mat depth, cost;
+    if (patch_match) {
+      PatchMatchResult r = ComputePatchMatchDepth(model, images, id, plan.sources, plan.range,
+                                                  o.patch_match, plan.mask);
+      evaluations += r.evaluations;
+      depth = r.depth;
+      cost = r.cost;
+      normals[id] = r.normal;
+      first_pass[id] = std::move(r);
+    } else {
+      DepthMapResult r = ComputeDepthMap(model, images, id, plan.sources, plan.range, o.sweep,
+                                         plan.mask);
+      evaluations += r.evaluations;
+      depth = r.depth;
+      cost = r.cost;
+    }
+    sweep_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    WriteDenseMapFile(depth, JoinPath(stereo, "depth_maps/" + image.name + ".photometric.bin"));
+    cv::Mat c = 1.0f - cv::min(cost, 1.0f);
+    c.setTo(0, depth == 0);
+    confidence[id] = c;
+    photometric[id] = depth;
+    sources[id] = plan.sources;
     progress.Tick();
   }
+  // The geometric pass: each view again, at full size, with the forward-backward error
+  // against the others' photometric maps added to its costs.
+  std::map<int, cv::Mat> refined = photometric;
+  if (geometric_pass) {
+    for (const auto& [id, plan] : plans) {
+      const auto t0 = std::chrono::steady_clock::now();
+      PatchMatchResult r = ComputePatchMatchDepth(model, images, id, plan.sources, plan.range,
+                                                  o.patch_match, plan.mask, &photometric,
+                                                  &first_pass.at(id));
+      evaluations += r.evaluations;
+      sweep_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      first_pass.erase(id);
+      refined[id] = r.depth;
+      normals[id] = r.normal;
+      cv::Mat c = 1.0f - cv::min(r.cost, 1.0f);
+      c.setTo(0, r.depth == 0);
+      confidence[id] = c;
+      progress.Tick();
+    }
+  }
   progress.Finish();
-  if (photometric.empty()) {
-    ThrowError("depth: no view has a neighbour within ", o.sweep.min_angle_deg, "-",
-               o.sweep.max_angle_deg, " degrees; the capture needs overlapping views.");
+  for (const auto& [id, c] : confidence) {
+    WriteDenseMapFile(c, JoinPath(stereo, "confidence_maps/" + model.images.at(id).name + ".bin"));
   }
   // stereo_fusion names images by their index in the dense model's images file.
   std::map<int, int32_t> index_of;
@@ -251,11 +443,11 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
   CreateDirs(JoinPath(stereo, "consistency_graphs"));
   std::string patch_text, fusion_text;
   std::map<int, cv::Mat> geometric_maps;
-  for (const auto& [id, depth] : photometric) {
+  for (const auto& [id, depth] : refined) {
     const Image& image = model.images.at(id);
     ConsistencyGraph graph;
     const cv::Mat geometric =
-        FilterConsistent(model, photometric, id, sources[id], o.consistency, &graph);
+        FilterConsistent(model, refined, id, sources[id], o.consistency, &graph);
     for (size_t i = 0; i < graph.data.size(); i += 3 + graph.data[i + 2]) {
       for (int k = 0; k < graph.data[i + 2]; ++k) {
         graph.data[i + 3 + k] = index_of.at(graph.data[i + 3 + k]);
@@ -265,9 +457,18 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
         graph, JoinPath(stereo, "consistency_graphs/" + image.name + ".geometric.bin"));
     WriteDenseMapFile(geometric, JoinPath(stereo, "depth_maps/" + image.name + ".geometric.bin"));
     geometric_maps[id] = geometric;
-    const cv::Mat normals = NormalsFromDepth(model.CameraOf(image), geometric);
-    WriteDenseMapFile(normals, JoinPath(stereo, "normal_maps/" + image.name + ".geometric.bin"));
-    WriteDenseMapFile(NormalsFromDepth(model.CameraOf(image), depth),
+    cv::Mat geometric_normals, photometric_normals;
+    if (patch_match) {
+      geometric_normals = normals.at(id).clone();
+      geometric_normals.setTo(cv::Scalar::all(0), geometric == 0);
+      photometric_normals = normals.at(id);
+    } else {
+      geometric_normals = NormalsFromDepth(model.CameraOf(image), geometric);
+      photometric_normals = NormalsFromDepth(model.CameraOf(image), depth);
+    }
+    WriteDenseMapFile(geometric_normals,
+                      JoinPath(stereo, "normal_maps/" + image.name + ".geometric.bin"));
+    WriteDenseMapFile(photometric_normals,
                       JoinPath(stereo, "normal_maps/" + image.name + ".photometric.bin"));
     patch_text += image.name + "\n";
     std::string names;

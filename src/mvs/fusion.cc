@@ -11,6 +11,7 @@
 #include "facemvs/core/mesh_io.h"
 #include "facemvs/core/progress.h"
 #include "facemvs/core/sparse_model.h"
+#include "facemvs/core/subject.h"
 
 namespace facemvs {
 namespace {
@@ -34,6 +35,9 @@ void FusionOptions::Check() const {
   if (min_views < 1 || !(max_reprojection_px > 0) || !(max_relative_depth > 0) ||
       !(max_normal_deg > 0)) {
     ThrowError("Fusion tolerances must be positive.");
+  }
+  if (!(min_frustum_fraction >= 0 && min_frustum_fraction <= 1)) {
+    ThrowError("--min-frustum-fraction must be in [0, 1].");
   }
 }
 
@@ -75,6 +79,12 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
                "'; run 'facemvs depth' first.");
   }
   const double cos_normal = std::cos(o.max_normal_deg * M_PI / 180);
+  // Every camera of the model, with or without a depth map, counts for the subject test.
+  const Frusta frusta(model);
+  const auto in_subject = [&](const Eigen::Vector3d& p) {
+    return o.min_frustum_fraction <= 0 || frusta.Fraction(p) >= o.min_frustum_fraction;
+  };
+  int64_t outside_subject = 0;
   TriangleMesh cloud;
   PointVisibility visibility;
   Progress progress("fuse", views.size());
@@ -133,6 +143,10 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
           views[v].used.at<uint8_t>(pt) = 1;
           seen.push_back(views[v].index);
         }
+        if (!in_subject(sum_p / count)) {
+          ++outside_subject;
+          continue;
+        }
         visibility.push_back(std::move(seen));
         cloud.vertices.push_back((sum_p / count).cast<float>());
         const Eigen::Vector3d mean_n = sum_n.norm() > 0 ? sum_n.normalized() : Eigen::Vector3d(0, 0, 1);
@@ -145,7 +159,9 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   progress.Finish();
   if (cloud.vertices.empty()) {
     ThrowError("fuse: no point is seen consistently in ", o.min_views,
-               " views; check the depth maps or lower --min-views.");
+               " views, so the photos show no common surface from these cameras; check that the "
+               "photos and cameras belong together (WS/dense/stereo/depth_maps), or lower "
+               "--min-views.");
   }
   // The visibility list first: a fused.ply on disk always has its .vis beside it.
   WriteVisibilityFile(visibility, JoinPath(o.workspace, "fused.ply.vis"));
@@ -153,6 +169,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   FusionSummary s;
   s.views = static_cast<int>(views.size());
   s.points = static_cast<int64_t>(cloud.vertices.size());
+  s.outside_subject = outside_subject;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (cloud_out) *cloud_out = std::move(cloud);
   return s;

@@ -8,17 +8,12 @@
 
 #include "facemvs/core/error.h"
 #include "sweep_kernel.h"
+#include "view_selection.h"
 
 namespace facemvs {
 namespace {
 
-cv::Mat ToGrayFloat(const cv::Mat& image) {
-  cv::Mat gray = image;
-  if (image.channels() == 3) cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
-  cv::Mat out;
-  gray.convertTo(out, CV_32F, gray.depth() == CV_8U ? 1.0 / 255 : 1.0);
-  return out;
-}
+using mvs_internal::ToGrayFloat;
 
 // Window mean and variance of a centred image, summed in double precision so that the
 // variance of smooth skin (std ~ 0.004) does not drown in rounding.
@@ -89,12 +84,7 @@ std::vector<int> SelectSourceViews(const SparseModel& model, int ref_image_id,
     if (angle < options.min_angle_deg || angle > options.max_angle_deg) continue;
     candidates.emplace_back(std::abs(angle - 15.0), id);
   }
-  std::sort(candidates.begin(), candidates.end());
-  std::vector<int> out;
-  for (size_t i = 0; i < candidates.size() && static_cast<int>(i) < options.num_sources; ++i) {
-    out.push_back(candidates[i].second);
-  }
-  return out;
+  return mvs_internal::BestCandidates(std::move(candidates), options.num_sources);
 }
 
 DepthMapResult ComputeDepthMap(const SparseModel& model, const std::map<int, cv::Mat>& images,

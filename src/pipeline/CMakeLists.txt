@@ -6,3 +6,4 @@ facemvs_add_library(pipeline
   PRIVATE_DEPS embree CGAL::CGAL ${HDF5_C_LIBRARIES})
 target_include_directories(facemvs_pipeline PRIVATE ${HDF5_C_INCLUDE_DIRS})
 facemvs_add_test(pipeline run SOURCES run_test.cc DEPS facemvs_pipeline facemvs_synth LABELS slow TIMEOUT 600)
+facemvs_add_test(pipeline eval SOURCES eval_command_test.cc DEPS facemvs_pipeline facemvs_synth LABELS eval TIMEOUT 300)

@@ -39,8 +39,10 @@ BatchEntry RunOne(const BatchOptions& o, const std::string& name) {
     if (run.reference_mesh.empty() && FileExists(JoinPath(capture, "truth/mesh.obj"))) {
       run.reference_mesh = JoinPath(capture, "truth/mesh.obj");
     }
-    if (run.eval_masks_dir.empty() && DirExists(JoinPath(capture, "truth/masks"))) {
-      run.eval_masks_dir = JoinPath(capture, "truth/masks");
+    // The true face masks where the capture has them (3DMM subjects); otherwise the run's own
+    // held-out masks (the true head masks would count the hair and neck a face run leaves).
+    if (run.eval_masks_dir.empty() && DirExists(JoinPath(capture, "truth/face_masks"))) {
+      run.eval_masks_dir = JoinPath(capture, "truth/face_masks");
     }
     const RunSummary s = RunPipeline(run);
     e.status = "ok";

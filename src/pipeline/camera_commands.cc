@@ -16,6 +16,10 @@ void ImportOptions::Check() const {
   if (colmap_dir.empty() == transforms_path.empty()) {
     ThrowError("import needs exactly one of --colmap DIR or --transforms FILE.");
   }
+  if (triangulate != "auto" && triangulate != "always" && triangulate != "never") {
+    ThrowError("--triangulate must be auto, always or never, not '", triangulate, "'.");
+  }
+  triangulation.Check();
 }
 
 int RunImport(const ImportOptions& o) {
@@ -70,6 +74,33 @@ int RunImport(const ImportOptions& o) {
   }
   if (copied > 0 && copied < static_cast<int>(model.images.size())) {
     LogWarning("import: only ", copied, " of ", model.images.size(), " photos were found");
+  }
+  const bool all_photos = copied == static_cast<int>(model.images.size());
+  if (o.triangulate == "always" && !all_photos) {
+    ThrowError("import --triangulate always needs every photo of the model; pass --images with ",
+               "the folder that holds them.");
+  }
+  if (o.triangulate == "always" || (o.triangulate == "auto" && model.points3D.empty() && all_photos)) {
+    const KnownPoseTriangulationSummary t = TriangulateKnownPoses(images, o.triangulation, &model);
+    // Views whose poses contradict their photos would put their depth in the wrong place.
+    for (const std::string& name : t.inconsistent) {
+      for (auto it = model.images.begin(); it != model.images.end(); ++it) {
+        if (it->second.name == name) {
+          model.images.erase(it);
+          break;
+        }
+      }
+    }
+    if (!t.inconsistent.empty()) {
+      std::string names;
+      for (const auto& n : t.inconsistent) names += (names.empty() ? "" : ", ") + n;
+      LogWarning("import: left out ", t.inconsistent.size(), " views whose cameras disagree with ",
+                 "their photos (", names, "); check the model's poses or recover the cameras ",
+                 "with 'facemvs sfm'");
+    }
+    nlohmann::json record = {{"points", t.points}, {"pairs", t.pairs}, {"matches", t.matches},
+                             {"inconsistent_views", t.inconsistent}, {"seconds", t.seconds}};
+    WriteFileAtomic(JoinPath(o.workspace, "import.json"), record.dump(2) + "\n");
   }
   WriteSparseModelText(model, JoinPath(o.workspace, "sparse"));
   return static_cast<int>(model.images.size());

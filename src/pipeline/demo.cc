@@ -44,7 +44,8 @@ std::string RunDemo(const DemoOptions& options) {
   run.import_path = JoinPath(capture, "sparse");
   run.holdout = 4;
   run.reference_mesh = JoinPath(capture, "truth/mesh.obj");
-  run.eval_masks_dir = JoinPath(capture, "truth/masks");
+  // Held-out photos are measured over their face masks (from the held-out cameras and the
+  // 3D landmarks, as for real photos), the pixels the mesh misses counted.
   run.model_path = "none";
   const RunSummary summary = RunPipeline(run);
   const double seconds =
@@ -56,8 +57,10 @@ std::string RunDemo(const DemoOptions& options) {
   }
   const nlohmann::json& r = summary.report;
   if (r.contains("images")) {
-    std::printf("  held-out views: PSNR %.2f dB, SSIM %.4f (Embree); PSNR %.2f dB (OSMesa)\n",
+    std::printf("  held-out views: PSNR %.2f dB, SSIM %.4f, %.1f %% of the face masks covered "
+                "(Embree); PSNR %.2f dB (OSMesa)\n",
                 r["images"]["psnr_mean"].get<double>(), r["images"]["ssim_mean"].get<double>(),
+                100 * r["images"]["coverage_mean"].get<double>(),
                 r["images_osmesa"]["psnr_mean"].get<double>());
   }
   if (r.contains("geometry")) {

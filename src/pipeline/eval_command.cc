@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <set>
@@ -44,7 +45,7 @@ nlohmann::json EvaluateImages(const EvalCommandOptions& o) {
   }
   if (stems.empty()) ThrowError("No renders found in '", renders, "' to compare with photos.");
   nlohmann::json per_view = nlohmann::json::array();
-  double psnr_sum = 0, ssim_sum = 0;
+  double psnr_sum = 0, ssim_sum = 0, coverage_sum = 0, covered_sum = 0, raw_sum = 0;
   for (const std::string& stem : stems) {
     const std::string photo_path = FindByStem(photos, stem);
     const std::string render_path = FindByStem(renders, stem);
@@ -55,29 +56,92 @@ nlohmann::json EvaluateImages(const EvalCommandOptions& o) {
     if (photo.size() != render.size()) {
       ThrowError("Photo '", photo_path, "' and render '", render_path, "' differ in size.");
     }
-    cv::Mat mask;
-    const std::string coverage = FindByStem(JoinPath(renders, "masks"), stem);
-    if (!coverage.empty()) mask = ReadGrayImage(coverage);
+    // What the render covers (its own mask, else its non-black pixels).
+    cv::Mat covered;
+    const std::string coverage_path = FindByStem(JoinPath(renders, "masks"), stem);
+    if (!coverage_path.empty()) {
+      covered = ReadGrayImage(coverage_path) > 127;
+    } else {
+      cv::Mat grey;
+      cv::cvtColor(render, grey, cv::COLOR_BGR2GRAY);
+      covered = grey > 0;
+    }
+    if (covered.size() != photo.size()) {
+      ThrowError("Render mask '", coverage_path, "' differs in size from its photo.");
+    }
+    // The evaluation mask: the subject in the photo. Pixels of it the render misses count
+    // as errors against the render's background.
+    cv::Mat subject(photo.size(), CV_8U, cv::Scalar(255));
     if (!o.masks_dir.empty()) {
       const std::string m = FindByStem(o.masks_dir, stem);
       if (m.empty()) ThrowError("No mask named '", stem, ".png' in '", o.masks_dir, "'.");
-      const cv::Mat user = ReadGrayImage(m);
-      if (user.size() != photo.size()) ThrowError("Mask '", m, "' differs in size from its photo.");
-      mask = mask.empty() ? user : (mask & user);
+      subject = ReadGrayImage(m);
+      if (subject.size() != photo.size()) {
+        ThrowError("Mask '", m, "' differs in size from its photo '", photo_path, "'.");
+      }
+      subject = subject > 127;
     }
-    if (!mask.empty()) mask = mask > 127;
-    const double psnr = std::min(kPsnrCap, ComputePsnr(photo, render, mask));
-    const double ssim = ComputeSsim(photo, render, mask);
+    const int subject_pixels = cv::countNonZero(subject);
+    if (subject_pixels == 0) {
+      ThrowError("The evaluation mask of '", stem, "' is empty; check the masks in '",
+                 o.masks_dir, "'.");
+    }
+    const cv::Mat both = subject & covered;
+    const int covered_pixels = cv::countNonZero(both);
+    // The held-out photo's exposure and white balance are its camera's, which nothing seen
+    // in the other photos predicts: one gain per channel, fitted by least squares on the
+    // covered pixels (the colour correction of Barron et al., Zip-NeRF, ICCV 2023), is applied
+    // to the render first. The uncorrected figure is reported beside it.
+    double gain[3] = {1, 1, 1};
+    cv::Mat matched = render;
+    if (o.match_exposure && covered_pixels > 0) {
+      cv::Mat p, r;
+      photo.convertTo(p, CV_64FC3);
+      render.convertTo(r, CV_64FC3);
+      cv::Mat weight;
+      both.convertTo(weight, CV_64F, 1.0 / 255);
+      std::vector<cv::Mat> pc, rc;
+      cv::split(p, pc);
+      cv::split(r, rc);
+      for (int c = 0; c < 3; ++c) {
+        const double rr = cv::sum(rc[c].mul(rc[c]).mul(weight))[0];
+        const double pr = cv::sum(pc[c].mul(rc[c]).mul(weight))[0];
+        if (rr > 0) gain[c] = std::clamp(pr / rr, 0.25, 4.0);
+        rc[c] *= gain[c];
+      }
+      cv::merge(rc, r);
+      matched = cv::Mat();  // not into the render's own pixels
+      r.convertTo(matched, CV_8UC3);  // saturates at 255 as the photo does
+    }
+    const double psnr = std::min(kPsnrCap, ComputePsnr(photo, matched, subject));
+    const double psnr_raw = std::min(kPsnrCap, ComputePsnr(photo, render, subject));
+    const double ssim = ComputeSsim(photo, matched, subject);
+    const double psnr_covered =
+        covered_pixels > 0 ? std::min(kPsnrCap, ComputePsnr(photo, matched, both)) : 0.0;
+    const double coverage = static_cast<double>(covered_pixels) / subject_pixels;
     per_view.push_back({{"name", stem},
                         {"psnr", psnr},
                         {"ssim", ssim},
-                        {"pixels", mask.empty() ? photo.total() : cv::countNonZero(mask)}});
+                        {"coverage", coverage},
+                        {"psnr_covered", psnr_covered},
+                        {"psnr_unmatched", psnr_raw},
+                        {"exposure_gain_bgr", {gain[0], gain[1], gain[2]}},
+                        {"pixels", subject_pixels},
+                        {"covered_pixels", covered_pixels}});
+    raw_sum += psnr_raw;
     psnr_sum += psnr;
     ssim_sum += ssim;
+    coverage_sum += coverage;
+    covered_sum += psnr_covered;
   }
   const double n = static_cast<double>(per_view.size());
   return {{"psnr_mean", psnr_sum / n},
           {"ssim_mean", ssim_sum / n},
+          {"coverage_mean", coverage_sum / n},
+          {"psnr_covered_mean", covered_sum / n},
+          {"psnr_unmatched_mean", raw_sum / n},
+          {"exposure_matched", o.match_exposure},
+          {"mask", o.masks_dir.empty() ? "the whole photo" : o.masks_dir},
           {"views", per_view.size()},
           {"psnr_cap_db", kPsnrCap},
           {"per_view", per_view}};

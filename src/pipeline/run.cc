@@ -18,6 +18,8 @@
 #include "facemvs/core/process.h"
 #include "facemvs/core/run_record.h"
 #include "facemvs/core/sparse_model.h"
+#include "facemvs/core/subject.h"
+#include "facemvs/face/masks.h"
 #include "facemvs/eval/geometry_metrics.h"
 #include "facemvs/eval/report.h"
 #include "facemvs/render/renderer.h"
@@ -99,12 +101,41 @@ void WriteColorMap(const cv::Mat& map, const std::string& path, int colormap) {
   WriteImage(path, color);
 }
 
+// GrabCut subject masks of the held-out photos (cameras in `holdout`, photos in `images`),
+// seeded by the subject's sparse points of `sparse` (the subject as all cameras frame it);
+// returns how many were written.
+int WriteSubjectMasks(const SparseModel& all_cameras, const SparseModel& holdout,
+                      const SparseModel& sparse, const std::string& images,
+                      const std::string& out_dir) {
+  SparseModel scene = all_cameras;
+  scene.points3D = sparse.points3D;
+  const std::vector<int64_t> ids = SubjectPointIds(scene, SubjectOptions());
+  LogInfo("holdout: ", ids.size(), " of ", scene.points3D.size(), " sparse points are the subject");
+  if (ids.size() < 20) return 0;
+  CreateDirs(out_dir);
+  int written = 0;
+  for (const auto& [id, image] : holdout.images) {
+    const Camera& camera = holdout.CameraOf(image);
+    std::vector<Eigen::Vector2d> pixels;
+    for (int64_t pid : ids) {
+      const Eigen::Vector3d p = image.cam_from_world * scene.points3D.at(pid).xyz;
+      if (p.z() > 0) pixels.push_back(camera.Project(p));
+    }
+    const cv::Mat mask = SubjectMask(ReadImage(JoinPath(images, image.name)), pixels,
+                                     SubjectMaskOptions());
+    if (mask.empty()) continue;
+    WriteImage(JoinPath(out_dir, FileStem(image.name) + ".png"), mask);
+    ++written;
+  }
+  return written;
+}
+
 }  // namespace
 
 const std::vector<std::string>& PipelineStages() {
   static const std::vector<std::string> stages = {
-      "calibrate", "cameras", "landmarks", "mask", "depth", "fuse", "fit",
-      "mesh",      "texture", "render",    "eval", "report"};
+      "calibrate", "cameras", "landmarks", "mask",   "holdout", "depth", "fuse",
+      "fit",       "mesh",    "texture",   "render", "eval",    "report"};
   return stages;
 }
 
@@ -128,7 +159,7 @@ void RunOptions::Check() const {
   for (const std::string* s : {&from_stage, &to_stage}) {
     if (!s->empty() && std::find(stages.begin(), stages.end(), *s) == stages.end()) {
       ThrowError("Unknown stage '", *s, "'; stages are calibrate, cameras, landmarks, mask, ",
-                 "depth, fuse, fit, mesh, texture, render, eval, report.");
+                 "holdout, depth, fuse, fit, mesh, texture, render, eval, report.");
     }
   }
 }
@@ -277,11 +308,12 @@ RunSummary RunPipeline(const RunOptions& o) {
                       try {
                         RunLandmarksStage(l);
                       } catch (const Error& e) {
-                        // No face in any photo: a face tool has nothing to work on. A face in
-                        // too few views (a stylised or turned-away head) still reconstructs.
-                        if (!DirExists(at("landmarks")) || ListDirectory(at("landmarks")).empty()) throw;
-                        LogWarning("run: landmarks failed (", e.what(), "); continuing without them");
-                        return "skipped: no face found";
+                        // No face, or a face in too few photos (a statue, a turned-away head):
+                        // the capture is reconstructed as an object.
+                        std::error_code ec;
+                        fs::remove(at("landmarks3d.txt"), ec);
+                        LogWarning("run: ", e.what(), " Reconstructing it as an object.");
+                        return "skipped: no face capture (an object is reconstructed)";
                       }
                       return "";
                     }});
@@ -298,6 +330,60 @@ RunSummary RunPipeline(const RunOptions& o) {
                       return s.from_model || model_path.empty()
                                  ? ""
                                  : "ran: landmark hull (the model could not be fitted)";
+                    }});
+  // Evaluation masks of the held-out photos, from their cameras and what the other views
+  // give (3D landmarks, or sparse points), never from the reconstruction being measured.
+  stages.push_back({"holdout",
+                    {{"model", model_path}, {"masks", o.eval_masks_dir}},
+                    {at("eval/cameras_holdout"), at("landmarks3d.txt"), at("sparse")},
+                    {at("eval/masks")},
+                    [&]() -> std::string {
+                      std::error_code ec;
+                      fs::remove_all(at("eval/masks"), ec);
+                      if (!o.eval_masks_dir.empty()) return "skipped: --eval-masks given";
+                      holdout = held_out();
+                      if (holdout.empty()) return "skipped: no held-out views (--holdout)";
+                      // Face masks where the held-out view sees the face; the subject's
+                      // GrabCut mask where it does not (or without landmarks); the whole
+                      // photo where neither can be made.
+                      SparseModel rest = ReadSparseModelText(at("eval/cameras_holdout"));
+                      const auto has_mask = [&](const Image& image) {
+                        const std::string path = at("eval/masks/" + FileStem(image.name) + ".png");
+                        return FileExists(path) && cv::countNonZero(ReadGrayImage(path)) > 0;
+                      };
+                      const auto drop_masked = [&]() {
+                        for (auto it = rest.images.begin(); it != rest.images.end();) {
+                          it = has_mask(it->second) ? rest.images.erase(it) : std::next(it);
+                        }
+                      };
+                      const size_t total = rest.images.size();
+                      if (FileExists(at("landmarks3d.txt"))) {
+                        MaskStageOptions m;
+                        m.workspace = ws;
+                        m.model_path = model_path;
+                        m.sparse_dir = at("eval/cameras_holdout");
+                        m.out_dir = at("eval/masks");
+                        m.require_any = false;
+                        RunMaskStage(m);
+                        drop_masked();
+                      }
+                      const size_t faces = total - rest.images.size();
+                      if (!rest.images.empty()) {
+                        WriteSubjectMasks(ReadSparseModelText(at("eval/cameras_all")), rest,
+                                          ReadSparseModel(at("sparse")), at("images"),
+                                          at("eval/masks"));
+                        drop_masked();
+                      }
+                      const size_t whole = rest.images.size();
+                      for (const auto& [id, image] : rest.images) {
+                        const Camera& camera = rest.CameraOf(image);
+                        CreateDirs(at("eval/masks"));
+                        WriteImage(at("eval/masks/" + FileStem(image.name) + ".png"),
+                                   cv::Mat(camera.height, camera.width, CV_8U, cv::Scalar(255)));
+                      }
+                      return StrCat("ran: ", faces, " face masks, ", total - faces - whole,
+                                    " subject masks (GrabCut from sparse points), ", whole,
+                                    " whole photos");
                     }});
   stages.push_back({"depth", {{"max_image_size", o.max_image_size}},
                     {at("sparse"), at("masks")},
@@ -383,6 +469,9 @@ RunSummary RunPipeline(const RunOptions& o) {
                           e.photos_dir = at("images");
                           e.renders_dir = at(std::string("eval/renders_") + name);
                           e.masks_dir = o.eval_masks_dir;
+                          if (e.masks_dir.empty() && DirExists(at("eval/masks"))) {
+                            e.masks_dir = at("eval/masks");
+                          }
                           e.holdout = holdout;
                           e.out_json = at(std::string("eval/images_") + name + ".json");
                           report[std::string("images_") + name] = RunEval(e)["images"];

@@ -24,6 +24,10 @@ class EmbreeRenderer : public Renderer {
     out.depth = cv::Mat(camera.height, camera.width, CV_32F, cv::Scalar(0));
     out.mask = cv::Mat(camera.height, camera.width, CV_8U, cv::Scalar(0));
     out.face_id = cv::Mat(camera.height, camera.width, CV_32S, cv::Scalar(-1));
+    if (options_.surface_buffers) {
+      out.albedo = cv::Mat(camera.height, camera.width, CV_32FC3, cv::Scalar::all(0));
+      out.normal = cv::Mat(camera.height, camera.width, CV_32FC3, cv::Scalar::all(0));
+    }
     const Eigen::Matrix3d world_from_cam_r = cam_from_world.rotation.inverse().toRotationMatrix();
     const Eigen::Vector3f origin = cam_from_world.Inverse().translation.cast<float>();
     const TriangleMesh& mesh = scene_.mesh;
@@ -61,6 +65,10 @@ class EmbreeRenderer : public Renderer {
         out.depth.at<float>(y, x) = hit.t;
         out.mask.at<uint8_t>(y, x) = 255;
         out.face_id.at<int>(y, x) = hit.face;
+        if (options_.surface_buffers) {
+          out.albedo.at<cv::Vec3f>(y, x) = cv::Vec3f(albedo.x(), albedo.y(), albedo.z());
+          out.normal.at<cv::Vec3f>(y, x) = cv::Vec3f(normal.x(), normal.y(), normal.z());
+        }
       }
     }
     return out;

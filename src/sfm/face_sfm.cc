@@ -21,6 +21,7 @@
 #include "facemvs/core/progress.h"
 #include "facemvs/morph/morphable_model.h"
 #include "facemvs/sfm/sfm.h"
+#include "matching.h"
 
 namespace facemvs {
 
@@ -631,23 +632,12 @@ class FaceSfm {
     const double ratio = guided ? o_.guided_ratio : o_.ratio;
     std::vector<std::pair<int, int>> out;
     if (a.descriptors.rows < 8 || b.descriptors.rows < 8) return out;
-    cv::FlannBasedMatcher matcher;
-    std::vector<std::vector<cv::DMatch>> ab, ba;
-    matcher.knnMatch(a.descriptors, b.descriptors, ab, 2);
-    matcher.knnMatch(b.descriptors, a.descriptors, ba, 2);
-    std::vector<int> best_ba(b.descriptors.rows, -1);
-    for (const auto& m : ba) {
-      if (m.size() == 2 && m[0].distance < ratio * m[1].distance)
-        best_ba[m[0].queryIdx] = m[0].trainIdx;
-    }
+    const std::vector<std::pair<int, int>> candidates =
+        sfm_internal::MutualRatioMatches(a.descriptors, b.descriptors, ratio);
     std::vector<cv::Point2f> pa, pb;
-    std::vector<std::pair<int, int>> candidates;
-    for (const auto& m : ab) {
-      if (m.size() < 2 || m[0].distance >= ratio * m[1].distance) continue;
-      if (best_ba[m[0].trainIdx] != m[0].queryIdx) continue;  // mutual
-      candidates.emplace_back(m[0].queryIdx, m[0].trainIdx);
-      pa.emplace_back(a.features[m[0].queryIdx].x(), a.features[m[0].queryIdx].y());
-      pb.emplace_back(b.features[m[0].trainIdx].x(), b.features[m[0].trainIdx].y());
+    for (const auto& [i, j] : candidates) {
+      pa.emplace_back(a.features[i].x(), a.features[i].y());
+      pb.emplace_back(b.features[j].x(), b.features[j].y());
     }
     if (static_cast<int>(candidates.size()) < o_.min_pair_inliers) return out;
     if (guided) {

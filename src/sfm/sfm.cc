@@ -162,7 +162,35 @@ void SfmOptions::Check() const {
     ThrowError("--matcher must be exhaustive or sequential (got '", matcher, "').");
   }
   if (max_image_size < 64) ThrowError("--max-image-size must be at least 64 pixels.");
-  if (!(sift_peak_threshold > 0)) ThrowError("The SIFT peak threshold must be positive.");
+  if (!(sift_peak_threshold > 0) || !(affine_peak_threshold > 0)) {
+    ThrowError("The SIFT peak thresholds must be positive.");
+  }
+  if (features != "auto" && features != "sift" && features != "affine") {
+    ThrowError("--features must be auto, sift or affine (got '", features, "').");
+  }
+}
+
+// Median over the pairs of views both models hold of the angle between their relative
+// rotations (0 when they share fewer than two views): whether two reconstructions agree.
+double RelativeRotationDisagreementDeg(const SparseModel& a, const SparseModel& b) {
+  std::map<std::string, Eigen::Quaterniond> ra, rb;
+  for (const auto& [id, image] : a.images) ra[image.name] = image.cam_from_world.rotation;
+  for (const auto& [id, image] : b.images) rb[image.name] = image.cam_from_world.rotation;
+  std::vector<std::string> common;
+  for (const auto& [name, q] : ra) {
+    if (rb.count(name)) common.push_back(name);
+  }
+  std::vector<double> angles;
+  for (size_t i = 0; i < common.size(); ++i) {
+    for (size_t j = i + 1; j < common.size(); ++j) {
+      const Eigen::Quaterniond qa = ra[common[j]] * ra[common[i]].inverse();
+      const Eigen::Quaterniond qb = rb[common[j]] * rb[common[i]].inverse();
+      angles.push_back(qa.angularDistance(qb) * 180 / M_PI);
+    }
+  }
+  if (angles.empty()) return 0;
+  std::nth_element(angles.begin(), angles.begin() + angles.size() / 2, angles.end());
+  return angles[angles.size() / 2];
 }
 
 SfmSummary RunSfm(const SfmOptions& o) {
@@ -207,9 +235,12 @@ SfmSummary RunSfm(const SfmOptions& o) {
   SfmSummary summary;
   summary.images = static_cast<int>(photos.size());
   std::string mapper_log;
-  const auto run_colmap = [&]() -> SparseModel {
+  const auto run_colmap = [&](bool affine) -> SparseModel {
     const std::string feature_images = PrepareFeatureImages(o, photos, images, work, &summary);
     const std::string database = JoinPath(work, "database.db");
+    fs::remove(database, ec);
+    fs::remove_all(JoinPath(work, "models"), ec);
+    CreateDirs(JoinPath(work, "models"));
     const auto run = [&](const std::string& step, std::vector<std::string> args) {
       const std::string log = JoinPath(logs, "colmap_" + step + ".log");
       fs::remove(log, ec);
@@ -243,7 +274,12 @@ SfmSummary RunSfm(const SfmOptions& o) {
                                         "--SiftExtraction.max_image_size",
                                         std::to_string(o.max_image_size),
                                         "--SiftExtraction.peak_threshold",
-                                        std::to_string(o.sift_peak_threshold)};
+                                        std::to_string(affine ? o.affine_peak_threshold
+                                                              : o.sift_peak_threshold),
+                                        "--SiftExtraction.estimate_affine_shape",
+                                        affine ? "1" : "0",
+                                        "--SiftExtraction.domain_size_pooling",
+                                        affine ? "1" : "0"};
     if (calibrated) {
       extract.insert(extract.end(), {"--ImageReader.camera_model", CameraModelName(camera.model),
                                      "--ImageReader.camera_params", Join(camera.params)});
@@ -273,7 +309,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
     }
     run("feature_extractor", extract);
     run(o.matcher + "_matcher", {"--database_path", database, "--SiftMatching.use_gpu", "0",
-                                 "--SiftMatching.num_threads", threads});
+                                 "--SiftMatching.num_threads", threads,
+                                 "--SiftMatching.guided_matching", affine ? "1" : "0"});
     std::vector<std::string> mapper = {"--database_path",
                                        database,
                                        "--image_path",
@@ -319,20 +356,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
   };
   const bool face_possible = !o.face.model_path.empty();
   SparseModel best;
-  if (o.init != "landmarks") {
-    try {
-      best = run_colmap();
-    } catch (const Error& e) {
-      if (o.init != "auto" || !face_possible) throw;
-      summary.colmap_failure = e.what();
-      LogWarning("sfm: COLMAP registered no photo (", e.what(),
-                 "); recovering the cameras from the face instead");
-    }
-    for (const auto& [id, image] : best.images) summary.source[image.name] = "colmap";
-    summary.colmap_registered = static_cast<int>(best.images.size());
-  }
-  if (o.init == "landmarks" ||
-      (o.init == "auto" && face_possible && best.images.size() < photos.size())) {
+  const auto register_faces = [&]() {
     std::vector<std::string> names;
     for (const std::string& photo : photos) names.push_back(fs::path(photo).filename().string());
     FaceSfmOptions face = o.face;
@@ -342,13 +366,73 @@ SfmSummary RunSfm(const SfmOptions& o) {
     LogInfo("sfm: face-aware recovery registered ", recovered.images.size(), " of ", photos.size(),
             " photos (", summary.face.from_landmarks.size(), " from landmarks, ",
             summary.face.from_features.size(), " from features)");
-    if (recovered.images.size() > best.images.size()) {
-      best = std::move(recovered);
-      summary.method = "landmarks";
-      summary.source.clear();
-      for (const auto& n : summary.face.from_landmarks) summary.source[n] = "landmarks";
-      for (const auto& n : summary.face.from_features) summary.source[n] = "features";
+    return recovered;
+  };
+  const auto keep_faces = [&](SparseModel recovered) {
+    best = std::move(recovered);
+    summary.method = "landmarks";
+    summary.source.clear();
+    for (const auto& n : summary.face.from_landmarks) summary.source[n] = "landmarks";
+    for (const auto& n : summary.face.from_features) summary.source[n] = "features";
+  };
+  // Order of trust: COLMAP with SIFT; where it leaves photos, the face (landmark poses and
+  // the 3DMM); where that leaves photos too, COLMAP with affine features, kept when it
+  // registers more and agrees with the face's poses.
+  std::string failure;
+  bool colmap_ran = false;
+  if (o.init != "landmarks") {
+    const bool affine_first = o.features == "affine";
+    try {
+      best = run_colmap(affine_first);
+      summary.features = affine_first ? "affine" : "sift";
+    } catch (const Error& e) {
+      failure = e.what();
     }
+    colmap_ran = true;
+    if (best.images.empty() && (o.init != "auto" || !face_possible) && o.features != "auto") {
+      ThrowError(failure);
+    }
+    for (const auto& [id, image] : best.images) summary.source[image.name] = "colmap";
+    summary.colmap_registered = static_cast<int>(best.images.size());
+  }
+  SparseModel recovered;
+  if (o.init == "landmarks" ||
+      (o.init == "auto" && face_possible && best.images.size() < photos.size())) {
+    if (!failure.empty()) {
+      summary.colmap_failure = failure;
+      LogWarning("sfm: COLMAP registered no photo (", failure,
+                 "); recovering the cameras from the face instead");
+    }
+    recovered = register_faces();
+    if (recovered.images.size() > best.images.size()) keep_faces(recovered);
+  }
+  if (colmap_ran && o.features == "auto" && summary.features != "affine" &&
+      best.images.size() < photos.size()) {
+    LogInfo("sfm: ", best.images.size(), " of ", photos.size(),
+            " photos registered; COLMAP again with affine-adapted DSP-SIFT");
+    summary.models = 0;
+    try {
+      SparseModel second = run_colmap(true);
+      const double disagreement = RelativeRotationDisagreementDeg(second, recovered);
+      if (second.images.size() > best.images.size() && disagreement <= 2.0) {
+        best = std::move(second);
+        summary.features = "affine";
+        summary.method = "colmap";
+        summary.source.clear();
+        for (const auto& [id, image] : best.images) summary.source[image.name] = "colmap";
+        summary.colmap_registered = static_cast<int>(best.images.size());
+        failure.clear();
+      } else if (disagreement > 2.0) {
+        LogWarning("sfm: COLMAP with affine features registered ", second.images.size(),
+                   " photos, but its poses disagree with the face's by ", disagreement,
+                   " degrees; kept the face's");
+      }
+    } catch (const Error& e) {
+      if (failure.empty()) failure = e.what();
+    }
+  }
+  if (best.images.empty()) {
+    ThrowError(failure.empty() ? std::string("sfm: no photo could be registered") : failure);
   }
   std::map<std::string, bool> registered;
   for (const auto& [id, image] : best.images) registered[image.name] = true;

@@ -1,5 +1,5 @@
 facemvs_add_library(synth
-  SOURCES synth.cc procedural_head.cc model_subject.cc
+  SOURCES synth.cc photo.cc procedural_head.cc model_subject.cc
   DEPS facemvs_core facemvs_render facemvs_morph)
 
 facemvs_add_test(synth synth SOURCES synth_test.cc DEPS facemvs_synth)

@@ -1,6 +1,7 @@
 // A 3DMM subject for synth: random identity, chosen expressions, procedural skin colour
 // placed by the model's landmarks.
 #include <cmath>
+#include <algorithm>
 #include <map>
 #include <random>
 
@@ -126,6 +127,27 @@ SynthSubject MakeModelSubject(const ModelSubjectOptions& options) {
   }
   subject.description = "3DMM " + options.model_path;
   subject.head_center = EstimateHeadCenter(subject.mesh);
+  // What changes between shots: a blink, breathing (the jaw drops a little, the cheeks fill).
+  // Weight 1 is a full blink, a fifth of jawOpen, half a cheek puff.
+  const std::vector<std::vector<std::pair<const char*, float>>> changes = {
+      {{"eyeBlink_L", 1.0f}, {"eyeBlink_R", 1.0f}},
+      {{"jawOpen", 0.2f}},
+      {{"cheekPuff_L", 0.5f}, {"cheekPuff_R", 0.5f}}};
+  for (const auto& change : changes) {
+    Eigen::VectorXf delta = Eigen::VectorXf::Zero(shape.size());
+    bool known = true;
+    for (const auto& [name, w] : change) {
+      known &= std::find(model.blendshape_names.begin(), model.blendshape_names.end(), name) !=
+               model.blendshape_names.end();
+      if (known) model.AddBlendshape(name, w, &delta);
+    }
+    if (!known) continue;
+    // Subdivided the same way as the mesh: midpoints of displacements.
+    TriangleMesh moved = model.ToMesh(delta);
+    std::vector<uint8_t> unused(moved.faces.size(), 0);
+    for (int k = 0; k < options.subdivisions; ++k) Subdivide(&moved, &unused);
+    subject.shape_changes.push_back(moved.vertices);
+  }
   std::vector<float> alpha_values(alpha.data(), alpha.data() + alpha.size());
   subject.truth = {{"model", options.model_path},
                    {"identity_seed", options.identity_seed},

@@ -17,6 +17,7 @@
 #include "facemvs/core/progress.h"
 #include "facemvs/synth/procedural_head.h"
 #include "noise.h"
+#include "photo.h"
 
 namespace facemvs {
 namespace fs = std::filesystem;
@@ -24,9 +25,10 @@ namespace {
 
 constexpr double kDegToRad = M_PI / 180.0;
 
-std::string ViewName(int i) {
+std::string ViewName(int i, const SynthOptions& o) {
   char name[32];
-  std::snprintf(name, sizeof(name), "view_%03d.png", i);
+  std::snprintf(name, sizeof(name), "view_%03d%s", i,
+                o.realism.jpeg_quality_min > 0 ? ".jpg" : ".png");
   return name;
 }
 
@@ -67,22 +69,6 @@ Eigen::Vector3f BackgroundColor(const SynthOptions& o, const Eigen::Vector3d& or
                                               static_cast<int>(cell.z()), o.seed + 4000u);
   if (block > 0.6f) color = color * 0.5f + Eigen::Vector3f(block, 1 - block, 0.5f) * 0.5f;
   return (color * (0.8f + 0.4f * n3)).cwiseMin(1.0f);
-}
-
-// Camera-processing chain of a real photo: exposure, lens blur, sensor noise, 8 bits.
-cv::Mat Develop(const SynthOptions& o, cv::Mat image, std::mt19937& rng) {
-  if (o.exposure_jitter > 0) {
-    std::uniform_real_distribution<double> gain(1 - o.exposure_jitter, 1 + o.exposure_jitter);
-    image *= gain(rng);
-  }
-  if (o.blur_sigma > 0) cv::GaussianBlur(image, image, cv::Size(0, 0), o.blur_sigma);
-  if (o.noise_sigma > 0) {
-    cv::Mat noise(image.size(), image.type());
-    cv::theRNG().state = rng();
-    cv::randn(noise, cv::Scalar::all(0), cv::Scalar::all(o.noise_sigma));
-    image += noise;
-  }
-  return ToByte(image);
 }
 
 struct BoardShot {
@@ -240,6 +226,7 @@ void SynthOptions::Check() const {
     ThrowError("The chessboard needs at least 2x2 inner corners and a positive square size.");
   }
   lighting.Check();
+  realism.Check();
   MakeCamera(*this).Check();
 }
 
@@ -259,6 +246,7 @@ nlohmann::json SynthOptions::ToJson() const {
           {"background", background == SynthBackground::kPlain ? "plain" : "clutter"},
           {"seed", seed},
           {"calibration_views", calibration_views},
+          {"realism", realism.ToJson()},
           {"board", {{"inner_corners", {board_columns, board_rows}}, {"square_m", board_square}}},
           {"lighting",
            {{"ambient", lighting.ambient},
@@ -266,6 +254,70 @@ nlohmann::json SynthOptions::ToJson() const {
             {"light_direction_in_world",
              {lighting.light_direction_in_world.x(), lighting.light_direction_in_world.y(),
               lighting.light_direction_in_world.z()}}}}};
+}
+
+bool PhotoRealism::Any() const {
+  return specular > 0 || subsurface > 0 || environment || white_balance_jitter > 0 ||
+         vignetting > 0 || defocus_max_px > 0 || shot_noise > 0 || jpeg_quality_min > 0 ||
+         motion_px > 0 || expression_jitter > 0;
+}
+
+void PhotoRealism::Check() const {
+  if (!(specular >= 0 && specular <= 5) || !(roughness > 0 && roughness <= 1) ||
+      !(roughness_variation >= 0 && roughness_variation < 1)) {
+    ThrowError("--specular must be 0 to 5, --roughness in (0, 1], its variation in [0, 1).");
+  }
+  if (!(subsurface >= 0 && subsurface <= 2) || !(white_balance_jitter >= 0 && white_balance_jitter < 1) ||
+      !(vignetting >= 0 && vignetting < 1)) {
+    ThrowError("--subsurface must be 0 to 2, --white-balance-jitter and --vignetting in [0, 1).");
+  }
+  if (!(defocus_max_px >= 0 && defocus_max_px < 50) || !(shot_noise >= 0 && shot_noise < 1)) {
+    ThrowError("--defocus must be 0 to 50 px and --shot-noise in [0, 1).");
+  }
+  if (jpeg_quality_min != 0 || jpeg_quality_max != 0) {
+    if (jpeg_quality_min < 1 || jpeg_quality_max > 100 || jpeg_quality_min > jpeg_quality_max) {
+      ThrowError("--jpeg must be a quality range MIN-MAX within 1-100 (got ", jpeg_quality_min,
+                 "-", jpeg_quality_max, ").");
+    }
+  }
+  if (!(motion_px >= 0 && motion_px < 100) || !(expression_jitter >= 0 && expression_jitter <= 1)) {
+    ThrowError("--motion must be 0 to 100 px and --expression-jitter 0 to 1.");
+  }
+}
+
+nlohmann::json PhotoRealism::ToJson() const {
+  return {{"specular", specular},
+          {"roughness", roughness},
+          {"roughness_variation", roughness_variation},
+          {"subsurface", subsurface},
+          {"environment", environment},
+          {"white_balance_jitter", white_balance_jitter},
+          {"vignetting", vignetting},
+          {"defocus_max_px", defocus_max_px},
+          {"shot_noise", shot_noise},
+          {"jpeg_quality", {jpeg_quality_min, jpeg_quality_max}},
+          {"motion_px", motion_px},
+          {"expression_jitter", expression_jitter}};
+}
+
+void SynthOptions::MakeRealistic() {
+  // A phone in a lit room: skin's sheen and soft shading, mixed light, auto exposure and
+  // white balance that drift from shot to shot, a lens that vignettes and focuses a little
+  // differently each time, sensor noise, JPEG, a subject who breathes, blinks and sways.
+  realism.specular = 0.3;
+  realism.subsurface = 0.4;
+  realism.environment = true;
+  realism.white_balance_jitter = 0.04;
+  realism.vignetting = 0.3;
+  realism.defocus_max_px = 1.0;
+  realism.shot_noise = 0.0004;
+  realism.jpeg_quality_min = 85;
+  realism.jpeg_quality_max = 92;
+  realism.motion_px = 2;
+  realism.expression_jitter = 0.25;
+  exposure_jitter = 0.12;
+  noise_sigma = 0.004;
+  background = SynthBackground::kClutter;
 }
 
 Eigen::Vector3d EstimateHeadCenter(const TriangleMesh& mesh) {
@@ -279,6 +331,24 @@ Eigen::Vector3d EstimateHeadCenter(const TriangleMesh& mesh) {
   return Eigen::Vector3d(c.x(), std::max<double>(top - 0.115, box.center().y()), c.z());
 }
 
+namespace {
+
+// Two smooth fields along the normals, at most 1 mm, varying over about 10 cm: breathing and
+// small shifts of expression for subjects without blendshapes.
+std::vector<std::vector<Eigen::Vector3f>> SmoothShapeChanges(TriangleMesh mesh) {
+  if (!mesh.HasNormals()) mesh.ComputeVertexNormals();
+  std::vector<std::vector<Eigen::Vector3f>> changes(2);
+  for (uint32_t k = 0; k < 2; ++k) {
+    for (size_t v = 0; v < mesh.vertices.size(); ++v) {
+      const float f = 2 * synth_internal::Fbm(mesh.vertices[v], 8.0f, 2, 4242u + k) - 1;
+      changes[k].push_back(0.001f * f * mesh.normals[v].normalized());
+    }
+  }
+  return changes;
+}
+
+}  // namespace
+
 SynthSubject LoadMeshSubject(const std::string& path) {
   SynthSubject subject;
   subject.mesh = ReadMeshFile(path);
@@ -291,6 +361,7 @@ SynthSubject LoadMeshSubject(const std::string& path) {
   }
   subject.description = path;
   subject.head_center = EstimateHeadCenter(subject.mesh);
+  subject.shape_changes = SmoothShapeChanges(subject.mesh);
   return subject;
 }
 
@@ -299,6 +370,7 @@ SynthSubject MakeBuiltinSubject() {
   subject.mesh = MakeProceduralHead();
   subject.description = "built-in procedural head";
   subject.head_center = Eigen::Vector3d::Zero();
+  subject.shape_changes = SmoothShapeChanges(subject.mesh);
   return subject;
 }
 
@@ -319,7 +391,7 @@ SparseModel MakeArcCameras(const SynthOptions& o, const Eigen::Vector3d& head_ce
     Image image;
     image.image_id = i + 1;
     image.camera_id = camera.camera_id;
-    image.name = ViewName(i);
+    image.name = ViewName(i, o);
     image.cam_from_world = LookAt(eye, head_center, Eigen::Vector3d::UnitY());
     model.images[image.image_id] = image;
   }
@@ -340,10 +412,48 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
   const Camera& camera = model.cameras.begin()->second;
   auto renderer = CreateRenderer(RendererType::kEmbree, subject.mesh, o.lighting);
 
+  const PhotoRealism& realism = o.realism;
+  const bool shaded = realism.specular > 0 || realism.subsurface > 0 || realism.environment;
+  const bool varied = realism.expression_jitter > 0 && !subject.shape_changes.empty();
+  RenderOptions surface_options = o.lighting;
+  surface_options.surface_buffers = shaded;
+  std::unique_ptr<Renderer> shared_renderer;
+  std::unique_ptr<RayCaster> shared_caster;
+  if (!varied) {
+    shared_renderer = CreateRenderer(RendererType::kEmbree, subject.mesh, surface_options);
+    if (shaded && realism.environment) shared_caster = std::make_unique<RayCaster>(subject.mesh);
+  }
+  nlohmann::json shots = nlohmann::json::array();
   Progress progress("synth views", model.images.size());
   for (const auto& [id, image] : model.images) {
-    const RenderResult r = renderer->Render(camera, image.cam_from_world);
-    cv::Mat color = r.color.clone();
+    std::mt19937 rng(o.seed * 7919u + static_cast<uint32_t>(id));
+    // The shot: the subject where it is at this moment, with this expression.
+    const Rigid3d world_from_subject =
+        synth_internal::SubjectMotion(o, camera, subject.head_center, rng);
+    const Rigid3d cam_from_subject = image.cam_from_world * world_from_subject;
+    std::unique_ptr<Renderer> own_renderer;
+    std::unique_ptr<RayCaster> own_caster;
+    std::vector<double> weights;
+    if (varied) {
+      TriangleMesh shot_mesh = subject.mesh;
+      std::uniform_real_distribution<double> unit(0, 1);
+      for (const auto& change : subject.shape_changes) {
+        weights.push_back(realism.expression_jitter * unit(rng));
+        for (size_t v = 0; v < shot_mesh.vertices.size(); ++v) {
+          shot_mesh.vertices[v] += static_cast<float>(weights.back()) * change[v];
+        }
+      }
+      shot_mesh.normals.clear();
+      shot_mesh.ComputeVertexNormals();
+      own_renderer = CreateRenderer(RendererType::kEmbree, shot_mesh, surface_options);
+      if (shaded && realism.environment) own_caster = std::make_unique<RayCaster>(shot_mesh);
+    }
+    Renderer& renderer = varied ? *own_renderer : *shared_renderer;
+    const RayCaster* caster = varied ? own_caster.get() : shared_caster.get();
+    const RenderResult r = renderer.Render(camera, cam_from_subject);
+    cv::Mat color = shaded ? synth_internal::ShadePhoto(o, r, camera, cam_from_subject, caster)
+                           : r.color.clone();
+    // The room stays where it is: the background follows the camera, not the subject.
     const Eigen::Matrix3d world_from_cam = image.cam_from_world.rotation.inverse().toRotationMatrix();
     const Eigen::Vector3d eye = image.ProjectionCenter();
     for (int y = 0; y < camera.height; ++y) {
@@ -355,10 +465,11 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
         color.at<cv::Vec3f>(y, x) = cv::Vec3f(rgb.z(), rgb.y(), rgb.x());
       }
     }
-    std::mt19937 rng(o.seed * 7919u + static_cast<uint32_t>(id));
-    WriteImage(out.Path("images/" + image.name), Develop(o, color, rng));
+    const synth_internal::DevelopedPhoto photo = synth_internal::DevelopPhoto(o, color, rng);
+    WriteFileAtomic(out.Path("images/" + image.name), photo.bytes);
     WriteDenseMapFile(r.depth, out.Path("truth/depth_maps/" + image.name + ".geometric.bin"));
-    WriteImage(out.Path("truth/masks/" + image.name), r.mask);
+    const std::string stem = FileStem(image.name);
+    WriteImage(out.Path("truth/masks/" + stem + ".png"), r.mask);
     if (has_face_region) {
       cv::Mat face(r.mask.size(), CV_8U, cv::Scalar(0));
       for (int y = 0; y < camera.height; ++y) {
@@ -367,7 +478,18 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
           if (f >= 0 && subject.face_region[f]) face.at<uint8_t>(y, x) = 255;
         }
       }
-      WriteImage(out.Path("truth/face_masks/" + image.name), face);
+      WriteImage(out.Path("truth/face_masks/" + stem + ".png"), face);
+    }
+    if (realism.Any()) {
+      const Eigen::Quaterniond& q = world_from_subject.rotation;
+      shots.push_back({{"name", image.name},
+                       {"subject_motion_deg", 2 * std::acos(std::min(1.0, std::abs(q.w()))) * 180 / M_PI},
+                       {"subject_shift_mm", 1000 * (world_from_subject * subject.head_center -
+                                                    subject.head_center).norm()},
+                       {"shape_weights", weights},
+                       {"defocus_px", photo.defocus_px},
+                       {"gain_bgr", {photo.gain[0], photo.gain[1], photo.gain[2]}},
+                       {"jpeg_quality", photo.jpeg_quality}});
     }
     progress.Tick();
   }
@@ -388,9 +510,13 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
       char name[32];
       std::snprintf(name, sizeof(name), "board_%02d.png", i);
       std::mt19937 dev_rng(o.seed * 104729u + i);
+      // The chessboards: the same lens and sensor, a steady exposure, no compression.
       SynthOptions develop = o;
       develop.exposure_jitter = 0;
-      WriteImage(out.Path(std::string("calibration/") + name), Develop(develop, shot.image, dev_rng));
+      develop.realism.white_balance_jitter = 0;
+      develop.realism.jpeg_quality_min = develop.realism.jpeg_quality_max = 0;
+      WriteFileAtomic(out.Path(std::string("calibration/") + name),
+                      synth_internal::DevelopPhoto(develop, shot.image, dev_rng).bytes);
       calibration.push_back({{"name", name}, {"cam_from_board", PoseJson(shot.cam_from_board)}});
       board_progress.Tick();
     }
@@ -424,6 +550,7 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
       {"depth_maps", "depth_maps/NAME.geometric.bin (COLMAP dense format, z in metres, 0 = none)"},
       {"masks", "masks/NAME.png (subject coverage)"},
       {"subject_truth", subject.truth}};
+  if (!shots.empty()) truth["shots"] = shots;
   if (has_face_region) truth["face_masks"] = "face_masks/NAME.png (model face region)";
   WriteFileAtomic(out.Path("truth/truth.json"), truth.dump(2) + "\n");
   out.Commit();

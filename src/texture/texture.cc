@@ -12,6 +12,7 @@
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/gltf_io.h"
 #include "facemvs/core/image_io.h"
+#include "facemvs/core/undistort.h"
 #include "facemvs/core/logging.h"
 #include "facemvs/core/mesh_io.h"
 #include "facemvs/core/progress.h"
@@ -45,7 +46,11 @@ Eigen::Vector3f Bilinear(const cv::Mat& image, float x, float y) {
   const int y0 = std::clamp(static_cast<int>(std::floor(y)), 0, image.rows - 1);
   const int x1 = std::min(x0 + 1, image.cols - 1), y1 = std::min(y0 + 1, image.rows - 1);
   const float ax = std::clamp(x - x0, 0.0f, 1.0f), ay = std::clamp(y - y0, 0.0f, 1.0f);
-  const auto at = [&](int r, int c) {
+  const auto at = [&](int r, int c) -> Eigen::Vector3f {
+    if (image.type() == CV_8UC3) {
+      const cv::Vec3b& v = image.at<cv::Vec3b>(r, c);
+      return Eigen::Vector3f(v[0], v[1], v[2]) * (1.0f / 255);
+    }
     const cv::Vec3f& v = image.at<cv::Vec3f>(r, c);
     return Eigen::Vector3f(v[0], v[1], v[2]);
   };
@@ -287,7 +292,8 @@ TriangleMesh TextureMesh(const TriangleMesh& input, const std::vector<TextureVie
   if (input.faces.empty()) ThrowError("texture: the mesh has no faces.");
   if (views.empty()) ThrowError("texture: no views to take colours from.");
   for (const auto& v : views) {
-    if (v.image.type() != CV_32FC3 || v.image.cols != v.camera.width || v.image.rows != v.camera.height) {
+    if ((v.image.type() != CV_32FC3 && v.image.type() != CV_8UC3) || v.image.cols != v.camera.width ||
+        v.image.rows != v.camera.height) {
       ThrowError("texture: image '", v.name, "' does not match its camera's size ",
                  v.camera.width, "x", v.camera.height, ".");
     }
@@ -444,27 +450,40 @@ TriangleMesh TextureMesh(const TriangleMesh& input, const std::vector<TextureVie
 
 namespace {
 
-std::vector<TextureView> LoadViews(const std::string& ws) {
-  const bool dense = DirExists(JoinPath(ws, "dense/sparse")) && DirExists(JoinPath(ws, "dense/images"));
-  const std::string sparse_dir = JoinPath(ws, dense ? "dense/sparse" : "sparse");
-  const std::string images_dir = JoinPath(ws, dense ? "dense/images" : "images");
+// The photos as taken (WS/images with WS/sparse), resampled into pinhole cameras at up to
+// max_size pixels: the texture gets the photos' full detail, not the depth maps' resolution.
+std::vector<TextureView> LoadViews(const std::string& ws, int max_size) {
+  const std::string sparse_dir = JoinPath(ws, "sparse");
+  const std::string images_dir = JoinPath(ws, "images");
   if (!DirExists(sparse_dir)) {
     ThrowError("texture: '", sparse_dir, "' does not exist; run 'facemvs sfm' or 'facemvs import' first.");
   }
   const SparseModel model = ReadSparseModel(sparse_dir);
+  // The depth stage may have refined the poses (the views aligned to each other): the mesh
+  // lives in those.
+  SparseModel dense;
+  if (FileExists(JoinPath(ws, "dense/sparse/images.txt"))) dense = ReadSparseModelText(JoinPath(ws, "dense/sparse"));
   std::vector<TextureView> views;
   for (const auto& [id, image] : model.images) {
     const std::string path = JoinPath(images_dir, image.name);
-    if (!FileExists(path)) ThrowError("texture: image '", path, "' is missing; rerun 'facemvs depth'.");
+    if (!FileExists(path)) {
+      ThrowError("texture: image '", path, "' is missing; put the photo there or rerun sfm/import.");
+    }
+    const cv::Mat photo = ReadImage(path);
+    const Camera& camera = model.CameraOf(image);
+    if (photo.cols != camera.width || photo.rows != camera.height) {
+      ThrowError("texture: image '", path, "' is ", photo.cols, "x", photo.rows,
+                 " but its camera is ", camera.width, "x", camera.height, ".");
+    }
     TextureView v;
     v.name = image.name;
-    v.camera = model.CameraOf(image);
+    v.camera = UndistortedCamera(camera, max_size);
     v.cam_from_world = image.cam_from_world;
-    v.image = ToFloat(ReadImage(path));
-    if (v.image.cols != v.camera.width || v.image.rows != v.camera.height) {
-      ThrowError("texture: image '", path, "' is ", v.image.cols, "x", v.image.rows,
-                 " but its camera is ", v.camera.width, "x", v.camera.height, ".");
+    const auto refined = dense.images.find(id);
+    if (refined != dense.images.end() && refined->second.name == image.name) {
+      v.cam_from_world = refined->second.cam_from_world;
     }
+    v.image = UndistortPhoto(photo, camera, v.camera);  // 8-bit: a tenth of a float's memory
     const std::string mask_path = JoinPath(ws, "masks/" + FileStem(image.name) + ".png");
     if (FileExists(mask_path)) {
       v.mask = ReadGrayImage(mask_path);
@@ -510,7 +529,7 @@ TextureSummary RunTextureStage(const TextureStageOptions& o) {
   }
   const std::string out_dir = o.out_dir.empty() ? JoinPath(o.workspace, "texture") : o.out_dir;
   const TriangleMesh mesh = ReadMeshFile(mesh_path);
-  const std::vector<TextureView> views = LoadViews(o.workspace);
+  const std::vector<TextureView> views = LoadViews(o.workspace, o.max_image_size);
   CreateDirs(out_dir);
   nlohmann::json report;
   TextureSummary s;

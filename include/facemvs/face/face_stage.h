@@ -12,6 +12,8 @@ namespace facemvs {
 
 struct LandmarksStageOptions {
   std::string workspace;
+  // A face capture shows the face in at least this fraction of its photos (and in 3).
+  double min_face_fraction = 0.25;
   LandmarkDetectorOptions detector;
   TriangulationOptions triangulation;
   void Check() const;
@@ -31,6 +33,12 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& options);
 
 struct MaskStageOptions {
   std::string workspace;
+  // The cameras to mask and where the masks go (empty: WS/sparse and WS/masks); held-out views
+  // are masked from their cameras and the 3D landmarks of the others.
+  std::string sparse_dir, out_dir;
+  // Throw when no view gets a mask (no landmarks); false: write empty masks and say so in
+  // the summary (the held-out views, which may all look away from the face).
+  bool require_any = true;
   FaceMaskOptions mask;
   // With 3D landmarks: views within this yaw of the face get a mask from their projection.
   double max_yaw_deg = 60;

@@ -40,4 +40,20 @@ cv::Mat FaceMask(const cv::Mat& bgr, const Landmarks2D& landmarks, const FaceMas
 cv::Mat FaceMaskInRegion(const cv::Mat& bgr, const cv::Mat& region, double face_width_px,
                          const FaceMaskOptions& options);
 
+// The subject of a photo that shows no face (an object on a table), for held-out
+// evaluation, from the subject's sparse 3D points projected into the photo: their densest
+// region (the subject's surface holds most of them; the table and room around it a few,
+// scattered), then GrabCut (Rother et al., "GrabCut", SIGGRAPH 2004) for its outline.
+struct SubjectMaskOptions {
+  int max_size = 1024;            // GrabCut runs on a copy with at most this longer side
+  int iterations = 5;
+  double density_cell = 1.0 / 170;  // density grid cell, as a fraction of the longer side
+  double density_fraction = 0.25;   // dense: above this fraction of the 95th percentile
+  double band = 0.04;             // the outline is free within this fraction of the region's size
+  void Check() const;
+};
+// 8-bit, 255 = subject; empty when fewer than 3 points fall inside the photo.
+cv::Mat SubjectMask(const cv::Mat& bgr, const std::vector<Eigen::Vector2d>& subject_pixels,
+                    const SubjectMaskOptions& options);
+
 }  // namespace facemvs

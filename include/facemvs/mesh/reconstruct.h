@@ -16,9 +16,17 @@ struct MeshOptions {
   // advancing_front interpolates the points (fast; no invented surface); poisson
   // approximates them (smoother, closes gaps, about ten times slower here).
   std::string method = "advancing_front";
-  // Input points are thinned to one per cell of this size (0: as given); 0.35 mm keeps the
-  // detail the fused cloud has and bounds the time.
-  double grid = 0.00035;
+  // Input points are thinned to one per cell of this size, in the cloud's unit (0: as given;
+  // < 0: automatic, grid_spacings x the median nearest-neighbour distance, coarser where needed
+  // to keep at most max_points). The cloud's unit is metres only once the scale is known, so
+  // the automatic grid follows the photos' resolution instead (0.36 mm on a 0.6 m, 800 px face).
+  double grid = -1;
+  double grid_spacings = 0.9;
+  int64_t max_points = 250000;  // about 0.35 mm apart over a face
+  // After thinning: this fraction of points, the farthest from their 24 neighbours, removed;
+  // the rest smoothed onto jets over this many neighbours (0: neither).
+  double outlier_fraction = 0.02;
+  int smooth_neighbours = 24;
   // Poisson surface mesher: largest facet radius and surface distance, in average spacings
   // (CGAL's defaults, 30 and 0.375, are for coarse overviews, not 0.1 mm faces).
   double poisson_facet_spacings = 2.0;
@@ -26,6 +34,9 @@ struct MeshOptions {
   // Faces farther than this many average spacings from every input point are cut (Poisson
   // closes the surface where the photos saw nothing).
   double trim_spacings = 4.0;
+  // Faces with an edge longer than this many average spacings are cut: advancing front spans
+  // gaps between separate surfaces (a head and a wall) with long thin facets.
+  double max_edge_spacings = 8.0;
   double min_component_fraction = 0.02;  // smaller connected pieces are removed
   // Boundary loops up to this length are filled (at 0.35 mm spacing, 400 edges is a hole
   // about 40 mm across: the parted lips or an eye the photos did not resolve).
@@ -37,8 +48,11 @@ struct MeshOptions {
 
 struct MeshSummary {
   int64_t input_points = 0, used_points = 0;
-  double spacing = 0;  // average input spacing, m
-  int64_t faces_reconstructed = 0, faces_trimmed = 0, components_removed = 0, holes_filled = 0;
+  double grid = 0;     // the grid used (0: none)
+  double spacing = 0;  // average spacing of the used points
+  int64_t outliers_removed = 0;
+  int64_t faces_reconstructed = 0, faces_trimmed = 0, long_faces_cut = 0, components_removed = 0,
+          holes_filled = 0;
   int64_t vertices = 0, faces = 0;
   int boundary_loops = 0;
   bool manifold = false;

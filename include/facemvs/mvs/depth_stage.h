@@ -8,18 +8,33 @@
 #include <string>
 #include <vector>
 
+#include "facemvs/mvs/patch_match.h"
 #include "facemvs/mvs/plane_sweep.h"
+#include "facemvs/mvs/view_alignment.h"
 
 namespace facemvs {
 
 struct DepthStageOptions {
   std::string workspace;
   int max_image_size = 1600;  // longer side of the images stereo runs on
+  // patchmatch: slanted planes, propagation, coarse to fine (real photos); sweep: the
+  // fronto-parallel plane sweep (faster on sharp, close views).
+  std::string method = "patchmatch";
+  PatchMatchOptions patch_match;
   PlaneSweepOptions sweep;
   ConsistencyOptions consistency;
   // Depth range margin around what sparse points, 3D landmarks or the camera arrangement say.
   double range_margin = 0.1;
   bool use_masks = true;  // WS/masks/STEM.png limit depth to the face where present
+  // Depth only where the ray meets the subject's sphere (from the sparse points most cameras
+  // frame, or the 3D landmarks), in the depth range it spans.
+  bool use_subject = true;
+  // patchmatch: before the full-size matching, a quick pass at align_max_size and the views
+  // aligned to each other (the subject's sway between shots, small camera errors); the dense
+  // model (WS/dense/sparse) carries the corrected poses.
+  bool align_views = true;
+  int align_max_size = 480;
+  ViewAlignmentOptions alignment;
   void Check() const;
 };
 
@@ -28,7 +43,9 @@ struct DepthStageSummary {
   std::vector<std::string> skipped;  // no source view within the angle limits
   double seconds = 0;
   double evaluations_per_second = 0;  // pixel x hypothesis x source view, both passes
-  std::string range_source;           // "sparse points", "3D landmarks" or "camera arrangement"
+  // "subject sphere from ...", "sparse points", "3D landmarks" or "camera arrangement"
+  std::string range_source;
+  ViewAlignmentSummary alignment;
 };
 
 DepthStageSummary RunDepthStage(const DepthStageOptions& options);

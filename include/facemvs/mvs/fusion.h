@@ -17,12 +17,16 @@ struct FusionOptions {
   double max_reprojection_px = 2.0;
   double max_relative_depth = 0.01;
   double max_normal_deg = 20;
+  // The subject: points inside the image of at least this fraction of the views. What every
+  // camera of a walk-around looks at stays; the room behind, which a few see, goes (0: keep all).
+  double min_frustum_fraction = 0.5;
   void Check() const;
 };
 
 struct FusionSummary {
   int views = 0;
   int64_t points = 0;
+  int64_t outside_subject = 0;  // merged points dropped by min_frustum_fraction
   double seconds = 0;
 };
 

@@ -8,6 +8,7 @@
 
 #include "facemvs/eval/geometry_metrics.h"
 #include "facemvs/render/renderer.h"
+#include "facemvs/sfm/triangulate.h"
 
 namespace facemvs {
 
@@ -29,6 +30,8 @@ struct EvalCommandOptions {
   // Image measures: photos vs renders (same file names); masks restrict the pixels.
   std::string photos_dir, renders_dir, masks_dir;
   std::vector<std::string> holdout;  // image names; empty: every render present
+  // Renders take the held-out photo's exposure (a gain per channel) before they are measured.
+  bool match_exposure = true;
   // Geometry measures.
   std::string reference_mesh, target;
   std::string cameras_dir;           // the cameras defining the face region
@@ -46,6 +49,10 @@ struct ImportOptions {
   std::string colmap_dir;       // a COLMAP model, text or binary
   std::string transforms_path;  // or a nerfstudio transforms.json
   std::string images_dir;       // optional: photos copied into WORKSPACE/images
+  // Sparse points from the photos with the known cameras: auto (when the model has none and
+  // every photo is there), always, never.
+  std::string triangulate = "auto";
+  KnownPoseTriangulationOptions triangulation;
   void Check() const;
 };
 // Writes WORKSPACE/sparse (text); returns the number of images.

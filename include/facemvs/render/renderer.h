@@ -26,6 +26,9 @@ struct RenderOptions {
   Eigen::Vector3f default_albedo = Eigen::Vector3f(0.7f, 0.7f, 0.7f);
   // OSMesa renders distorted cameras undistorted at this factor, then resamples.
   int distortion_supersample = 2;
+  // Embree: also return the albedo and the world normal of every pixel (for shading
+  // elsewhere, as synth's photo model does).
+  bool surface_buffers = false;
 
   void Check() const;
 };
@@ -35,6 +38,9 @@ struct RenderResult {
   cv::Mat depth;  // CV_32F, z along the optical axis in metres; 0 where nothing is hit
   cv::Mat mask;   // CV_8U, 255 where the mesh covers the pixel centre
   cv::Mat face_id;  // CV_32S, the face hit per pixel, -1 elsewhere (Embree only; else empty)
+  // With RenderOptions::surface_buffers (Embree only): CV_32FC3 BGR albedo, and the unit
+  // surface normal in world coordinates facing the camera (x, y, z); 0 where nothing is hit.
+  cv::Mat albedo, normal;
 };
 
 enum class RendererType { kEmbree, kOSMesa };

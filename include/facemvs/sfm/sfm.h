@@ -29,6 +29,15 @@ struct SfmOptions {
   // matches faces give.
   int init_min_num_inliers = 50;
   double init_min_tri_angle_deg = 8;
+  // COLMAP's features: "sift", "affine" (affine-adapted regions with domain-size pooled
+  // descriptors, Dong & Soatto, "Domain-Size Pooling in Local Descriptors: DSP-SIFT", CVPR
+  // 2015, matched again under each pair's two-view geometry), or "auto": SIFT, then affine
+  // when SIFT leaves photos unregistered. Affine features survive 20-degree steps round a
+  // face (10 realistic renders 18 degrees apart: none registered with SIFT, all with them,
+  // rotation median 0.15 degrees) but locate less precisely on close views (24 views of the
+  // scan: 0.14 degrees against 0.05) and cost three times as long.
+  std::string features = "auto";
+  double affine_peak_threshold = 0.002;
   // Gaussian blur (pixels) of the copies SIFT sees; the photos themselves stay as they are.
   // -1: automatic, 1 px when the estimated noise exceeds feature_noise_threshold (a blur of
   // 1 px on 2/255 noise cut the scan capture's rotation error from 0.34 to 0.10 degrees).
@@ -46,6 +55,7 @@ struct SfmOptions {
 
 struct SfmSummary {
   int images = 0;
+  std::string features;  // what COLMAP's kept model was made with: sift or affine
   int registered = 0;
   std::vector<std::string> unregistered;
   int models = 0;

@@ -18,6 +18,33 @@ namespace facemvs {
 
 enum class SynthBackground { kPlain, kClutter };
 
+// What makes a photo real rather than a render, each effect off by default. The truth (mesh,
+// cameras) stays exact; depth maps and masks follow what each photo shows.
+struct PhotoRealism {
+  // Skin's specular lobe (Blinn-Phong with a normalised exponent, Schlick's Fresnel), white,
+  // moving with the camera; roughness varies over the surface by a noise map.
+  double specular = 0;
+  double roughness = 0.35;
+  double roughness_variation = 0.4;
+  // Subsurface scattering's soft look: wrap lighting this wide for red, narrower for green and
+  // blue (0: Lambert).
+  double subsurface = 0;
+  // A room's light (key with shadows, fill, ceiling, window, sky) instead of one lamp.
+  bool environment = false;
+  double white_balance_jitter = 0;  // per-photo channel gains 1 +- jitter
+  double vignetting = 0;            // brightness lost at the image corners (0.3: 30 %)
+  double defocus_max_px = 0;        // per-photo Gaussian blur sigma in [0.25, max] px
+  double shot_noise = 0;            // signal-dependent noise variance per unit signal
+  int jpeg_quality_min = 0, jpeg_quality_max = 0;  // JPEG quality per photo (0: PNG)
+  double motion_px = 0;             // the subject moves up to this many pixels between shots
+  // Shape change between shots: 3DMM subjects blink and breathe with blendshape weights up to
+  // this; meshes deform smoothly by up to this many millimetres.
+  double expression_jitter = 0;
+  bool Any() const;
+  void Check() const;
+  nlohmann::json ToJson() const;
+};
+
 struct SynthOptions {
   std::string out_dir;
   int views = 24;
@@ -37,7 +64,11 @@ struct SynthOptions {
   int board_columns = 9, board_rows = 6;  // inner corners
   double board_square = 0.024;        // metres
   RenderOptions lighting;
+  PhotoRealism realism;
 
+  // The plausible mix of --realistic: every PhotoRealism effect, exposure jitter, read noise
+  // and a room behind the subject.
+  void MakeRealistic();
   void Check() const;
   nlohmann::json ToJson() const;
 };
@@ -48,6 +79,9 @@ struct SynthSubject {
   std::string description;
   Eigen::Vector3d head_center = Eigen::Vector3d::Zero();
   std::vector<uint8_t> face_region;  // per face: 1 if in the face region (optional)
+  // Per-vertex displacements at unit weight that a shot may add (blinks, breathing); the
+  // truth is the mesh without them.
+  std::vector<std::vector<Eigen::Vector3f>> shape_changes;
   nlohmann::json truth = nlohmann::json::object();  // subject-specific truth (coefficients...)
 };
 

@@ -18,7 +18,7 @@ struct TextureView {
   std::string name;
   Camera camera;
   Rigid3d cam_from_world;
-  cv::Mat image;  // CV_32FC3 BGR in [0, 1], the camera's size
+  cv::Mat image;  // CV_32FC3 BGR in [0, 1] or CV_8UC3, the camera's size
   cv::Mat mask;   // CV_8U, 255 on the face; empty: the whole image
 };
 
@@ -65,6 +65,8 @@ struct TextureStageOptions {
   std::string out_dir;    // default WS/texture
   // Also texture WS/fit/face_3dmm.obj when a fit exists (its own atlas).
   bool texture_3dmm = true;
+  // The photos are used at up to this longer side (0: as taken).
+  int max_image_size = 3200;
   TextureOptions texture;
   void Check() const;
 };

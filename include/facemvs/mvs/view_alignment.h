@@ -1,0 +1,46 @@
+// Rigid alignment of the views' depth maps to one another (point-to-plane ICP, Chen & Medioni
+// 1992, in the multi-view form of Pulli, "Multiview registration for large data sets", 3DIM
+// 1999). A person sways and breathes between shots: against the room the cameras are right,
+// against the face they are a millimetre off. The corrections move each view to where the
+// others see the subject, and take up small errors of the cameras as well.
+#pragma once
+
+#include <map>
+#include <vector>
+
+#include "facemvs/core/rigid.h"
+#include "facemvs/core/sparse_model.h"
+
+namespace facemvs {
+
+struct ViewCloud {
+  std::vector<Eigen::Vector3d> points;   // camera coordinates
+  std::vector<Eigen::Vector3d> normals;  // camera coordinates, unit
+};
+
+struct ViewAlignmentOptions {
+  int iterations = 6;
+  // Pairs farther apart than this many times the clouds' median nearest-neighbour distance
+  // and beyond 3 robust deviations of the residuals are left out.
+  double max_distance_spacings = 10;
+  // A correction larger than this (the subject left the frame, a camera is wrong) is not
+  // applied: the view keeps its pose.
+  double max_rotation_deg = 3;
+  double max_translation_fraction = 0.05;  // of the view's median depth
+  void Check() const;
+};
+
+struct ViewAlignmentSummary {
+  int views = 0, aligned = 0;
+  double rotation_median_deg = 0, translation_median = 0;  // of the corrections applied
+  double residual_before = 0, residual_after = 0;          // median point-to-plane distance
+};
+
+// Corrections world_from_world per image id: view v's points belong at correction * (its
+// world points). Views without a cloud get the identity. The mean correction is removed, so
+// the frame stays where the cameras put it.
+std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, ViewCloud>& clouds,
+                                  const ViewAlignmentOptions& options,
+                                  ViewAlignmentSummary* summary = nullptr);
+
+}  // namespace facemvs

@@ -1,0 +1,47 @@
+#include "facemvs/core/undistort.h"
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+
+#include "facemvs/core/camera_json.h"
+#include "facemvs/core/error.h"
+
+namespace facemvs {
+
+Camera UndistortedCamera(const Camera& camera, int max_size) {
+  Camera pinhole = camera.Undistorted();
+  const int long_side = std::max(camera.width, camera.height);
+  if (max_size > 0 && long_side > max_size) {
+    const double s = static_cast<double>(max_size) / long_side;
+    pinhole = ResizeCamera(pinhole, static_cast<int>(std::lround(camera.width * s)),
+                           static_cast<int>(std::lround(camera.height * s)));
+  }
+  pinhole.camera_id = camera.camera_id;
+  return pinhole;
+}
+
+cv::Mat UndistortPhoto(const cv::Mat& photo, const Camera& camera, const Camera& pinhole) {
+  FACEMVS_CHECK(photo.cols == camera.width && photo.rows == camera.height);
+  const bool same = !camera.HasDistortion() && pinhole.width == camera.width &&
+                    pinhole.height == camera.height &&
+                    (pinhole.CalibrationMatrix() - camera.CalibrationMatrix()).norm() < 1e-9;
+  if (same) return photo;
+  cv::Mat mx(pinhole.height, pinhole.width, CV_32F), my(pinhole.height, pinhole.width, CV_32F);
+  for (int y = 0; y < pinhole.height; ++y) {
+    for (int x = 0; x < pinhole.width; ++x) {
+      const Eigen::Vector2d p = camera.ImgFromCam(pinhole.CamFromImg({x + 0.5, y + 0.5}));
+      mx.at<float>(y, x) = static_cast<float>(p.x() - 0.5);
+      my.at<float>(y, x) = static_cast<float>(p.y() - 0.5);
+    }
+  }
+  // remap has no area filter: blur first when shrinking.
+  cv::Mat source = photo;
+  const double shrink = static_cast<double>(camera.width) / pinhole.width;
+  if (shrink > 1.2) cv::GaussianBlur(photo, source, cv::Size(0, 0), 0.5 * shrink);
+  cv::Mat out;
+  cv::remap(source, out, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  return out;
+}
+
+}  // namespace facemvs

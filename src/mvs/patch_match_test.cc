@@ -1,0 +1,182 @@
+#include "facemvs/mvs/patch_match.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "facemvs/core/error.h"
+#include "patch_match_kernel.h"
+#include "test_scenes.h"
+
+namespace facemvs {
+namespace {
+
+using test::MakeSurface;
+using test::Render;
+using test::Scene;
+
+// The vectorised cost kernel against the plain one, on random planes that project partly
+// outside the source.
+TEST(PatchMatchKernel, VectorisedAgreesWithScalar) {
+  cv::Mat ref(120, 160, CV_32F), src(110, 150, CV_32F);
+  cv::RNG rng(3);
+  rng.fill(ref, cv::RNG::UNIFORM, 0.0, 1.0);
+  rng.fill(src, cv::RNG::UNIFORM, 0.0, 1.0);
+  cv::GaussianBlur(ref, ref, cv::Size(0, 0), 1.0);
+  cv::GaussianBlur(src, src, cv::Size(0, 0), 1.0);
+  const auto view = [](const cv::Mat& m) {
+    internal::PmImage v;
+    v.data = m.ptr<float>();
+    v.width = m.cols, v.height = m.rows, v.stride = static_cast<int>(m.step1());
+    return v;
+  };
+  const internal::PmQuadImage quads(view(src));
+  const internal::PmWindow window(5, 2);
+  std::mt19937 gen(7);
+  std::uniform_real_distribution<float> u(-1, 1);
+  int compared = 0, no_match = 0;
+  for (int trial = 0; trial < 200; ++trial) {
+    int xs[internal::kPmLanes];
+    const int y = 5 + trial % 100;
+    for (int l = 0; l < internal::kPmLanes; ++l) xs[l] = 3 + 2 * l + trial % 80;
+    internal::PmPatch patch;
+    internal::BuildPatch(view(ref), window, 0.1f, y, xs, internal::kPmLanes, &patch);
+    // A near-identity homography with a random plane per lane.
+    internal::PmSourceGeometry g;
+    const float a[9] = {1.0f + 0.05f * u(gen), 0.05f * u(gen), 4 * u(gen),
+                        0.05f * u(gen), 1.0f + 0.05f * u(gen), 4 * u(gen),
+                        0.0002f * u(gen), 0.0002f * u(gen), 1.0f};
+    std::copy(a, a + 9, g.a);
+    g.b[0] = 2 * u(gen), g.b[1] = 2 * u(gen), g.b[2] = 0.01f * u(gen);
+    alignas(32) float m0[8], m1[8], m2[8];
+    for (int l = 0; l < 8; ++l) m0[l] = 0.01f * u(gen), m1[l] = 0.01f * u(gen), m2[l] = 0.5f * u(gen);
+    float fast[8], plain[8];
+    internal::EvaluatePatch(patch, window, quads, g, m0, m1, m2, fast);
+    internal::EvaluatePatchScalar(patch, window, quads, g, m0, m1, m2, plain);
+    for (int l = 0; l < 8; ++l) {
+      ASSERT_NEAR(fast[l], plain[l], 2e-4) << "trial " << trial << " lane " << l;
+      ++compared;
+      no_match += plain[l] == internal::kPmNoMatch;
+    }
+  }
+  // Both branches were exercised.
+  EXPECT_GT(no_match, 10);
+  EXPECT_LT(no_match, compared - 100);
+}
+
+// The identity warp of a patch onto itself has cost 0; a shifted one does not.
+TEST(PatchMatchKernel, SelfMatchIsPerfect) {
+  cv::Mat image(64, 64, CV_32F);
+  cv::RNG(5).fill(image, cv::RNG::UNIFORM, 0.0, 1.0);
+  internal::PmImage v{image.ptr<float>(), 64, 64, 64};
+  const internal::PmQuadImage quads(v);
+  const internal::PmWindow window(4, 1);
+  int xs[8];
+  for (int l = 0; l < 8; ++l) xs[l] = 10 + 3 * l;
+  internal::PmPatch patch;
+  internal::BuildPatch(v, window, 0.2f, 30, xs, 8, &patch);
+  internal::PmSourceGeometry g{{1, 0, 0, 0, 1, 0, 0, 0, 1}, {0, 0, 0}};
+  alignas(32) float zero[8] = {}, cost[8];
+  internal::EvaluatePatch(patch, window, quads, g, zero, zero, zero, cost);
+  for (float c : cost) EXPECT_NEAR(c, 0.0f, 1e-4);
+  g.a[2] = 2.5f;
+  internal::EvaluatePatch(patch, window, quads, g, zero, zero, zero, cost);
+  for (float c : cost) EXPECT_GT(c, 0.5f);
+}
+
+struct DepthErrors {
+  double median_relative = 1, coverage = 0, median_normal_deg = 90;
+};
+
+DepthErrors Measure(const Scene& s, const PatchMatchResult& r, int id) {
+  const SparseModel& model = s.model;
+  const Camera& camera = model.CameraOf(model.images.at(id));
+  const Eigen::Matrix3d k_inv = camera.CalibrationMatrix().inverse();
+  const cv::Mat& truth = s.depths.at(id);
+  std::vector<double> errors, normal_errors;
+  int truth_pixels = 0;
+  for (int y = 1; y + 1 < truth.rows; ++y) {
+    for (int x = 1; x + 1 < truth.cols; ++x) {
+      const float t = truth.at<float>(y, x);
+      if (t <= 0) continue;
+      ++truth_pixels;
+      const float d = r.depth.at<float>(y, x);
+      if (d <= 0) continue;
+      errors.push_back(std::abs(d - t) / t);
+      const auto point = [&](int px, int py) {
+        return Eigen::Vector3d(truth.at<float>(py, px) * (k_inv * Eigen::Vector3d(px + 0.5, py + 0.5, 1)));
+      };
+      if (truth.at<float>(y, x + 1) <= 0 || truth.at<float>(y + 1, x) <= 0) continue;
+      const Eigen::Vector3d n =
+          (point(x + 1, y) - point(x, y)).cross(point(x, y + 1) - point(x, y)).normalized();
+      const cv::Vec3f e = r.normal.at<cv::Vec3f>(y, x);
+      const double c = std::abs(n.dot(Eigen::Vector3d(e[0], e[1], e[2])));
+      normal_errors.push_back(std::acos(std::min(1.0, c)) * 180 / M_PI);
+    }
+  }
+  DepthErrors out;
+  if (errors.empty()) return out;
+  std::sort(errors.begin(), errors.end());
+  std::sort(normal_errors.begin(), normal_errors.end());
+  out.median_relative = errors[errors.size() / 2];
+  out.coverage = static_cast<double>(errors.size()) / truth_pixels;
+  out.median_normal_deg = normal_errors[normal_errors.size() / 2];
+  return out;
+}
+
+class PatchMatchScene : public ::testing::TestWithParam<bool> {};
+
+// Two sources 25 and 50 degrees away, as in a 10-photo walk-around: a fronto-parallel window
+// does not fit there; slanted planes do.
+TEST_P(PatchMatchScene, WideBaselineDepthAndNormals) {
+  const Scene s = Render(MakeSurface(GetParam()), {0.0, -25.0, 25.0, 50.0});
+  PatchMatchOptions o;
+  const std::vector<int> sources = SelectPatchMatchSources(s.model, 1, 0.6, o);
+  ASSERT_EQ(sources.size(), 3u);
+  const PatchMatchResult r = ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o);
+  const DepthErrors e = Measure(s, r, 1);
+  std::printf("%s, sources 25/25/50 degrees: coverage %.3f, median relative depth error %.2e, "
+              "median normal error %.2f deg, %.0f M evaluations\n",
+              GetParam() ? "plane" : "sphere", e.coverage, e.median_relative, e.median_normal_deg,
+              r.evaluations / 1e6);
+  EXPECT_LE(e.median_relative, 5e-4);
+  EXPECT_GE(e.coverage, 0.85);
+  EXPECT_LE(e.median_normal_deg, 3.0);
+}
+
+INSTANTIATE_TEST_SUITE_P(PlaneAndSphere, PatchMatchScene, ::testing::Bool(),
+                         [](const auto& info) { return info.param ? "plane" : "sphere"; });
+
+// Same seed, same result, whatever the number of threads.
+TEST(PatchMatch, DeterministicAcrossThreads) {
+  const Scene s = Render(MakeSurface(false), {0.0, -20.0, 20.0});
+  PatchMatchOptions o;
+  o.levels = 2;
+  const std::vector<int> sources = SelectPatchMatchSources(s.model, 1, 0.6, o);
+  const int threads = cv::getNumThreads();
+  cv::setNumThreads(1);
+  const PatchMatchResult one = ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o);
+  cv::setNumThreads(std::max(2, threads));
+  const PatchMatchResult two = ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o);
+  cv::setNumThreads(threads);
+  EXPECT_EQ(cv::norm(one.depth, two.depth, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(one.normal, two.normal, cv::NORM_INF), 0.0);
+}
+
+TEST(PatchMatch, BadOptions) {
+  PatchMatchOptions o;
+  o.window_radius = 0;
+  EXPECT_THROW(o.Check(), Error);
+  o = PatchMatchOptions();
+  o.levels = 0;
+  EXPECT_THROW(o.Check(), Error);
+  o = PatchMatchOptions();
+  o.max_angle_deg = 1;
+  EXPECT_THROW(o.Check(), Error);
+}
+
+}  // namespace
+}  // namespace facemvs
