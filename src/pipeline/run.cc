@@ -103,17 +103,16 @@ void WriteColorMap(const cv::Mat& map, const std::string& path, int colormap) {
 
 // GrabCut subject masks of the held-out photos (cameras in `holdout`, photos in `images`),
 // seeded by the subject's sparse points of `sparse` (the subject as all cameras frame it);
-// returns how many were written.
-int WriteSubjectMasks(const SparseModel& all_cameras, const SparseModel& holdout,
+// a view where none can be made gets no file.
+void WriteSubjectMasks(const SparseModel& all_cameras, const SparseModel& holdout,
                       const SparseModel& sparse, const std::string& images,
                       const std::string& out_dir) {
   SparseModel scene = all_cameras;
   scene.points3D = sparse.points3D;
   const std::vector<int64_t> ids = SubjectPointIds(scene, SubjectOptions());
   LogInfo("holdout: ", ids.size(), " of ", scene.points3D.size(), " sparse points are the subject");
-  if (ids.size() < 20) return 0;
+  if (ids.size() < 20) return;
   CreateDirs(out_dir);
-  int written = 0;
   for (const auto& [id, image] : holdout.images) {
     const Camera& camera = holdout.CameraOf(image);
     std::vector<Eigen::Vector2d> pixels;
@@ -123,11 +122,8 @@ int WriteSubjectMasks(const SparseModel& all_cameras, const SparseModel& holdout
     }
     const cv::Mat mask = SubjectMask(ReadImage(JoinPath(images, image.name)), pixels,
                                      SubjectMaskOptions());
-    if (mask.empty()) continue;
-    WriteImage(JoinPath(out_dir, FileStem(image.name) + ".png"), mask);
-    ++written;
+    if (!mask.empty()) WriteImage(JoinPath(out_dir, FileStem(image.name) + ".png"), mask);
   }
-  return written;
 }
 
 }  // namespace

@@ -378,9 +378,14 @@ SfmSummary RunSfm(const SfmOptions& o) {
   // Order of trust: COLMAP with SIFT; where it leaves photos, the face (landmark poses and
   // the 3DMM); where that leaves photos too, COLMAP with affine features, kept when it
   // registers more and agrees with the face's poses.
+  const auto keep_colmap = [&]() {
+    summary.source.clear();
+    for (const auto& [id, image] : best.images) summary.source[image.name] = "colmap";
+    summary.colmap_registered = static_cast<int>(best.images.size());
+  };
   std::string failure;
-  bool colmap_ran = false;
-  if (o.init != "landmarks") {
+  const bool colmap_ran = o.init != "landmarks";
+  if (colmap_ran) {
     const bool affine_first = o.features == "affine";
     try {
       best = run_colmap(affine_first);
@@ -388,12 +393,10 @@ SfmSummary RunSfm(const SfmOptions& o) {
     } catch (const Error& e) {
       failure = e.what();
     }
-    colmap_ran = true;
     if (best.images.empty() && (o.init != "auto" || !face_possible) && o.features != "auto") {
       ThrowError(failure);
     }
-    for (const auto& [id, image] : best.images) summary.source[image.name] = "colmap";
-    summary.colmap_registered = static_cast<int>(best.images.size());
+    keep_colmap();
   }
   SparseModel recovered;
   if (o.init == "landmarks" ||
@@ -418,9 +421,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
         best = std::move(second);
         summary.features = "affine";
         summary.method = "colmap";
-        summary.source.clear();
-        for (const auto& [id, image] : best.images) summary.source[image.name] = "colmap";
-        summary.colmap_registered = static_cast<int>(best.images.size());
+        keep_colmap();
         failure.clear();
       } else if (disagreement > 2.0) {
         LogWarning("sfm: COLMAP with affine features registered ", second.images.size(),
