@@ -42,6 +42,9 @@ configure_file(cmake/version.h.in ${CMAKE_CURRENT_BINARY_DIR}/generated/facemvs/
 
 # Where tests find ../shared (read in place, never copied).
 set(FACEMVS_SHARED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared" CACHE PATH "The shared data folder")
+# The face model shipped with facemvs (ICT Face Model Light, MIT), installed beside the binary.
+include(GNUInstallDirs)
+set(FACEMVS_SHIPPED_MODEL "${CMAKE_CURRENT_SOURCE_DIR}/models/ict_face_light.h5")
 find_program(FACEMVS_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 
 if(FACEMVS_BUILD_TESTS)
@@ -50,6 +53,9 @@ endif()
 
 add_subdirectory(src)
 add_subdirectory(apps)
+install(TARGETS facemvs RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES models/ict_face_light.h5 models/ICT_FaceKit_LICENSE.txt
+        DESTINATION ${CMAKE_INSTALL_DATADIR}/facemvs)
 if(FACEMVS_BUILD_TESTS)
   add_subdirectory(tests)
 endif()

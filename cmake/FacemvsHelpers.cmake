@@ -20,6 +20,7 @@ function(facemvs_add_test module name)
   target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   target_compile_definitions(${target} PRIVATE
     FACEMVS_SHARED_DIR="${FACEMVS_SHARED_DIR}"
+    FACEMVS_MODEL_FILE="${FACEMVS_SHIPPED_MODEL}"
     FACEMVS_BINARY="$<TARGET_FILE:facemvs>")
   add_test(NAME ${module}/${name} COMMAND ${target})
   set(labels ${module} ${ARG_LABELS})

@@ -16,7 +16,7 @@ PACKAGES=(
   libcli11-dev nlohmann-json3-dev
   libgtest-dev libbenchmark-dev
   python3 python3-numpy python3-skimage python3-pil python3-venv python3-pip
-  chromium
+  chromium libjs-three
 )
 
 missing=()

@@ -46,6 +46,19 @@ TEST(Cli, HelpListsEveryCommand) {
   EXPECT_EQ(Facemvs("synth --help").exit_code, 0);
   const Result bad = Facemvs("synth --no-such-option 3");
   EXPECT_EQ(bad.exit_code, 2);
+  // `run --help` lists the stages from the pipeline's table, in order.
+  const Result run = Facemvs("run --help");
+  EXPECT_EQ(run.exit_code, 0);
+  size_t at = 0;
+  for (const char* stage : {"calibrate", "cameras", "landmarks", "mask", "holdout", "depth", "fuse",
+                            "fit", "mesh", "texture", "render", "eval", "report"}) {
+    const size_t found = run.out.find(std::string("\n  ") + stage + " ", at);
+    EXPECT_NE(found, std::string::npos) << stage << " is not listed in order";
+    if (found != std::string::npos) at = found;
+  }
+  // The shipped face model is the default; --no-model and --model exclude each other.
+  EXPECT_NE(run.out.find("ict_face_light.h5"), std::string::npos);
+  EXPECT_NE(Facemvs("run x --workspace y --model m.h5 --no-model").exit_code, 0);
 }
 
 // `run` killed with SIGKILL at several moments, rerun each time: it always finishes, and its
@@ -123,13 +136,16 @@ TEST(Cli, RunIsDeterministicAcrossThreadCounts) {
 TEST(Cli, FitBadInput) {
   const fs::path ws = Scratch("fit_ws");
   fs::create_directories(ws);
-  const std::string model = std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5";
+  const std::string model = std::string(FACEMVS_MODEL_FILE);
   const fs::path garbage = ws / "garbage.h5";
   std::ofstream(garbage.string()) << "not an HDF5 file\n";
   const std::string w = " --workspace " + Quote(ws.string());
   ExpectOneSentence(Facemvs("fit" + w + " --model " + Quote((ws / "missing.h5").string())),
                     "does not exist");
   ExpectOneSentence(Facemvs("fit" + w + " --model " + Quote(garbage.string())), "garbage.h5");
+  // Without --model the shipped model is found: what is missing is the landmarks.
+  ExpectOneSentence(RunCommand("env -u FACEMVS_MODEL " + Quote(FACEMVS_BINARY) + " fit" + w),
+                    "landmarks3d.txt");
   if (fs::exists(model)) {
     ExpectOneSentence(Facemvs("fit" + w + " --model " + Quote(model)), "landmarks3d.txt");
     // Too few landmarks, and an id out of range.

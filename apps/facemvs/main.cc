@@ -2,11 +2,11 @@
 // RunX(). Exit status: 0 success, 1 bad input or failure (one sentence on stderr), 2 usage
 // error.
 #include <CLI/CLI.hpp>
-#include <opencv2/core/utility.hpp>
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <functional>
+#include <opencv2/core/utility.hpp>
 #include <string>
 #include <vector>
 
@@ -14,21 +14,22 @@
 #include "facemvs/core/camera_json.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
+#include "facemvs/core/interrupt.h"
 #include "facemvs/core/logging.h"
 #include "facemvs/core/run_record.h"
 #include "facemvs/face/face_stage.h"
 #include "facemvs/mesh/reconstruct.h"
-#include "facemvs/texture/texture.h"
-#include "facemvs/core/interrupt.h"
 #include "facemvs/morph/fit_stage.h"
+#include "facemvs/morph/morphable_model.h"
 #include "facemvs/mvs/depth_stage.h"
 #include "facemvs/mvs/fusion.h"
-#include "facemvs/pipeline/commands.h"
 #include "facemvs/pipeline/batch.h"
+#include "facemvs/pipeline/commands.h"
 #include "facemvs/pipeline/run.h"
 #include "facemvs/pipeline/versions.h"
 #include "facemvs/sfm/sfm.h"
 #include "facemvs/synth/synth.h"
+#include "facemvs/texture/texture.h"
 #include "facemvs/version.h"
 
 namespace facemvs {
@@ -63,6 +64,20 @@ Eigen::Vector3d ParseVector(const std::string& text, const char* what) {
 void Record(const std::string& dir, const nlohmann::json& options, const StageTimer& timer) {
   if (dir.empty() || !DirExists(dir)) return;
   AppendRunRecord(dir, BuildVersions(), options, timer.Stop());
+}
+
+std::string ModelHelp(const std::string& what) {
+  const std::string shipped = ShippedModelPath();
+  return what + " (default: $FACEMVS_MODEL, else the shipped " +
+         (shipped.empty() ? std::string("model, not found") : shipped) + "; none: no model)";
+}
+
+// --model FILE and --no-model; the stage resolves the default (ResolveModelPath).
+void AddModelOptions(CLI::App* cmd, std::string* model_path, const std::string& what) {
+  auto* model = cmd->add_option("--model", *model_path, ModelHelp(what));
+  cmd->add_flag_callback(
+         "--no-model", [model_path]() { *model_path = "none"; }, "Run without a face model")
+      ->excludes(model);
 }
 
 void AddLightingOptions(CLI::App* cmd, RenderOptions* render, std::string* light) {
@@ -365,8 +380,15 @@ void AddSfm(CLI::App& app) {
                   "auto (COLMAP, then the face when COLMAP registers too few), colmap, or "
                   "landmarks (face-aware recovery only)")
       ->capture_default_str();
-  cmd->add_option("--model", o->face.model_path,
-                  "3DMM (HDF5) for face-aware camera recovery (default: $FACEMVS_MODEL)");
+  AddModelOptions(cmd, &o->face.model_path, "3DMM (HDF5) for face-aware camera recovery");
+  cmd->add_flag_callback(
+      "--keep-all-photos",
+      [o]() {
+        o->screen.duplicate_max_difference = 0;
+        o->screen.blur_min_ratio = 0;
+        o->screen.detect_orientation = false;
+      },
+      "Use every photo as stored: no duplicate, blur or orientation checks");
   cmd->add_flag("--guided-matching", o->face.guided_matching,
                 "Face-aware recovery: match again under the recovered epipolar geometry (very "
                 "noisy or blurred photos)");
@@ -374,10 +396,7 @@ void AddSfm(CLI::App& app) {
                   "Face-aware recovery without --camera: focal length / longer image side")
       ->capture_default_str();
   cmd->callback([=]() {
-    if (o->face.model_path.empty() && std::getenv("FACEMVS_MODEL")) {
-      o->face.model_path = std::getenv("FACEMVS_MODEL");
-    }
-    if (o->face.model_path == "none") o->face.model_path.clear();
+    o->face.model_path = ResolveModelPath(o->face.model_path);
     StageTimer timer("sfm");
     const SfmSummary s = RunSfm(*o);
     Record(o->workspace,
@@ -493,11 +512,12 @@ void AddMask(CLI::App& app) {
   cmd->add_option("--cheek-depth", o->cheek_depth,
                   "Cheeks behind the jaw-line landmarks, fraction of the face width")
       ->capture_default_str();
-  cmd->add_option("--model", o->model_path,
+  AddModelOptions(cmd, &o->model_path,
                   "3DMM (HDF5) fitted to the 3D landmarks; its face region is the mask "
-                  "(default: the landmark hull)");
+                  "(--no-model: the landmark hull)");
   cmd->add_option("--region", o->model_region, "Face region of the model")->capture_default_str();
   cmd->callback([=]() {
+    o->model_path = ResolveModelPath(o->model_path);
     StageTimer timer("mask");
     const MaskSummary s = RunMaskStage(*o);
     Record(o->workspace,
@@ -618,7 +638,7 @@ void AddFit(CLI::App& app) {
   auto bench = std::make_shared<bool>(false);
   cmd->add_option("--workspace", o->workspace, "Workspace with landmarks3d.txt (and fused.ply)")
       ->required();
-  cmd->add_option("--model", o->model_path, "3DMM HDF5 file (default: $FACEMVS_MODEL)");
+  cmd->add_option("--model", o->model_path, ModelHelp("3DMM HDF5 file"));
   cmd->add_option("--scale-from", o->scale_from,
                   "model: rescale the workspace so the fitted model is metric; none")
       ->capture_default_str();
@@ -705,7 +725,7 @@ void AddRun(CLI::App& app) {
   cmd->add_option("--cameras-from", o->cameras_from, "colmap (structure from motion) or import")
       ->capture_default_str();
   cmd->add_option("--import", o->import_path, "With import: COLMAP model folder or transforms.json");
-  cmd->add_option("--model", o->model_path, "3DMM HDF5 (default: $FACEMVS_MODEL; none: no fit)");
+  AddModelOptions(cmd, &o->model_path, "3DMM HDF5: face-aware cameras, masks, fit, metric scale");
   cmd->add_option("--sfm-init", o->sfm_init,
                   "auto (COLMAP, then the face when COLMAP registers too few), colmap or "
                   "landmarks")
@@ -721,6 +741,7 @@ void AddRun(CLI::App& app) {
   cmd->add_option("--eval-masks", o->eval_masks_dir, "Masks (NAME.png) for image figures");
   cmd->add_option("--max-image-size", o->max_image_size, "Longer image side, px")
       ->capture_default_str();
+  cmd->footer(PipelineStagesHelp());
   cmd->callback([=]() {
     std::error_code ec;
     o->executable = std::filesystem::read_symlink("/proc/self/exe", ec).string();
@@ -730,9 +751,13 @@ void AddRun(CLI::App& app) {
       std::printf("%-10s %-60s %8.1f\n", st.name.c_str(), st.status.c_str(), st.seconds);
     }
     if (s.report.contains("images")) {
-      std::printf("held-out views: PSNR %.2f dB, SSIM %.4f (Embree)\n",
-                  s.report["images"]["psnr_mean"].get<double>(),
-                  s.report["images"]["ssim_mean"].get<double>());
+      std::printf(
+          "held-out views: PSNR %.2f dB, SSIM %.4f, %.1f %% of the masks covered "
+          "(%.2f dB on the covered pixels) (Embree)\n",
+          s.report["images"]["psnr_mean"].get<double>(),
+          s.report["images"]["ssim_mean"].get<double>(),
+          100 * s.report["images"].value("coverage_mean", 1.0),
+          s.report["images"].value("psnr_covered_mean", 0.0));
     }
     if (s.report.contains("geometry")) {
       std::printf("geometry: accuracy median %.3f mm, recall %.3f at 1 mm\n",
@@ -749,7 +774,7 @@ void AddBatch(CLI::App& app) {
   cmd->add_option("captures", o->captures_dir, "Folder whose sub-folders are captures")->required();
   cmd->add_option("--out", o->out_dir, "Folder of workspaces and summary.csv")->required();
   cmd->add_option("--jobs", o->jobs, "Captures run at the same time")->capture_default_str();
-  cmd->add_option("--model", o->run.model_path, "3DMM HDF5 (default: $FACEMVS_MODEL)");
+  AddModelOptions(cmd, &o->run.model_path, "3DMM HDF5 for every capture");
   cmd->add_option("--holdout", o->run.holdout, "Keep every K-th view for evaluation only")
       ->capture_default_str();
   cmd->add_option("--camera", o->run.camera_json, "camera.json for every capture");
@@ -760,13 +785,14 @@ void AddBatch(CLI::App& app) {
     o->run.executable = std::filesystem::read_symlink("/proc/self/exe", ec).string();
     const std::vector<BatchEntry> entries = RunBatch(*o);
     int failed = 0;
-    std::printf("%-24s %-7s %8s %9s %7s %9s\n", "capture", "status", "seconds", "PSNR dB", "SSIM",
-                "acc. mm");
+    std::printf("%-24s %-7s %8s %9s %7s %9s %9s\n", "capture", "status", "seconds", "PSNR dB",
+                "SSIM", "covered", "acc. mm");
     for (const BatchEntry& e : entries) {
       failed += e.status == "ok" ? 0 : 1;
-      std::printf("%-24s %-7s %8.1f %9s %7s %9s %s\n", e.name.c_str(), e.status.c_str(), e.seconds,
-                  e.has_images ? std::to_string(e.psnr).substr(0, 6).c_str() : "-",
+      std::printf("%-24s %-7s %8.1f %9s %7s %9s %9s %s\n", e.name.c_str(), e.status.c_str(),
+                  e.seconds, e.has_images ? std::to_string(e.psnr).substr(0, 6).c_str() : "-",
                   e.has_images ? std::to_string(e.ssim).substr(0, 6).c_str() : "-",
+                  e.has_images ? std::to_string(100 * e.coverage).substr(0, 5).c_str() : "-",
                   e.has_geometry ? std::to_string(e.accuracy_median_mm).substr(0, 6).c_str() : "-",
                   e.error.c_str());
     }
@@ -780,6 +806,9 @@ void AddDemo(CLI::App& app) {
   auto o = std::make_shared<DemoOptions>();
   cmd->add_option("--out", o->out_dir, "Output folder")->capture_default_str();
   cmd->add_option("--views", o->views, "Number of views")->capture_default_str();
+  AddModelOptions(cmd, &o->model_path,
+                  "3DMM whose identity is the subject and is fitted back (--no-model: the "
+                  "procedural head)");
   cmd->callback([=]() { RunDemo(*o); });
 }
 

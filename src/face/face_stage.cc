@@ -237,8 +237,12 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
 void MaskStageOptions::Check() const {
   if (workspace.empty()) ThrowError("mask needs --workspace.");
   if (!(cheek_depth >= 0 && cheek_depth <= 1)) ThrowError("--cheek-depth must be 0 to 1.");
-  if (!(max_yaw_deg > 0 && max_yaw_deg <= 90))
+  if (!(max_yaw_deg > 0 && max_yaw_deg <= 90)) {
     ThrowError("The mask's maximum yaw must be 0 to 90 degrees.");
+  }
+  if (!(model_max_yaw_deg > 0 && model_max_yaw_deg <= 180)) {
+    ThrowError("The model mask's maximum yaw must be 0 to 180 degrees.");
+  }
   mask.Check();
 }
 
@@ -332,7 +336,7 @@ MaskSummary RunMaskStage(const MaskStageOptions& o) {
     cv::Mat mask(photo.size(), CV_8U, cv::Scalar(0));  // no face seen in this view
     const double facing = framed ? (image.ProjectionCenter() - center).normalized().dot(forward) : -1;
     const Camera& camera = model.CameraOf(image);
-    if (region_model && facing >= std::cos(o.max_yaw_deg * M_PI / 180)) {
+    if (region_model && facing >= std::cos(o.model_max_yaw_deg * M_PI / 180)) {
       const RenderResult r = renderer->Render(camera, image.cam_from_world);
       cv::Mat region(photo.size(), CV_8U, cv::Scalar(0));
       for (int y = 0; y < region.rows; ++y) {

@@ -20,7 +20,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string ModelPath() { return std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5"; }
+std::string ModelPath() { return FACEMVS_MODEL_FILE; }
 
 struct Workspace {
   fs::path dir;
@@ -49,7 +49,7 @@ double YawDeg(const Image& image) {
 }
 
 TEST(Landmarks, SynthModelSubjects) {
-  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   for (uint32_t seed : {1u, 2u}) {
     const Workspace w = MakeCapture(seed);
     LandmarksStageOptions o;
@@ -171,7 +171,7 @@ TEST(Landmarks, SharedScanCapture) {
 // A second, larger face in one photo (a poster behind the subject): the stage keeps the face
 // that agrees with the other views.
 TEST(Landmarks, KeepsTheFaceConsistentAcrossViews) {
-  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   const Workspace w = MakeCapture(3);
   const fs::path target = w.dir / "images/view_010.png";
   cv::Mat photo = cv::imread(target.string());

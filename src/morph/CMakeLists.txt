@@ -4,6 +4,9 @@ facemvs_add_library(morph
   PRIVATE_DEPS ${HDF5_C_LIBRARIES} Ceres::ceres CGAL::CGAL OpenMP::OpenMP_CXX
     nlohmann_json::nlohmann_json)
 target_include_directories(facemvs_morph PRIVATE ${HDF5_C_INCLUDE_DIRS})
+target_compile_definitions(facemvs_morph PRIVATE
+  FACEMVS_SOURCE_MODEL="${FACEMVS_SHIPPED_MODEL}"
+  FACEMVS_INSTALLED_MODEL="${CMAKE_INSTALL_DATADIR}/facemvs/ict_face_light.h5")
 
 facemvs_add_test(morph morphable_model SOURCES morphable_model_test.cc DEPS facemvs_morph)
 facemvs_add_test(morph fit SOURCES fit_test.cc DEPS facemvs_morph Ceres::ceres CGAL::CGAL)

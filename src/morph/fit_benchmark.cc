@@ -12,7 +12,7 @@ namespace {
 
 const MorphableModel* Model() {
   static const MorphableModel* model = [] {
-    const std::string path = std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5";
+    const std::string path = ShippedModelPath();
     return FileExists(path) ? new MorphableModel(LoadMorphableModel(path)) : nullptr;
   }();
   return model;
@@ -20,7 +20,7 @@ const MorphableModel* Model() {
 
 void BM_Fit50kPoints(benchmark::State& state) {
   if (!Model()) {
-    state.SkipWithError("shared model not found; the benchmark needs ../shared/models");
+    state.SkipWithError("the shipped face model (models/ict_face_light.h5) was not found");
     return;
   }
   // 0.89 mm spacing gives about 50 000 points on the face region after the 20 % hole.

@@ -52,8 +52,8 @@ TriangleMesh FittedRegion(const fs::path& dir, const std::string& model_path) {
 
 TEST(FitCapture, SharedScan) {
   const std::string scan = Shared("scans/lee_perry_smith/head.obj");
-  const std::string model = Shared("models/ict_face_light.h5");
-  if (!FileExists(scan) || !FileExists(model)) GTEST_SKIP() << "shared scan or model not found";
+  const std::string model = std::string(FACEMVS_MODEL_FILE);
+  if (!FileExists(scan)) GTEST_SKIP() << "shared scan not found at " << scan;
   const fs::path dir = fs::temp_directory_path() / "fit_scan";
   SynthOptions s;
   s.out_dir = dir.string();
@@ -95,8 +95,8 @@ TEST(FitCapture, SharedScan) {
 }
 
 TEST(FitCapture, ModelSubjectWithScaledCameras) {
-  const std::string model = Shared("models/ict_face_light.h5");
-  if (!FileExists(model)) GTEST_SKIP() << "shared model not found at " << model;
+  const std::string model = std::string(FACEMVS_MODEL_FILE);
+  ASSERT_TRUE(FileExists(model)) << "the shipped model is missing: " << model;
   const fs::path dir = fs::temp_directory_path() / "fit_scaled";
   ModelSubjectOptions mo;
   mo.model_path = model;

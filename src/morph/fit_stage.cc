@@ -73,16 +73,11 @@ void ScaleWorkspace(const std::string& ws, double factor) {
 FitStageSummary RunFitStage(const FitStageOptions& o) {
   o.Check();
   const auto start = std::chrono::steady_clock::now();
-  std::string model_path = o.model_path;
+  const std::string model_path = ResolveModelPath(o.model_path);
   if (model_path.empty()) {
-    const char* env = std::getenv("FACEMVS_MODEL");
-    if (env) model_path = env;
-  }
-  if (model_path.empty()) {
-    ThrowError("fit needs a face model: pass --model FILE.h5 or set FACEMVS_MODEL.");
-  }
-  if (!FileExists(model_path)) {
-    ThrowError("fit: the face model '", model_path, "' does not exist.");
+    ThrowError(
+        "fit needs a face model: pass --model FILE.h5 (the shipped model was not found "
+        "and FACEMVS_MODEL is unset or 'none').");
   }
   MorphableModelOptions mo;
   const MorphableModel model = LoadMorphableModel(model_path, mo);

@@ -2,7 +2,9 @@
 
 #include <hdf5.h>
 
+#include <cstdlib>
 #include <cstring>
+#include <filesystem>
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
@@ -17,7 +19,7 @@ class H5File {
     H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors are reported by us
     if (!FileExists(path)) {
       ThrowError("Morphable model '", path, "' does not exist; pass --model with an HDF5 file ",
-                 "in the Basel Face Model 2017 layout (e.g. ../shared/models/ict_face_light.h5).");
+                 "in the Basel Face Model 2017 layout, or leave it out for the shipped model.");
     }
     if (H5Fis_hdf5(path.c_str()) <= 0) {
       ThrowError("Morphable model '", path, "' is not an HDF5 file; it is corrupt or of another ",
@@ -245,6 +247,35 @@ TriangleMesh MorphableModel::ToMesh(const Eigen::VectorXf& shape) const {
 bool MorphableModel::InRegion(const std::string& name, int v) const {
   auto it = regions.find(name);
   return it != regions.end() && v >= it->second.first && v < it->second.second;
+}
+
+std::string ShippedModelPath() {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  std::vector<fs::path> candidates;
+  if (!ec) {
+    candidates.push_back(exe.parent_path().parent_path() / FACEMVS_INSTALLED_MODEL);
+    candidates.push_back(exe.parent_path() / fs::path(FACEMVS_INSTALLED_MODEL).filename());
+  }
+  candidates.push_back(FACEMVS_SOURCE_MODEL);
+  for (const auto& c : candidates) {
+    if (fs::is_regular_file(c, ec)) return c.lexically_normal().string();
+  }
+  return "";
+}
+
+std::string ResolveModelPath(const std::string& requested) {
+  std::string path = requested;
+  const char* env = std::getenv("FACEMVS_MODEL");
+  if (path.empty() && env && *env) path = env;
+  if (path == "none") return "";
+  if (path.empty()) return ShippedModelPath();
+  if (!FileExists(path)) {
+    ThrowError("The face model '", path, "' does not exist; pass an HDF5 model with --model, ",
+               "or --no-model to run without one.");
+  }
+  return path;
 }
 
 }  // namespace facemvs

@@ -91,6 +91,11 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
     for (size_t i = 0; i < points.size(); ++i) {
       for (int k = 0; k < 3; ++k) data.at<float>(static_cast<int>(i), k) = static_cast<float>(points[i][k]);
     }
+    // FLANN's randomized tree shuffles and splits with cv::theRNG(), whose state is whatever
+    // the process did before (GrabCut in the holdout stage, which a resumed run may skip):
+    // seeded here, the tree, and so which of two equally near points is found first, is the
+    // same in a fresh run and a resumed one.
+    cv::theRNG().state = 0x5eed;
     cv::flann::Index index(data, cv::flann::KDTreeIndexParams(1));
     constexpr int kNeighbours = 8;
     cv::Mat idx, dist;

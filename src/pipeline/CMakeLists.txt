@@ -1,6 +1,6 @@
 facemvs_add_library(pipeline
   SOURCES versions.cc render_command.cc eval_command.cc camera_commands.cc demo.cc run.cc
-    batch.cc
+    run_report.cc batch.cc
   DEPS facemvs_core facemvs_render facemvs_morph facemvs_synth facemvs_eval facemvs_calib
        facemvs_sfm facemvs_face facemvs_mvs facemvs_mesh facemvs_texture
   PRIVATE_DEPS embree CGAL::CGAL ${HDF5_C_LIBRARIES})

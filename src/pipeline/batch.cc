@@ -50,6 +50,8 @@ BatchEntry RunOne(const BatchOptions& o, const std::string& name) {
       e.has_images = true;
       e.psnr = s.report["images"]["psnr_mean"].get<double>();
       e.ssim = s.report["images"]["ssim_mean"].get<double>();
+      e.coverage = s.report["images"].value("coverage_mean", 1.0);
+      e.psnr_covered = s.report["images"].value("psnr_covered_mean", e.psnr);
     }
     if (s.report.contains("geometry")) {
       e.has_geometry = true;
@@ -100,17 +102,24 @@ std::vector<BatchEntry> RunBatch(const BatchOptions& o) {
   for (auto& t : threads) t.join();
 
   std::ostringstream csv;
-  csv << "capture,status,seconds,psnr_db,ssim,accuracy_median_mm,error\n";
+  csv << "capture,status,seconds,psnr_db,ssim,coverage,psnr_covered_db,accuracy_median_mm,error\n";
   nlohmann::json json = nlohmann::json::array();
   for (const BatchEntry& e : entries) {
     csv << CsvField(e.name) << "," << e.status << "," << e.seconds << ","
         << (e.has_images ? std::to_string(e.psnr) : "") << ","
         << (e.has_images ? std::to_string(e.ssim) : "") << ","
+        << (e.has_images ? std::to_string(e.coverage) : "") << ","
+        << (e.has_images ? std::to_string(e.psnr_covered) : "") << ","
         << (e.has_geometry ? std::to_string(e.accuracy_median_mm) : "") << ","
         << CsvField(e.error) << "\n";
     nlohmann::json j = {{"capture", e.name}, {"status", e.status}, {"seconds", e.seconds},
                         {"error", e.error}};
-    if (e.has_images) j["psnr_db"] = e.psnr, j["ssim"] = e.ssim;
+    if (e.has_images) {
+      j["psnr_db"] = e.psnr;
+      j["ssim"] = e.ssim;
+      j["coverage"] = e.coverage;
+      j["psnr_covered_db"] = e.psnr_covered;
+    }
     if (e.has_geometry) j["accuracy_median_mm"] = e.accuracy_median_mm;
     json.push_back(j);
   }

@@ -19,32 +19,26 @@
 #include "facemvs/core/run_record.h"
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/core/subject.h"
-#include "facemvs/face/masks.h"
 #include "facemvs/eval/geometry_metrics.h"
 #include "facemvs/eval/report.h"
-#include "facemvs/render/renderer.h"
 #include "facemvs/face/face_stage.h"
+#include "facemvs/face/masks.h"
 #include "facemvs/mesh/reconstruct.h"
-#include "facemvs/texture/texture.h"
 #include "facemvs/morph/fit_stage.h"
+#include "facemvs/morph/morphable_model.h"
 #include "facemvs/mvs/depth_stage.h"
 #include "facemvs/mvs/fusion.h"
 #include "facemvs/pipeline/commands.h"
 #include "facemvs/pipeline/versions.h"
+#include "facemvs/render/renderer.h"
 #include "facemvs/sfm/sfm.h"
+#include "facemvs/texture/texture.h"
+#include "run_report.h"
 
 namespace facemvs {
 namespace {
 
 namespace fs = std::filesystem;
-
-struct Stage {
-  std::string name;
-  nlohmann::json options;             // a change reruns the stage
-  std::vector<std::string> inputs;    // files or folders whose change reruns it
-  std::vector<std::string> outputs;   // all must exist for the stage to count as done
-  std::function<std::string()> run;   // returns "" or "skipped: REASON"
-};
 
 fs::file_time_type NewestTime(const std::string& path) {
   std::error_code ec;
@@ -64,19 +58,6 @@ fs::file_time_type OldestOutputTime(const std::vector<std::string>& outputs) {
   return oldest;
 }
 
-bool UpToDate(const Stage& s, const nlohmann::json& state) {
-  if (s.outputs.empty() || !state.contains(s.name)) return false;
-  if (state[s.name].value("options", "") != s.options.dump()) return false;
-  for (const auto& o : s.outputs) {
-    if (!FileExists(o) && !DirExists(o)) return false;
-  }
-  const auto oldest = OldestOutputTime(s.outputs);
-  for (const auto& i : s.inputs) {
-    if (NewestTime(i) > oldest) return false;
-  }
-  return true;
-}
-
 std::vector<std::string> HoldoutNames(const SparseModel& model, int k) {
   std::vector<std::string> names;
   for (const auto& [id, image] : model.images) names.push_back(image.name);
@@ -88,25 +69,12 @@ std::vector<std::string> HoldoutNames(const SparseModel& model, int k) {
   return out;
 }
 
-// A colour-mapped PNG of a float map over its valid (> 0) values.
-void WriteColorMap(const cv::Mat& map, const std::string& path, int colormap) {
-  cv::Mat valid = map > 0;
-  double lo = 0, hi = 1;
-  cv::minMaxLoc(map, &lo, &hi, nullptr, nullptr, valid);
-  cv::Mat scaled;
-  map.convertTo(scaled, CV_8U, hi > lo ? 255.0 / (hi - lo) : 1, hi > lo ? -lo * 255.0 / (hi - lo) : 0);
-  cv::Mat color;
-  cv::applyColorMap(scaled, color, colormap);
-  color.setTo(cv::Scalar::all(0), valid == 0);
-  WriteImage(path, color);
-}
-
 // GrabCut subject masks of the held-out photos (cameras in `holdout`, photos in `images`),
 // seeded by the subject's sparse points of `sparse` (the subject as all cameras frame it);
 // a view where none can be made gets no file.
 void WriteSubjectMasks(const SparseModel& all_cameras, const SparseModel& holdout,
-                      const SparseModel& sparse, const std::string& images,
-                      const std::string& out_dir) {
+                       const SparseModel& sparse, const std::string& images,
+                       const std::string& out_dir) {
   SparseModel scene = all_cameras;
   scene.points3D = sparse.points3D;
   const std::vector<int64_t> ids = SubjectPointIds(scene, SubjectOptions());
@@ -120,19 +88,465 @@ void WriteSubjectMasks(const SparseModel& all_cameras, const SparseModel& holdou
       const Eigen::Vector3d p = image.cam_from_world * scene.points3D.at(pid).xyz;
       if (p.z() > 0) pixels.push_back(camera.Project(p));
     }
-    const cv::Mat mask = SubjectMask(ReadImage(JoinPath(images, image.name)), pixels,
-                                     SubjectMaskOptions());
+    const cv::Mat mask =
+        SubjectMask(ReadImage(JoinPath(images, image.name)), pixels, SubjectMaskOptions());
     if (!mask.empty()) WriteImage(JoinPath(out_dir, FileStem(image.name) + ".png"), mask);
   }
+}
+
+// What the stages of one run share.
+struct RunContext {
+  const RunOptions& o;
+  std::string model_path;   // resolved: "" is no model
+  std::string camera_json;  // given, or written by the calibrate stage
+  nlohmann::json report = nlohmann::json::object();
+
+  std::string at(const std::string& path) const { return JoinPath(o.workspace, path); }
+  // The held-out views follow from all cameras (written by the cameras stage, which a
+  // resumed run may skip).
+  std::vector<std::string> HeldOut() const {
+    return HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
+  }
+};
+
+using Paths = std::vector<std::string>;
+
+// One stage of `run`. A stage is up to date (and not run again) when its options are those
+// it last ran with, all its outputs exist and none of its inputs is newer than them.
+struct StageSpec {
+  const char* name;
+  const char* summary;                           // for `run --help`
+  nlohmann::json (*options)(const RunContext&);  // a change reruns the stage
+  Paths (*inputs)(const RunContext&);
+  Paths (*outputs)(const RunContext&);
+  // "" or why the stage does not apply to this run (checked before it runs).
+  std::string (*skip)(const RunContext&);
+  // "" or "ran: NOTE"; "skipped: REASON" when the work shows it does not apply.
+  std::string (*run)(RunContext&);
+};
+
+nlohmann::json NoOptions(const RunContext&) { return nlohmann::json::object(); }
+Paths NoPaths(const RunContext&) { return {}; }
+std::string Applies(const RunContext&) { return ""; }
+
+std::string RunCalibrate(RunContext& c) {
+  CalibrationOptions options;
+  options.images_dir = c.o.calibration_dir;
+  const CalibrationResult r = RunCalibration(options);
+  CreateDirs(c.at("calibration"));
+  WriteFileAtomic(c.at("calibration/camera.json"), r.ToJson(options).dump(2) + "\n");
+  return "";
+}
+
+// Splits all cameras into those the reconstruction sees (WS/sparse, without the held-out
+// views' observations) and the held-out ones (WS/eval/cameras_holdout).
+void SplitHeldOut(const RunContext& c) {
+  const SparseModel all = ReadSparseModel(c.at("sparse"));
+  WriteSparseModelText(all, c.at("eval/cameras_all"));
+  const std::vector<std::string> out = HoldoutNames(all, c.o.holdout);
+  const std::set<std::string> out_set(out.begin(), out.end());
+  SparseModel kept = all, held = all;
+  for (const auto& [id, image] : all.images) {
+    if (out_set.count(image.name)) {
+      kept.images.erase(id);
+    } else {
+      held.images.erase(id);
+    }
+  }
+  for (auto& [id, image] : kept.images) {
+    for (auto& p : image.points2D) p.point3D_id = -1;
+  }
+  // Points keep only the tracks of kept images; their 2D references are dropped.
+  for (auto& [pid, p] : kept.points3D) {
+    std::vector<TrackElement> track;
+    for (const auto& t : p.track) {
+      if (kept.images.count(t.image_id)) track.push_back(t);
+    }
+    p.track = track;
+  }
+  for (auto& [pid, p] : kept.points3D) {
+    for (const auto& t : p.track) {
+      auto& pts = kept.images.at(t.image_id).points2D;
+      if (t.point2D_idx < static_cast<int>(pts.size())) pts[t.point2D_idx].point3D_id = pid;
+    }
+  }
+  if (fs::exists(c.at("sparse/cameras.bin"))) {
+    for (const char* f : {"cameras.bin", "images.bin", "points3D.bin"}) {
+      fs::remove(c.at(std::string("sparse/") + f));
+    }
+  }
+  WriteSparseModelText(kept, c.at("sparse"));
+  held.points3D.clear();
+  for (auto& [id, image] : held.images) image.points2D.clear();
+  WriteSparseModelText(held, c.at("eval/cameras_holdout"));
+}
+
+std::string RunCameras(RunContext& c) {
+  const RunOptions& o = c.o;
+  std::string note;
+  std::error_code ec;
+  fs::remove(c.at("pose_sources.json"), ec);
+  if (o.cameras_from == "import") {
+    ImportOptions im;
+    im.workspace = o.workspace;
+    im.images_dir = o.images_dir;
+    if (FileExtensionLower(o.import_path) == ".json") {
+      im.transforms_path = o.import_path;
+    } else {
+      im.colmap_dir = o.import_path;
+    }
+    RunImport(im);
+  } else {
+    SfmOptions s;
+    s.images_dir = o.images_dir;
+    s.workspace = o.workspace;
+    s.camera_json = c.camera_json;
+    s.max_image_size = o.max_image_size;
+    s.face.model_path = c.model_path;
+    s.init = o.sfm_init;
+    const SfmSummary r = RunSfm(s);
+    if (r.registered < 3) {
+      ThrowError("run: structure from motion registered ", r.registered, " of ", r.images,
+                 " photos; at least 3 are needed.");
+    }
+    // Where each pose came from, for the report.
+    const nlohmann::json sources = {{"method", r.method},
+                                    {"colmap_registered", r.colmap_registered},
+                                    {"colmap_failure", r.colmap_failure},
+                                    {"views", r.source},
+                                    {"unregistered", r.unregistered},
+                                    {"left_out", r.left_out},
+                                    {"turned_deg", r.turned_deg}};
+    WriteFileAtomic(c.at("pose_sources.json"), sources.dump(2) + "\n");
+    if (r.method != "colmap") {
+      note =
+          StrCat("ran: face-aware recovery, ", r.face.from_landmarks.size(),
+                 " views from landmarks, ", r.face.from_features.size(), " from features",
+                 o.sfm_init == "landmarks" ? std::string(" (COLMAP not run)")
+                                           : StrCat("; COLMAP registered ", r.colmap_registered));
+    }
+  }
+  SplitHeldOut(c);
+  return note;
+}
+
+std::string RunLandmarks(RunContext& c) {
+  LandmarksStageOptions l;
+  l.workspace = c.o.workspace;
+  try {
+    RunLandmarksStage(l);
+  } catch (const Error& e) {
+    // No face, or a face in too few photos (a statue, a turned-away head): the capture is
+    // reconstructed as an object.
+    std::error_code ec;
+    fs::remove(c.at("landmarks3d.txt"), ec);
+    LogWarning("run: ", e.what(), " Reconstructing it as an object.");
+    return "skipped: no face capture (an object is reconstructed)";
+  }
+  return "";
+}
+
+std::string NeedsLandmarks(const RunContext& c) {
+  return FileExists(c.at("landmarks3d.txt")) ? "" : "no landmarks";
+}
+
+std::string RunMask(RunContext& c) {
+  MaskStageOptions m;
+  m.workspace = c.o.workspace;
+  m.model_path = c.model_path;
+  const MaskSummary s = RunMaskStage(m);
+  return s.from_model || c.model_path.empty()
+             ? ""
+             : "ran: landmark hull (the model could not be fitted)";
+}
+
+std::string HoldoutApplies(const RunContext& c) {
+  std::error_code ec;
+  fs::remove_all(c.at("eval/masks"), ec);  // never measure with an earlier run's masks
+  if (!c.o.eval_masks_dir.empty()) return "--eval-masks given";
+  if (c.HeldOut().empty()) return "no held-out views (--holdout)";
+  return "";
+}
+
+// Evaluation masks of the held-out photos, from their cameras and what the other views give
+// (3D landmarks, or sparse points), never from the reconstruction being measured: face masks
+// where the held-out view sees the face; the subject's GrabCut mask where it does not (or
+// without landmarks); the whole photo where neither can be made.
+std::string RunHoldout(RunContext& c) {
+  SparseModel rest = ReadSparseModelText(c.at("eval/cameras_holdout"));
+  const auto has_mask = [&](const Image& image) {
+    const std::string path = c.at("eval/masks/" + FileStem(image.name) + ".png");
+    return FileExists(path) && cv::countNonZero(ReadGrayImage(path)) > 0;
+  };
+  const auto drop_masked = [&]() {
+    for (auto it = rest.images.begin(); it != rest.images.end();) {
+      it = has_mask(it->second) ? rest.images.erase(it) : std::next(it);
+    }
+  };
+  const size_t total = rest.images.size();
+  if (FileExists(c.at("landmarks3d.txt"))) {
+    MaskStageOptions m;
+    m.workspace = c.o.workspace;
+    m.model_path = c.model_path;
+    m.sparse_dir = c.at("eval/cameras_holdout");
+    m.out_dir = c.at("eval/masks");
+    m.require_any = false;
+    RunMaskStage(m);
+    drop_masked();
+  }
+  const size_t faces = total - rest.images.size();
+  if (!rest.images.empty()) {
+    WriteSubjectMasks(ReadSparseModelText(c.at("eval/cameras_all")), rest,
+                      ReadSparseModel(c.at("sparse")), c.at("images"), c.at("eval/masks"));
+    drop_masked();
+  }
+  const size_t whole = rest.images.size();
+  for (const auto& [id, image] : rest.images) {
+    const Camera& camera = rest.CameraOf(image);
+    CreateDirs(c.at("eval/masks"));
+    WriteImage(c.at("eval/masks/" + FileStem(image.name) + ".png"),
+               cv::Mat(camera.height, camera.width, CV_8U, cv::Scalar(255)));
+  }
+  return StrCat("ran: ", faces, " face masks, ", total - faces - whole,
+                " subject masks (GrabCut from sparse points), ", whole, " whole photos");
+}
+
+std::string RunDepth(RunContext& c) {
+  DepthStageOptions d;
+  d.workspace = c.o.workspace;
+  d.max_image_size = c.o.max_image_size;
+  RunDepthStage(d);
+  return "";
+}
+
+std::string RunFuse(RunContext& c) {
+  FusionOptions f;
+  f.workspace = c.o.workspace;
+  RunFusion(f);
+  return "";
+}
+
+std::string FitApplies(const RunContext& c) {
+  if (c.model_path.empty()) {
+    std::error_code ec;
+    fs::remove(c.at("fused_regularized.ply"), ec);  // from an earlier run with a model
+    return "no face model (--no-model, or none found)";
+  }
+  return NeedsLandmarks(c);
+}
+
+std::string RunFit(RunContext& c) {
+  FitStageOptions f;
+  f.workspace = c.o.workspace;
+  f.model_path = c.model_path;
+  RunFitStage(f);
+  return "";
+}
+
+std::string RunMesh(RunContext& c) {
+  if (!c.o.executable.empty()) {
+    // CGAL's reconstructions break ties by heap address, so the mesh depends on the
+    // allocations made before it. A fresh process that sees the same arguments whatever the
+    // workspace's path (it runs inside it) makes that history, and so the mesh, reproducible.
+    CreateDirs(c.at("logs"));
+    ProcessOptions p;
+    p.log_path = c.at("logs/mesh.log");
+    p.working_directory = c.o.workspace;
+    const int status = RunProcess({c.o.executable, "mesh", "--workspace", "."}, p);
+    if (status != 0) {
+      ThrowError("run: the mesh stage failed (exit status ", status, "); see '", p.log_path, "'.");
+    }
+    return "";
+  }
+  MeshStageOptions m;
+  m.workspace = c.o.workspace;
+  RunMeshStage(m);
+  return "";
+}
+
+std::string RunTexture(RunContext& c) {
+  TextureStageOptions t;
+  t.workspace = c.o.workspace;
+  RunTextureStage(t);
+  return "";
+}
+
+std::string NeedsHeldOut(const RunContext& c) {
+  return c.HeldOut().empty() ? "no held-out views (--holdout)" : "";
+}
+
+std::string RunRenders(RunContext& c) {
+  for (RendererType type : {RendererType::kEmbree, RendererType::kOSMesa}) {
+    RenderCommandOptions r;
+    r.mesh_path = c.at("texture/face.obj");
+    r.sparse_dir = c.at("eval/cameras_holdout");
+    r.out_dir = c.at(std::string("eval/renders_") + RendererTypeName(type));
+    r.renderer = type;
+    r.render.unlit = true;  // the texture holds the photos' shading
+    RunRender(r);
+  }
+  return "";
+}
+
+std::string RunEvalStage(RunContext& c) {
+  const RunOptions& o = c.o;
+  const std::vector<std::string> holdout = c.HeldOut();
+  if (!holdout.empty()) {
+    for (const char* name : {"embree", "osmesa"}) {
+      EvalCommandOptions e;
+      e.photos_dir = c.at("images");
+      e.renders_dir = c.at(std::string("eval/renders_") + name);
+      e.masks_dir = o.eval_masks_dir;
+      if (e.masks_dir.empty() && DirExists(c.at("eval/masks"))) e.masks_dir = c.at("eval/masks");
+      e.holdout = holdout;
+      e.out_json = c.at(std::string("eval/images_") + name + ".json");
+      c.report[std::string("images_") + name] = RunEval(e)["images"];
+    }
+    c.report["images"] = c.report["images_embree"];
+  }
+  if (!o.reference_mesh.empty()) {
+    EvalCommandOptions e;
+    e.reference_mesh = o.reference_mesh;
+    e.target = c.at("mesh/mesh.ply");
+    e.cameras_dir = c.at("eval/cameras_all");
+    if (!o.reference_cameras.empty()) {
+      e.cameras_dir = o.reference_cameras;
+      e.align = "cameras";
+      e.estimated_cameras_dir = c.at("eval/cameras_all");
+    }
+    e.out_json = c.at("eval/geometry.json");
+    c.report["geometry"] = RunEval(e)["geometry"];
+  }
+  return "";
+}
+
+// The report is written after the loop (it lists every stage's status).
+std::string RunReportStage(RunContext&) { return ""; }
+
+// The pipeline, in order: the one place a stage is declared.
+const std::vector<StageSpec>& Stages() {
+  static const std::vector<StageSpec> stages = {
+      {"calibrate", "chessboard photos (--calibration) -> calibration/camera.json",
+       [](const RunContext& c) -> nlohmann::json {
+         return {{"dir", c.o.calibration_dir}};
+       },
+       [](const RunContext& c) -> Paths { return {c.o.calibration_dir}; },
+       [](const RunContext& c) -> Paths { return {c.at("calibration/camera.json")}; },
+       [](const RunContext& c) -> std::string {
+         return c.o.calibration_dir.empty() ? "no chessboard photos given" : "";
+       },
+       RunCalibrate},
+      {"cameras", "structure from motion (or --import) -> sparse/, eval/cameras_holdout/",
+       [](const RunContext& c) -> nlohmann::json {
+         return {{"from", c.o.cameras_from}, {"import", c.o.import_path}, {"camera", c.camera_json},
+                 {"holdout", c.o.holdout},   {"model", c.model_path},     {"init", c.o.sfm_init}};
+       },
+       [](const RunContext& c) -> Paths { return {c.o.images_dir}; },
+       [](const RunContext& c) -> Paths {
+         return {c.at("sparse/cameras.txt"), c.at("eval/cameras_all/cameras.txt")};
+       },
+       Applies, RunCameras},
+      {"landmarks", "68 face landmarks per view, triangulated -> landmarks3d.txt", NoOptions,
+       [](const RunContext& c) -> Paths { return {c.at("sparse")}; },
+       [](const RunContext& c) -> Paths { return {c.at("landmarks3d.txt")}; }, Applies,
+       RunLandmarks},
+      {"mask", "face masks from the model's face region or the landmark hull -> masks/",
+       [](const RunContext& c) -> nlohmann::json {
+         return {{"model", c.model_path}};
+       },
+       [](const RunContext& c) -> Paths { return {c.at("landmarks3d.txt")}; },
+       [](const RunContext& c) -> Paths { return {c.at("masks")}; }, NeedsLandmarks, RunMask},
+      {"holdout", "evaluation masks of the held-out photos -> eval/masks/",
+       [](const RunContext& c) -> nlohmann::json {
+         return {{"model", c.model_path}, {"masks", c.o.eval_masks_dir}};
+       },
+       [](const RunContext& c) -> Paths {
+         return {c.at("eval/cameras_holdout"), c.at("landmarks3d.txt"), c.at("sparse")};
+       },
+       [](const RunContext& c) -> Paths { return {c.at("eval/masks")}; }, HoldoutApplies,
+       RunHoldout},
+      {"depth", "PatchMatch depth and normal maps -> dense/stereo/",
+       [](const RunContext& c) -> nlohmann::json {
+         return {{"max_image_size", c.o.max_image_size}};
+       },
+       [](const RunContext& c) -> Paths {
+         return {c.at("sparse"), c.at("masks")};
+       },
+       [](const RunContext& c) -> Paths { return {c.at("dense/stereo/fusion.cfg")}; }, Applies,
+       RunDepth},
+      {"fuse", "consistent depths fused into a point cloud -> fused.ply", NoOptions,
+       [](const RunContext& c) -> Paths { return {c.at("dense/stereo/fusion.cfg")}; },
+       [](const RunContext& c) -> Paths { return {c.at("fused.ply")}; }, Applies, RunFuse},
+      {"fit", "3DMM fit, regularized cloud, metric scale -> fit/, fused_regularized.ply",
+       [](const RunContext& c) -> nlohmann::json {
+         return {{"model", c.model_path}};
+       },
+       [](const RunContext& c) -> Paths {
+         return {c.at("fused.ply"), c.at("landmarks3d.txt")};
+       },
+       [](const RunContext& c) -> Paths { return {c.at("fit/fit.json")}; }, FitApplies, RunFit},
+      {"mesh", "CGAL surface of the cloud -> mesh/mesh.ply", NoOptions,
+       [](const RunContext& c) -> Paths {
+         return {c.at("fused.ply"), c.at("fused_regularized.ply")};
+       },
+       [](const RunContext& c) -> Paths { return {c.at("mesh/mesh.ply")}; }, Applies, RunMesh},
+      {"texture", "multi-view texture atlas -> texture/face.{obj,png,glb}", NoOptions,
+       [](const RunContext& c) -> Paths {
+         return {c.at("mesh/mesh.ply"), c.at("fit/face_3dmm.obj")};
+       },
+       [](const RunContext& c) -> Paths {
+         return {c.at("texture/face.obj"), c.at("texture/face.glb")};
+       },
+       Applies, RunTexture},
+      {"render", "the held-out views rendered (Embree, OSMesa) -> eval/renders_*/", NoOptions,
+       [](const RunContext& c) -> Paths {
+         return {c.at("texture/face.obj"), c.at("eval/cameras_holdout")};
+       },
+       [](const RunContext& c) -> Paths {
+         return {c.at("eval/renders_embree"), c.at("eval/renders_osmesa")};
+       },
+       NeedsHeldOut, RunRenders},
+      {"eval", "held-out PSNR / SSIM / coverage, geometry against --reference", NoOptions, NoPaths,
+       NoPaths, Applies, RunEvalStage},
+      {"report", "figures and the page -> eval/report.{json,html}", NoOptions, NoPaths, NoPaths,
+       Applies, RunReportStage},
+  };
+  return stages;
+}
+
+bool UpToDate(const StageSpec& s, const RunContext& c, const nlohmann::json& state) {
+  const Paths outputs = s.outputs(c);
+  if (outputs.empty() || !state.contains(s.name)) return false;
+  if (state[s.name].value("options", "") != s.options(c).dump()) return false;
+  for (const auto& o : outputs) {
+    if (!FileExists(o) && !DirExists(o)) return false;
+  }
+  const auto oldest = OldestOutputTime(outputs);
+  for (const auto& i : s.inputs(c)) {
+    if (NewestTime(i) > oldest) return false;
+  }
+  return true;
 }
 
 }  // namespace
 
 const std::vector<std::string>& PipelineStages() {
-  static const std::vector<std::string> stages = {
-      "calibrate", "cameras", "landmarks", "mask",   "holdout", "depth", "fuse",
-      "fit",       "mesh",    "texture",   "render", "eval",    "report"};
-  return stages;
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> n;
+    for (const StageSpec& s : Stages()) n.push_back(s.name);
+    return n;
+  }();
+  return names;
+}
+
+std::string PipelineStagesHelp() {
+  std::string help = "Stages, in order (--from / --to):\n";
+  for (const StageSpec& s : Stages()) {
+    const std::string name = s.name;
+    help += StrCat("  ", name, std::string(name.size() < 11 ? 11 - name.size() : 1, ' '), s.summary,
+                   "\n");
+  }
+  return help;
 }
 
 void RunOptions::Check() const {
@@ -154,8 +568,9 @@ void RunOptions::Check() const {
   const auto& stages = PipelineStages();
   for (const std::string* s : {&from_stage, &to_stage}) {
     if (!s->empty() && std::find(stages.begin(), stages.end(), *s) == stages.end()) {
-      ThrowError("Unknown stage '", *s, "'; stages are calibrate, cameras, landmarks, mask, ",
-                 "holdout, depth, fuse, fit, mesh, texture, render, eval, report.");
+      std::string names;
+      for (const auto& n : stages) names += (names.empty() ? "" : ", ") + n;
+      ThrowError("Unknown stage '", *s, "'; stages are ", names, ".");
     }
   }
 }
@@ -168,328 +583,25 @@ RunSummary RunPipeline(const RunOptions& o) {
     std::error_code ec;
     std::vector<fs::path> stale;
     for (const auto& e : fs::recursive_directory_iterator(o.workspace, ec)) {
-      if (e.is_regular_file(ec) && e.path().filename().string().find(".tmp.") != std::string::npos) {
+      if (e.is_regular_file(ec) &&
+          e.path().filename().string().find(".tmp.") != std::string::npos) {
         stale.push_back(e.path());
       }
     }
     for (const auto& p : stale) fs::remove(p, ec);
   }
-  const std::string ws = o.workspace;
-  const auto at = [&](const std::string& p) { return JoinPath(ws, p); };
-  std::string model_path = o.model_path;
-  if (model_path.empty() && std::getenv("FACEMVS_MODEL")) model_path = std::getenv("FACEMVS_MODEL");
-  if (model_path == "none") model_path.clear();
+  RunContext c{o, ResolveModelPath(o.model_path), o.camera_json};
+  if (!o.calibration_dir.empty()) c.camera_json = c.at("calibration/camera.json");
   const nlohmann::json versions = BuildVersions();
-  const nlohmann::json run_options = {
-      {"images", o.images_dir}, {"calibration", o.calibration_dir}, {"camera", o.camera_json},
-      {"cameras_from", o.cameras_from}, {"import", o.import_path}, {"model", model_path},
-      {"holdout", o.holdout}, {"reference", o.reference_mesh}, {"max_image_size", o.max_image_size}};
-  std::string camera_json = o.camera_json;
-  if (!o.calibration_dir.empty()) camera_json = at("calibration/camera.json");
-  // The held-out views follow from all cameras (written by the cameras stage, which a
-  // resumed run may skip).
-  const auto held_out = [&]() {
-    return HoldoutNames(ReadSparseModelText(at("eval/cameras_all")), o.holdout);
-  };
-  std::vector<std::string> holdout;
-  RunSummary summary;
-
-  std::vector<Stage> stages;
-  stages.push_back({"calibrate", {{"dir", o.calibration_dir}}, {o.calibration_dir},
-                    {at("calibration/camera.json")}, [&]() -> std::string {
-                      if (o.calibration_dir.empty()) return "skipped: no chessboard photos given";
-                      CalibrationOptions c;
-                      c.images_dir = o.calibration_dir;
-                      const CalibrationResult r = RunCalibration(c);
-                      CreateDirs(at("calibration"));
-                      WriteFileAtomic(at("calibration/camera.json"), r.ToJson(c).dump(2) + "\n");
-                      return "";
-                    }});
-  stages.push_back(
-      {"cameras",
-       {{"from", o.cameras_from},
-        {"import", o.import_path},
-        {"camera", camera_json},
-        {"holdout", o.holdout},
-        {"model", model_path},
-        {"init", o.sfm_init}},
-       {o.images_dir},
-       {at("sparse/cameras.txt"), at("eval/cameras_all/cameras.txt")},
-       [&]() -> std::string {
-         std::string note;
-         std::error_code ec;
-         fs::remove(at("pose_sources.json"), ec);
-         if (o.cameras_from == "import") {
-           ImportOptions im;
-           im.workspace = ws;
-           im.images_dir = o.images_dir;
-           if (FileExtensionLower(o.import_path) == ".json") {
-             im.transforms_path = o.import_path;
-           } else {
-             im.colmap_dir = o.import_path;
-           }
-           RunImport(im);
-         } else {
-           SfmOptions s;
-           s.images_dir = o.images_dir;
-           s.workspace = ws;
-           s.camera_json = camera_json;
-           s.max_image_size = o.max_image_size;
-           s.face.model_path = model_path;
-           s.init = o.sfm_init;
-           const SfmSummary r = RunSfm(s);
-           if (r.registered < 3) {
-             ThrowError("run: structure from motion registered ", r.registered, " of ", r.images,
-                        " photos; at least 3 are needed.");
-           }
-           // Where each pose came from, for the report.
-           nlohmann::json sources = {{"method", r.method},
-                                     {"colmap_registered", r.colmap_registered},
-                                     {"colmap_failure", r.colmap_failure},
-                                     {"views", r.source},
-                                     {"unregistered", r.unregistered}};
-           WriteFileAtomic(at("pose_sources.json"), sources.dump(2) + "\n");
-           if (r.method != "colmap") {
-             note = StrCat("ran: face-aware recovery, ", r.face.from_landmarks.size(),
-                           " views from landmarks, ", r.face.from_features.size(), " from features",
-                           o.sfm_init == "landmarks"
-                               ? std::string(" (COLMAP not run)")
-                               : StrCat("; COLMAP registered ", r.colmap_registered));
-           }
-         }
-         // All cameras are kept for evaluation; the reconstruction sees the others only.
-         SparseModel all = ReadSparseModel(at("sparse"));
-         WriteSparseModelText(all, at("eval/cameras_all"));
-         SparseModel kept = all;
-         const std::vector<std::string> out = HoldoutNames(all, o.holdout);
-         const std::set<std::string> out_set(out.begin(), out.end());
-         SparseModel held = all;
-         for (const auto& [id, image] : all.images) {
-           if (out_set.count(image.name)) {
-             kept.images.erase(id);
-           } else {
-             held.images.erase(id);
-           }
-         }
-         for (auto& [id, image] : kept.images) {
-           for (auto& p : image.points2D) p.point3D_id = -1;
-         }
-         // Points keep only the tracks of kept images; their 2D references are dropped.
-         for (auto& [pid, p] : kept.points3D) {
-           std::vector<TrackElement> track;
-           for (const auto& t : p.track) {
-             if (kept.images.count(t.image_id)) track.push_back(t);
-           }
-           p.track = track;
-         }
-         for (auto& [pid, p] : kept.points3D) {
-           for (const auto& t : p.track) {
-             auto& pts = kept.images.at(t.image_id).points2D;
-             if (t.point2D_idx < static_cast<int>(pts.size())) pts[t.point2D_idx].point3D_id = pid;
-           }
-         }
-         if (fs::exists(at("sparse/cameras.bin"))) {
-           for (const char* f : {"cameras.bin", "images.bin", "points3D.bin"})
-             fs::remove(at(std::string("sparse/") + f));
-         }
-         WriteSparseModelText(kept, at("sparse"));
-         held.points3D.clear();
-         for (auto& [id, image] : held.images) image.points2D.clear();
-         WriteSparseModelText(held, at("eval/cameras_holdout"));
-         return note;
-       }});
-  stages.push_back({"landmarks", {}, {at("sparse")}, {at("landmarks3d.txt")}, [&]() -> std::string {
-                      LandmarksStageOptions l;
-                      l.workspace = ws;
-                      try {
-                        RunLandmarksStage(l);
-                      } catch (const Error& e) {
-                        // No face, or a face in too few photos (a statue, a turned-away head):
-                        // the capture is reconstructed as an object.
-                        std::error_code ec;
-                        fs::remove(at("landmarks3d.txt"), ec);
-                        LogWarning("run: ", e.what(), " Reconstructing it as an object.");
-                        return "skipped: no face capture (an object is reconstructed)";
-                      }
-                      return "";
-                    }});
-  stages.push_back({"mask",
-                    {{"model", model_path}},
-                    {at("landmarks3d.txt")},
-                    {at("masks")},
-                    [&]() -> std::string {
-                      if (!FileExists(at("landmarks3d.txt"))) return "skipped: no landmarks";
-                      MaskStageOptions m;
-                      m.workspace = ws;
-                      m.model_path = model_path;
-                      const MaskSummary s = RunMaskStage(m);
-                      return s.from_model || model_path.empty()
-                                 ? ""
-                                 : "ran: landmark hull (the model could not be fitted)";
-                    }});
-  // Evaluation masks of the held-out photos, from their cameras and what the other views
-  // give (3D landmarks, or sparse points), never from the reconstruction being measured.
-  stages.push_back({"holdout",
-                    {{"model", model_path}, {"masks", o.eval_masks_dir}},
-                    {at("eval/cameras_holdout"), at("landmarks3d.txt"), at("sparse")},
-                    {at("eval/masks")},
-                    [&]() -> std::string {
-                      std::error_code ec;
-                      fs::remove_all(at("eval/masks"), ec);
-                      if (!o.eval_masks_dir.empty()) return "skipped: --eval-masks given";
-                      holdout = held_out();
-                      if (holdout.empty()) return "skipped: no held-out views (--holdout)";
-                      // Face masks where the held-out view sees the face; the subject's
-                      // GrabCut mask where it does not (or without landmarks); the whole
-                      // photo where neither can be made.
-                      SparseModel rest = ReadSparseModelText(at("eval/cameras_holdout"));
-                      const auto has_mask = [&](const Image& image) {
-                        const std::string path = at("eval/masks/" + FileStem(image.name) + ".png");
-                        return FileExists(path) && cv::countNonZero(ReadGrayImage(path)) > 0;
-                      };
-                      const auto drop_masked = [&]() {
-                        for (auto it = rest.images.begin(); it != rest.images.end();) {
-                          it = has_mask(it->second) ? rest.images.erase(it) : std::next(it);
-                        }
-                      };
-                      const size_t total = rest.images.size();
-                      if (FileExists(at("landmarks3d.txt"))) {
-                        MaskStageOptions m;
-                        m.workspace = ws;
-                        m.model_path = model_path;
-                        m.sparse_dir = at("eval/cameras_holdout");
-                        m.out_dir = at("eval/masks");
-                        m.require_any = false;
-                        RunMaskStage(m);
-                        drop_masked();
-                      }
-                      const size_t faces = total - rest.images.size();
-                      if (!rest.images.empty()) {
-                        WriteSubjectMasks(ReadSparseModelText(at("eval/cameras_all")), rest,
-                                          ReadSparseModel(at("sparse")), at("images"),
-                                          at("eval/masks"));
-                        drop_masked();
-                      }
-                      const size_t whole = rest.images.size();
-                      for (const auto& [id, image] : rest.images) {
-                        const Camera& camera = rest.CameraOf(image);
-                        CreateDirs(at("eval/masks"));
-                        WriteImage(at("eval/masks/" + FileStem(image.name) + ".png"),
-                                   cv::Mat(camera.height, camera.width, CV_8U, cv::Scalar(255)));
-                      }
-                      return StrCat("ran: ", faces, " face masks, ", total - faces - whole,
-                                    " subject masks (GrabCut from sparse points), ", whole,
-                                    " whole photos");
-                    }});
-  stages.push_back({"depth", {{"max_image_size", o.max_image_size}},
-                    {at("sparse"), at("masks")},
-                    {at("dense/stereo/fusion.cfg")}, [&]() -> std::string {
-                      DepthStageOptions d;
-                      d.workspace = ws;
-                      d.max_image_size = o.max_image_size;
-                      RunDepthStage(d);
-                      return "";
-                    }});
-  stages.push_back({"fuse", {}, {at("dense/stereo/fusion.cfg")}, {at("fused.ply")},
-                    [&]() -> std::string {
-                      FusionOptions f;
-                      f.workspace = ws;
-                      RunFusion(f);
-                      return "";
-                    }});
-  stages.push_back({"fit", {{"model", model_path}}, {at("fused.ply"), at("landmarks3d.txt")},
-                    {at("fit/fit.json")}, [&]() -> std::string {
-                      if (model_path.empty()) {
-                        LogInfo("run: no face model (--model or FACEMVS_MODEL); fit skipped");
-                        fs::remove(at("fused_regularized.ply"));  // from an earlier run with one
-                        return "skipped: no face model given";
-                      }
-                      if (!FileExists(at("landmarks3d.txt"))) return "skipped: no landmarks";
-                      FitStageOptions f;
-                      f.workspace = ws;
-                      f.model_path = model_path;
-                      RunFitStage(f);
-                      return "";
-                    }});
-  stages.push_back({"mesh", {}, {at("fused.ply"), at("fused_regularized.ply")},
-                    {at("mesh/mesh.ply")}, [&]() -> std::string {
-                      if (!o.executable.empty()) {
-                        // CGAL's reconstructions break ties by heap address, so the mesh
-                        // depends on the allocations made before it. A fresh process that
-                        // sees the same arguments whatever the workspace's path (it runs
-                        // inside it) makes that history, and so the mesh, reproducible.
-                        CreateDirs(at("logs"));
-                        ProcessOptions p;
-                        p.log_path = at("logs/mesh.log");
-                        p.working_directory = ws;
-                        const int status = RunProcess({o.executable, "mesh", "--workspace", "."}, p);
-                        if (status != 0) {
-                          ThrowError("run: the mesh stage failed (exit status ", status, "); see '",
-                                     p.log_path, "'.");
-                        }
-                        return "";
-                      }
-                      MeshStageOptions m;
-                      m.workspace = ws;
-                      RunMeshStage(m);
-                      return "";
-                    }});
-  stages.push_back({"texture", {}, {at("mesh/mesh.ply"), at("fit/face_3dmm.obj")},
-                    {at("texture/face.obj"), at("texture/face.glb")}, [&]() -> std::string {
-                      TextureStageOptions t;
-                      t.workspace = ws;
-                      RunTextureStage(t);
-                      return "";
-                    }});
-  stages.push_back({"render", {}, {at("texture/face.obj"), at("eval/cameras_holdout")},
-                    {at("eval/renders_embree"), at("eval/renders_osmesa")}, [&]() -> std::string {
-                      holdout = held_out();
-                      if (holdout.empty()) return "skipped: no held-out views (--holdout)";
-                      for (RendererType type : {RendererType::kEmbree, RendererType::kOSMesa}) {
-                        RenderCommandOptions r;
-                        r.mesh_path = at("texture/face.obj");
-                        r.sparse_dir = at("eval/cameras_holdout");
-                        r.out_dir = at(std::string("eval/renders_") + RendererTypeName(type));
-                        r.renderer = type;
-                        r.render.unlit = true;  // the texture holds the photos' shading
-                        RunRender(r);
-                      }
-                      return "";
-                    }});
-  nlohmann::json report = nlohmann::json::object();
-  stages.push_back({"eval", {}, {}, {}, [&]() -> std::string {
-                      holdout = held_out();
-                      if (!holdout.empty()) {
-                        for (const char* name : {"embree", "osmesa"}) {
-                          EvalCommandOptions e;
-                          e.photos_dir = at("images");
-                          e.renders_dir = at(std::string("eval/renders_") + name);
-                          e.masks_dir = o.eval_masks_dir;
-                          if (e.masks_dir.empty() && DirExists(at("eval/masks"))) {
-                            e.masks_dir = at("eval/masks");
-                          }
-                          e.holdout = holdout;
-                          e.out_json = at(std::string("eval/images_") + name + ".json");
-                          report[std::string("images_") + name] = RunEval(e)["images"];
-                        }
-                        report["images"] = report["images_embree"];
-                      }
-                      if (!o.reference_mesh.empty()) {
-                        EvalCommandOptions e;
-                        e.reference_mesh = o.reference_mesh;
-                        e.target = at("mesh/mesh.ply");
-                        e.cameras_dir = at("eval/cameras_all");
-                        if (!o.reference_cameras.empty()) {
-                          e.cameras_dir = o.reference_cameras;
-                          e.align = "cameras";
-                          e.estimated_cameras_dir = at("eval/cameras_all");
-                        }
-                        e.out_json = at("eval/geometry.json");
-                        report["geometry"] = RunEval(e)["geometry"];
-                      }
-                      return "";
-                    }});
-  stages.push_back({"report", {}, {}, {}, [&]() -> std::string { return ""; }});
+  const nlohmann::json run_options = {{"images", o.images_dir},
+                                      {"calibration", o.calibration_dir},
+                                      {"camera", o.camera_json},
+                                      {"cameras_from", o.cameras_from},
+                                      {"import", o.import_path},
+                                      {"model", c.model_path},
+                                      {"holdout", o.holdout},
+                                      {"reference", o.reference_mesh},
+                                      {"max_image_size", o.max_image_size}};
 
   // Which stages this call may run.
   const auto& names = PipelineStages();
@@ -498,173 +610,51 @@ RunSummary RunPipeline(const RunOptions& o) {
     return it == names.end() ? fallback : static_cast<size_t>(it - names.begin());
   };
   const size_t first = index_of(o.from_stage, 0), last = index_of(o.to_stage, names.size() - 1);
-  const std::string state_path = at("run_state.json");
+  const std::string state_path = c.at("run_state.json");
   nlohmann::json state = FileExists(state_path)
                              ? nlohmann::json::parse(ReadFileToString(state_path), nullptr, false)
                              : nlohmann::json::object();
   if (state.is_discarded()) state = nlohmann::json::object();
-  for (size_t i = 0; i < stages.size(); ++i) {
-    Stage& s = stages[i];
+  RunSummary summary;
+  for (size_t i = 0; i < Stages().size(); ++i) {
+    const StageSpec& s = Stages()[i];
     StageStatus st{s.name, "", 0};
     if (i < first || i > last) {
       st.status = "skipped: outside --from/--to";
       summary.stages.push_back(st);
       continue;
     }
-    if (!o.force && UpToDate(s, state)) {
+    if (!o.force && UpToDate(s, c, state)) {
       st.status = "up to date";
       LogInfo("run: ", s.name, " is up to date");
       summary.stages.push_back(st);
       continue;
     }
+    const std::string reason = s.skip(c);
+    if (!reason.empty()) {
+      st.status = "skipped: " + reason;
+      LogInfo("run: ", s.name, " skipped: ", reason);
+      summary.stages.push_back(st);
+      continue;
+    }
     LogInfo("run: ", s.name);
     StageTimer timer(s.name);
-    const std::string result = s.run();
+    const std::string result = s.run(c);
     const nlohmann::json record = timer.Stop();
     st.seconds = record.value("wall_s", 0.0);
     st.status = result.empty() ? "ran" : result;
-    AppendRunRecord(ws, versions, run_options, record);
-    if (result.empty()) {
-      state[s.name] = {{"options", s.options.dump()}};
+    AppendRunRecord(o.workspace, versions, run_options, record);
+    if (result.rfind("skipped", 0) != 0) {
+      state[s.name] = {{"options", s.options(c).dump()}};
       WriteFileAtomic(state_path, state.dump(2) + "\n");
     }
     summary.stages.push_back(st);
   }
-
-  // The report: figures of held-out views, depth and confidence, landmarks; numbers; stages.
+  summary.report = c.report;
   if (last >= index_of("report", 0)) {
-    CreateDirs(at("eval/figures"));
-    nlohmann::json figures = nlohmann::json::array();
-    holdout = held_out();
-    for (size_t i = 0; i < holdout.size(); ++i) {
-      const std::string& name = holdout[i];
-      const std::string render = at("eval/renders_embree/" + name);
-      if (!FileExists(render) || !FileExists(at("images/" + name))) continue;
-      const cv::Mat photo = ReadImage(at("images/" + name)), image = ReadImage(render);
-      if (photo.size() != image.size()) continue;
-      cv::Mat diff, grey, heat;
-      cv::absdiff(photo, image, diff);
-      cv::cvtColor(diff, grey, cv::COLOR_BGR2GRAY);
-      grey.convertTo(grey, CV_8U, 4.0);
-      cv::applyColorMap(grey, heat, cv::COLORMAP_INFERNO);
-      const std::string stem = FileStem(name);
-      WriteImage(at("eval/figures/" + stem + "_error.png"), heat);
-      figures.push_back({{"title", "held-out photo " + name}, {"path", "../images/" + name}});
-      figures.push_back({{"title", "render (Embree) " + name}, {"path", "renders_embree/" + name}});
-      figures.push_back({{"title", "|photo - render| x4 " + name},
-                         {"path", "figures/" + stem + "_error.png"}});
-    }
-    const std::string fusion_cfg = at("dense/stereo/fusion.cfg");
-    if (FileExists(fusion_cfg)) {
-      std::istringstream lines(ReadFileToString(fusion_cfg));
-      std::vector<std::string> views;
-      for (std::string line; std::getline(lines, line);) {
-        if (!line.empty()) views.push_back(line);
-      }
-      for (size_t k = 0; k < views.size() && k < 2; ++k) {
-        const std::string& name = views[k * (views.size() - 1)];
-        const std::string stem = FileStem(name);
-        const std::string depth = at("dense/stereo/depth_maps/" + name + ".geometric.bin");
-        const std::string conf = at("dense/stereo/confidence_maps/" + name + ".bin");
-        if (FileExists(depth)) {
-          WriteColorMap(ReadDenseMapFile(depth), at("eval/figures/" + stem + "_depth.png"),
-                        cv::COLORMAP_TURBO);
-          figures.push_back({{"title", "depth " + name}, {"path", "figures/" + stem + "_depth.png"}});
-        }
-        if (FileExists(conf)) {
-          WriteColorMap(ReadDenseMapFile(conf), at("eval/figures/" + stem + "_confidence.png"),
-                        cv::COLORMAP_VIRIDIS);
-          figures.push_back(
-              {{"title", "confidence " + name}, {"path", "figures/" + stem + "_confidence.png"}});
-        }
-        const std::string lm = at("landmarks/" + stem + ".txt");
-        if (FileExists(lm) && FileExists(at("images/" + name))) {
-          cv::Mat photo = ReadImage(at("images/" + name));
-          for (const auto& p : ReadLandmarks(lm)) {
-            cv::circle(photo, cv::Point2d(p.x(), p.y()), 2, cv::Scalar(0, 255, 0), -1);
-          }
-          WriteImage(at("eval/figures/" + stem + "_landmarks.png"), photo);
-          figures.push_back(
-              {{"title", "landmarks " + name}, {"path", "figures/" + stem + "_landmarks.png"}});
-        }
-      }
-    }
-    // Geometry error painted on the mesh (0 to 1 mm, turbo), seen from a held-out camera.
-    // Counts come from the files, so that a resumed run (stages skipped) reports them too.
-    nlohmann::json points = nlohmann::json::object();
-    TriangleMesh mesh;
-    if (FileExists(at("mesh/mesh.ply"))) {
-      mesh = ReadPlyFile(at("mesh/mesh.ply"));
-      points["mesh_faces"] = mesh.faces.size();
-    }
-    if (!o.reference_mesh.empty() && !mesh.vertices.empty() && !holdout.empty()) {
-      const SparseModel cameras = ReadSparseModelText(at("eval/cameras_all"));
-      Sim3d to_reference;
-      if (!o.reference_cameras.empty()) {
-        to_reference = AlignCameraCenters(cameras, ReadSparseModelText(o.reference_cameras));
-      }
-      const TriangleMesh reference = ReadMeshFile(o.reference_mesh);
-      const std::vector<double> distance = DistancesToMesh(reference, mesh, to_reference);
-      cv::Mat level(1, static_cast<int>(distance.size()), CV_8U);
-      for (size_t i = 0; i < distance.size(); ++i) {
-        level.at<uchar>(0, static_cast<int>(i)) =
-            static_cast<uchar>(std::min(255.0, 255.0 * distance[i] / 0.001));
-      }
-      cv::Mat rgb;
-      cv::applyColorMap(level, rgb, cv::COLORMAP_TURBO);
-      mesh.colors.resize(mesh.vertices.size());
-      for (size_t i = 0; i < mesh.vertices.size(); ++i) {
-        const cv::Vec3b c = rgb.at<cv::Vec3b>(0, static_cast<int>(i));
-        mesh.colors[i] = Eigen::Vector3f(c[2], c[1], c[0]) / 255.0f;
-      }
-      RenderOptions unlit;
-      unlit.unlit = true;
-      auto renderer = CreateRenderer(RendererType::kEmbree, mesh, unlit);
-      for (const auto& [id, image] : cameras.images) {
-        if (image.name != holdout[holdout.size() / 2]) continue;
-        const RenderResult r = renderer->Render(cameras.CameraOf(image), image.cam_from_world);
-        cv::Mat out;
-        r.color.convertTo(out, CV_8UC3, 255.0);
-        out.setTo(cv::Scalar::all(255), r.mask == 0);
-        WriteImage(at("eval/figures/geometry_error.png"), out);
-        figures.push_back({{"title", "distance to the reference, 0 (blue) to 1 mm (red), " + image.name},
-                           {"path", "figures/geometry_error.png"}});
-      }
-    }
-    nlohmann::json stage_rows = nlohmann::json::array();
-    for (const auto& st : summary.stages) {
-      stage_rows.push_back({{"name", st.name}, {"status", st.status}, {"seconds", st.seconds}});
-    }
-    report["stages"] = stage_rows;
-    if (FileExists(at("fused.ply"))) points["fused"] = ReadPlyFile(at("fused.ply")).vertices.size();
-    if (FileExists(at("fused_regularized.ply")) && FileExists(at("fit/fit.json"))) {
-      const auto fit = nlohmann::json::parse(ReadFileToString(at("fit/fit.json")));
-      points["regularize_dropped"] = fit["regularize"]["dropped"];
-      points["regularize_added"] = fit["regularize"]["added"];
-      points["regularized"] = fit["regularize"]["output"];
-    }
-    if (FileExists(at("texture/texture.json")) && FileExists(at("texture/face.png"))) {
-      report["texture"] = nlohmann::json::parse(ReadFileToString(at("texture/texture.json")));
-      cv::Mat atlas = ReadImage(at("texture/face.png"));
-      const double shrink = std::min(1.0, 1024.0 / atlas.cols);
-      cv::resize(atlas, atlas, cv::Size(), shrink, shrink, cv::INTER_AREA);
-      WriteImage(at("eval/figures/texture_atlas.png"), atlas);
-      figures.push_back({{"title", "texture atlas (" + std::to_string(report["texture"]["face"]["charts"].get<int>()) +
-                                       " charts)"},
-                         {"path", "figures/texture_atlas.png"}});
-    }
-    report["points"] = points;
-    report["figures"] = figures;
-    if (FileExists(at("pose_sources.json"))) {
-      report["pose_sources"] = nlohmann::json::parse(ReadFileToString(at("pose_sources.json")));
-    }
-    report["note"] =
-        "Held-out views are kept out of every reconstruction stage. Renders show the textured "
-        "mesh, unlit.";
-    summary.report_path = at("eval/report.json");
-    WriteReport(report, summary.report_path, at("eval/report.html"));
+    summary.report = WriteRunReport({o.workspace, &o, summary.stages, c.report});
+    summary.report_path = c.at("eval/report.json");
   }
-  summary.report = report;
   return summary;
 }
 

@@ -67,28 +67,45 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
   const SparseModel used = ReadSparseModelText((dir / "ws/sparse").string());
   EXPECT_EQ(used.images.size(), 18u);
   for (const auto& [id, image] : used.images) EXPECT_NE(image.name, "view_003.png");
-  // The page and every figure it shows.
+  // The page, one folder that opens from disk: every image, script and link it names
+  // resolves inside WS/eval.
   const std::string html = ReadFileToString((dir / "ws/eval/report.html").string());
-  const std::regex img("<img src=\"([^\"]+)\"");
-  int figures = 0;
-  for (auto it = std::sregex_iterator(html.begin(), html.end(), img); it != std::sregex_iterator();
-       ++it, ++figures) {
-    EXPECT_TRUE(fs::exists(dir / "ws/eval" / (*it)[1].str())) << (*it)[1].str();
+  const std::regex link("(?:src|href)=\"([^\"#][^\"]*)\"");
+  int images = 0, links = 0;
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), link); it != std::sregex_iterator();
+       ++it, ++links) {
+    const std::string target = (*it)[1].str();
+    EXPECT_EQ(target.find(".."), std::string::npos) << target << " leaves the report's folder";
+    EXPECT_TRUE(fs::exists(dir / "ws/eval" / target)) << target;
   }
-  EXPECT_GE(figures, 10);  // with the texture atlas
+  for (size_t at = html.find("<img "); at != std::string::npos; at = html.find("<img ", at + 1)) {
+    ++images;
+  }
+  EXPECT_GE(links, images);
+  EXPECT_GE(images, 18 + 4);  // photo, render and error of 6 held-out views; depth, texture
   EXPECT_NE(html.find("PSNR"), std::string::npos);
-  // Headless Chromium opens the page: every figure loads and a screenshot is taken.
+  EXPECT_TRUE(fs::exists(dir / "ws/eval/js/three.min.js")) << "three.js copied beside the page";
+  // Headless Chromium opens the page: no errors, every image loads, the 3D view draws the
+  // mesh (SwiftShader's WebGL), and a screenshot is taken.
   const std::string page = "file://" + (dir / "ws/eval/report.html").string();
   const std::string dom = (dir / "dom.html").string(), shot = (dir / "report.png").string();
-  const std::string chromium = "chromium --headless --no-sandbox --disable-gpu "
-                               "--virtual-time-budget=10000 ";
+  const std::string chromium =
+      "chromium --headless --no-sandbox --disable-gpu "
+      "--virtual-time-budget=20000 ";
   ASSERT_EQ(std::system((chromium + "--dump-dom '" + page + "' > '" + dom + "' 2>/dev/null").c_str()), 0)
       << "chromium failed; scripts/setup.sh installs it";
   const std::string loaded = ReadFileToString(dom);
-  const std::string expected =
-      "images: " + std::to_string(figures) + " of " + std::to_string(figures) + " loaded";
-  EXPECT_NE(loaded.find(expected), std::string::npos) << "the page did not load every figure";
-  EXPECT_NE(loaded.find("PSNR"), std::string::npos);
+  const std::regex image_check("images: (\\d+) of (\\d+) loaded");
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(loaded, m, image_check)) << "the page's image check did not run";
+  EXPECT_EQ(m[1].str(), m[2].str()) << "some figures did not load";
+  EXPECT_EQ(std::stoi(m[2].str()), images - 1);  // all but the hidden still image
+  EXPECT_NE(loaded.find("page errors: 0<"), std::string::npos)
+      << "errors in the page: "
+      << loaded.substr(std::min(loaded.size(), loaded.find("page errors")), 300);
+  const std::regex drawn("3d view: drawn, (\\d+) of (\\d+) pixels");
+  ASSERT_TRUE(std::regex_search(loaded, m, drawn)) << "the 3D view did not draw";
+  EXPECT_GT(std::stod(m[1].str()), 0.02 * std::stod(m[2].str())) << "the 3D view is nearly blank";
   ASSERT_EQ(std::system((chromium + "--window-size=1280,3000 --screenshot='" + shot + "' '" +
                          page + "' > /dev/null 2>&1").c_str()),
             0);
@@ -146,6 +163,10 @@ TEST(Batch, TwoCapturesAndABrokenOne) {
   std::printf("%s", csv.c_str());
   EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 4);
   EXPECT_NE(csv.find("\"c_empty\",failed"), std::string::npos);
+  EXPECT_EQ(csv.rfind("capture,status,seconds,psnr_db,ssim,coverage,psnr_covered_db,", 0), 0u);
+  EXPECT_GT(entries[0].coverage, 0);
+  EXPECT_LE(entries[0].coverage, 1);
+  EXPECT_GE(entries[0].psnr_covered, entries[0].psnr);
   fs::remove_all(dir);
 }
 

@@ -28,8 +28,8 @@ namespace facemvs {
 void FaceSfmOptions::Check() const {
   if (model_path.empty()) {
     ThrowError(
-        "Face-aware camera recovery needs a morphable model (--model, e.g. "
-        "../shared/models/ict_face_light.h5).");
+        "Face-aware camera recovery needs a morphable model (--model FILE.h5, or leave it "
+        "out for the shipped model).");
   }
   detector.Check();
   if (!(focal_guess > 0.2 && focal_guess < 10)) ThrowError("--focal-guess must be 0.2 to 10.");

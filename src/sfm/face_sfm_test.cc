@@ -28,7 +28,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string ModelPath() { return std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5"; }
+std::string ModelPath() { return FACEMVS_MODEL_FILE; }
 std::string ScanPath() {
   return std::string(FACEMVS_SHARED_DIR) + "/scans/lee_perry_smith/head.obj";
 }
@@ -133,19 +133,19 @@ void RecoversWhereColmapFails(const std::string& name, const SynthSubject& subje
 }
 
 TEST(FaceSfm, ModelSubjectWhereColmapFails) {
-  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   RecoversWhereColmapFails("model", ModelSubject(1));
 }
 
 TEST(FaceSfm, SharedScanWhereColmapFails) {
-  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   if (!FileExists(ScanPath())) GTEST_SKIP() << "shared scan not found at " << ScanPath();
   RecoversWhereColmapFails("scan", LoadMeshSubject(ScanPath()));
 }
 
 // Bad detections: 5 % of all detected landmarks moved by 20 px in a random direction.
 TEST(FaceSfm, PerturbedLandmarks) {
-  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   const Capture c = Synthesize("perturbed", ModelSubject(2));
   const LandmarkDetector detector;
   std::map<std::string, Landmarks2D> landmarks;
@@ -194,7 +194,7 @@ TEST(FaceSfm, PerturbedLandmarks) {
 // Where COLMAP (with facemvs's settings for skin) registers every view, its model is kept;
 // the face-aware recovery forced on the same photos is within the same floors.
 TEST(FaceSfm, KeepsColmapWhereItSucceeds) {
-  if (!FileExists(ModelPath())) GTEST_SKIP() << "shared model not found at " << ModelPath();
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   const Capture c = Synthesize("colmap_ok", ModelSubject(1));
   SfmOptions o;
   o.images_dir = (c.dir / "images").string();
@@ -224,8 +224,9 @@ TEST(FaceSfm, ClearErrors) {
   o.width = 320, o.height = 240;
   o.calibration_views = 0;
   RunSynth(o, MakeBuiltinSubject());
-  for (const auto& entry : fs::directory_iterator(dir / "images")) {  // plain grey: no face
-    WriteImage(entry.path().string(), cv::Mat(240, 320, CV_8UC3, cv::Scalar(128, 128, 128)));
+  int grey = 100;  // plain greys, one per photo (equal ones would be duplicates): no face
+  for (const auto& entry : fs::directory_iterator(dir / "images")) {
+    WriteImage(entry.path().string(), cv::Mat(240, 320, CV_8UC3, cv::Scalar::all(grey += 20)));
   }
   SfmOptions s;
   s.images_dir = (dir / "images").string();

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <filesystem>
 #include <map>
+#include <memory>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
@@ -16,6 +17,7 @@
 #include "facemvs/core/process.h"
 #include "facemvs/core/progress.h"
 #include "facemvs/core/sparse_model.h"
+#include "facemvs/face/landmarks.h"
 
 namespace facemvs {
 namespace fs = std::filesystem;
@@ -30,13 +32,21 @@ std::string Join(const std::vector<double>& values) {
 }
 
 cv::Size CopyImages(const SfmOptions& o, const std::vector<std::string>& photos,
-                    const std::string& out_dir, bool same_size_required, double* scale) {
+                    const std::map<std::string, int>& turns, const std::string& out_dir,
+                    bool same_size_required, double* scale) {
   cv::Size size;
   std::string first;
   *scale = 1;
   Progress progress("sfm images", photos.size());
   for (const std::string& photo : photos) {
-    const cv::Mat image = ReadImage(photo);
+    cv::Mat image = ReadImage(photo);
+    const auto turn = turns.find(fs::path(photo).filename().string());
+    if (turn != turns.end()) {
+      cv::rotate(image, image,
+                 turn->second == 90    ? cv::ROTATE_90_CLOCKWISE
+                 : turn->second == 180 ? cv::ROTATE_180
+                                       : cv::ROTATE_90_COUNTERCLOCKWISE);
+    }
     if (size.area() == 0) size = image.size(), first = photo;
     if (image.size() != size && same_size_required) {
       ThrowError("Image '", photo, "' is ", image.cols, "x", image.rows, " but '", first, "' is ",
@@ -64,7 +74,8 @@ cv::Size CopyImages(const SfmOptions& o, const std::vector<std::string>& photos,
 
 // Copies photos into WORKSPACE/images, resized to max_image_size; returns the common size.
 cv::Size PrepareImages(const SfmOptions& o, const std::vector<std::string>& photos,
-                       const std::string& out_dir, bool same_size_required, double* scale) {
+                       const std::map<std::string, int>& turns, const std::string& out_dir,
+                       bool same_size_required, double* scale) {
   // Written into a staging folder renamed at the end: a bad photo halfway leaves no
   // half-filled images/ folder behind.
   const std::string staging = out_dir + ".partial";
@@ -72,7 +83,7 @@ cv::Size PrepareImages(const SfmOptions& o, const std::vector<std::string>& phot
   fs::remove_all(staging, ec);
   CreateDirs(staging);
   try {
-    const cv::Size size = CopyImages(o, photos, staging, same_size_required, scale);
+    const cv::Size size = CopyImages(o, photos, turns, staging, same_size_required, scale);
     fs::remove_all(out_dir, ec);
     fs::rename(staging, out_dir);
     return size;
@@ -200,11 +211,26 @@ SfmSummary RunSfm(const SfmOptions& o) {
     ThrowError("sfm: COLMAP ('", o.colmap, "') is not on PATH; install the Debian package colmap ",
                "(scripts/setup.sh) or import known cameras with 'facemvs import'.");
   }
-  const std::vector<std::string> photos = ListImages(o.images_dir);
-  if (photos.size() < 3) {
-    ThrowError("sfm: '", o.images_dir, "' holds ", photos.size(),
+  const std::vector<std::string> listed = ListImages(o.images_dir);
+  if (listed.size() < 3) {
+    ThrowError("sfm: '", o.images_dir, "' holds ", listed.size(),
                " images; structure from motion needs at least 3 overlapping photos (40-60 are "
                "best).");
+  }
+  // Photos as they come: duplicates and blurred photos out, turned ones turned back.
+  std::unique_ptr<LandmarkDetector> detector;
+  if (!o.face.model_path.empty() && o.screen.detect_orientation) {
+    LandmarkDetectorOptions d;
+    d.max_upsample = 0;
+    detector = std::make_unique<LandmarkDetector>(d);
+  }
+  const PhotoScreen screen = ScreenPhotos(listed, o.screen, detector.get());
+  detector.reset();
+  const std::vector<std::string>& photos = screen.kept;
+  if (photos.size() < 3) {
+    ThrowError("sfm: only ", photos.size(), " of the ", listed.size(), " photos in '", o.images_dir,
+               "' are usable (", screen.dropped.size(),
+               " duplicates or blurred); structure from motion needs at least 3.");
   }
   const bool calibrated = !o.camera_json.empty();
   Camera camera;
@@ -219,7 +245,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
   CreateDirs(logs);
   CreateDirs(JoinPath(work, "models"));
   double scale = 1;
-  const cv::Size size = PrepareImages(o, photos, images, calibrated, &scale);
+  const cv::Size size = PrepareImages(o, photos, screen.rotation_deg, images, calibrated, &scale);
   if (calibrated) {
     if (camera.width != size.width || camera.height != size.height) {
       ThrowError("sfm: the calibration '", o.camera_json, "' is for ", camera.width, "x",
@@ -234,6 +260,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
 
   SfmSummary summary;
   summary.images = static_cast<int>(photos.size());
+  summary.left_out = screen.dropped;
+  summary.turned_deg = screen.rotation_deg;
   std::string mapper_log;
   const auto run_colmap = [&](bool affine) -> SparseModel {
     const std::string feature_images = PrepareFeatureImages(o, photos, images, work, &summary);
@@ -406,7 +434,15 @@ SfmSummary RunSfm(const SfmOptions& o) {
       LogWarning("sfm: COLMAP registered no photo (", failure,
                  "); recovering the cameras from the face instead");
     }
-    recovered = register_faces();
+    try {
+      recovered = register_faces();
+    } catch (const Error& e) {
+      if (!best.images.empty() || failure.empty()) throw;
+      // Both ways failed: say why COLMAP did, then why the face could not help.
+      std::string first = failure;
+      while (!first.empty() && (first.back() == '.' || first.back() == ' ')) first.pop_back();
+      ThrowError(first, "; nor could the face-aware recovery: ", e.what());
+    }
     if (recovered.images.size() > best.images.size()) keep_faces(recovered);
   }
   if (colmap_ran && o.features == "auto" && summary.features != "affine" &&

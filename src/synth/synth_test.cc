@@ -161,8 +161,8 @@ TEST(Synth, ChessboardPhotosAreDetectedWhereBoardJsonSays) {
 }
 
 TEST(Synth, ModelSubjectHasLandmarksAndFaceMasks) {
-  const std::string model = std::string(FACEMVS_SHARED_DIR) + "/models/ict_face_light.h5";
-  if (!FileExists(model)) GTEST_SKIP() << "shared model not found at " << model;
+  const std::string model = std::string(FACEMVS_MODEL_FILE);
+  ASSERT_TRUE(FileExists(model)) << "the shipped model is missing: " << model;
   ModelSubjectOptions mo;
   mo.model_path = model;
   mo.identity_seed = 5;

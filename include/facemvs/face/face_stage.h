@@ -40,8 +40,13 @@ struct MaskStageOptions {
   // the summary (the held-out views, which may all look away from the face).
   bool require_any = true;
   FaceMaskOptions mask;
-  // With 3D landmarks: views within this yaw of the face get a mask from their projection.
+  // With 3D landmarks: views within this yaw of the face get a mask from their projection
+  // (the landmark hull; beyond it a profile's hull is no longer the face).
   double max_yaw_deg = 60;
+  // The same for the fitted model's face region, which hidden-surface removal keeps right
+  // from any side (a view from behind sees none of it): the cheeks of side views then reach
+  // depth, fusion and evaluation.
+  double model_max_yaw_deg = 120;
   // How far the cheeks reach behind the jaw-line landmarks, as a fraction of the face width
   // (landmark 0 to 16): widens the mask of oblique views.
   double cheek_depth = 0.2;

@@ -11,7 +11,7 @@ namespace facemvs {
 
 struct FitStageOptions {
   std::string workspace;
-  std::string model_path;  // the 3DMM (HDF5); empty: the FACEMVS_MODEL environment variable
+  std::string model_path;  // the 3DMM (HDF5); empty: $FACEMVS_MODEL, else the shipped model
   FitOptions fit;
   RegularizeOptions regularize;
   bool regularize_cloud = true;

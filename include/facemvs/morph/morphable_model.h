@@ -53,4 +53,14 @@ struct MorphableModel {
 MorphableModel LoadMorphableModel(const std::string& path,
                                   const MorphableModelOptions& options = MorphableModelOptions());
 
+// The face model that ships with facemvs (ICT Face Model Light, packed by
+// scripts/pack_model.py): PREFIX/share/facemvs beside an installed binary, else the source
+// tree's models/ folder; "" when neither exists.
+std::string ShippedModelPath();
+
+// The model a command uses: `requested` when given ("none": no model, returns ""), else
+// $FACEMVS_MODEL ("none" there too), else the shipped model. Throws when a named file is
+// missing.
+std::string ResolveModelPath(const std::string& requested);
+
 }  // namespace facemvs

@@ -24,7 +24,9 @@ struct BatchEntry {
   std::string status;  // ok | failed
   std::string error;
   double seconds = 0;
-  double psnr = 0, ssim = 0, accuracy_median_mm = 0;
+  // Held-out figures as eval reports them: over the evaluation masks, misses counted; the
+  // masks' covered fraction; PSNR on the covered pixels only.
+  double psnr = 0, ssim = 0, coverage = 0, psnr_covered = 0, accuracy_median_mm = 0;
   bool has_images = false, has_geometry = false;
 };
 

@@ -71,6 +71,9 @@ struct DemoOptions {
   std::string out_dir = "facemvs-demo";
   int views = 24;
   int width = 800, height = 600;
+  // The subject: an identity of this 3DMM (empty: $FACEMVS_MODEL, else the shipped model),
+  // fitted back in the fit stage; "none": the procedural head, no fit.
+  std::string model_path;
   void Check() const;
 };
 // Returns the report path.

@@ -16,7 +16,7 @@ struct RunOptions {
   std::string camera_json;      // or a calibration from earlier
   std::string cameras_from = "colmap";  // colmap (structure from motion) | import
   std::string import_path;      // with import: a COLMAP model folder or a transforms.json
-  std::string model_path;       // 3DMM; empty: FACEMVS_MODEL; neither or "none": no fit
+  std::string model_path;  // 3DMM; empty: $FACEMVS_MODEL, else the shipped one; "none": no model
   // With colmap: auto (face-aware recovery when COLMAP registers too few photos and a model
   // is given), colmap, or landmarks (face-aware recovery only); see SfmOptions::init.
   std::string sfm_init = "auto";
@@ -51,8 +51,10 @@ struct RunSummary {
   std::string report_path;
 };
 
-// The stage names in order.
+// The stage names in order, and a line per stage saying what it makes (for `run --help`);
+// both from the one table of stages in run.cc.
 const std::vector<std::string>& PipelineStages();
+std::string PipelineStagesHelp();
 
 RunSummary RunPipeline(const RunOptions& options);
 

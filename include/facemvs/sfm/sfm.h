@@ -10,6 +10,7 @@
 
 #include "facemvs/core/camera.h"
 #include "facemvs/sfm/face_sfm.h"
+#include "facemvs/sfm/intake.h"
 
 namespace facemvs {
 
@@ -50,6 +51,9 @@ struct SfmOptions {
   // and face.model_path is set (its result is kept when it registers more photos).
   std::string init = "auto";
   FaceSfmOptions face;
+  // Duplicates, blurred photos and photos stored turned (the turn is looked for with a face
+  // model only: it needs a face).
+  PhotoScreenOptions screen;
   void Check() const;
 };
 
@@ -58,6 +62,8 @@ struct SfmSummary {
   std::string features;  // what COLMAP's kept model was made with: sift or affine
   int registered = 0;
   std::vector<std::string> unregistered;
+  std::map<std::string, std::string> left_out;  // photo -> why it was not used (one sentence)
+  std::map<std::string, int> turned_deg;        // photo -> clockwise turn applied to its copy
   int models = 0;
   int points = 0;
   double mean_reprojection_error_px = 0;
