@@ -31,9 +31,13 @@ std::string Join(const std::vector<double>& values) {
   return s.str();
 }
 
+using SizeGroups = std::map<std::pair<int, int>, std::vector<std::string>>;
+
+// Returns the first photo's size; `groups` lists the written photos' names by size.
 cv::Size CopyImages(const SfmOptions& o, const std::vector<std::string>& photos,
                     const std::map<std::string, int>& turns, const std::string& out_dir,
-                    bool same_size_required, double* scale) {
+                    bool same_size_required, double* scale, SizeGroups* groups) {
+  groups->clear();
   cv::Size size;
   std::string first;
   *scale = 1;
@@ -63,9 +67,11 @@ cv::Size CopyImages(const SfmOptions& o, const std::vector<std::string>& photos,
                           static_cast<int>(std::lround(image.rows * s))),
                  0, 0, cv::INTER_AREA);
       WriteImage(target, resized);
+      (*groups)[{resized.cols, resized.rows}].push_back(fs::path(photo).filename().string());
       if (image.size() == size) *scale = s;
     } else {
       WriteImage(target, image);
+      (*groups)[{image.cols, image.rows}].push_back(fs::path(photo).filename().string());
     }
     progress.Tick();
   }
@@ -75,7 +81,7 @@ cv::Size CopyImages(const SfmOptions& o, const std::vector<std::string>& photos,
 // Copies photos into WORKSPACE/images, resized to max_image_size; returns the common size.
 cv::Size PrepareImages(const SfmOptions& o, const std::vector<std::string>& photos,
                        const std::map<std::string, int>& turns, const std::string& out_dir,
-                       bool same_size_required, double* scale) {
+                       bool same_size_required, double* scale, SizeGroups* groups) {
   // Written into a staging folder renamed at the end: a bad photo halfway leaves no
   // half-filled images/ folder behind.
   const std::string staging = out_dir + ".partial";
@@ -83,7 +89,7 @@ cv::Size PrepareImages(const SfmOptions& o, const std::vector<std::string>& phot
   fs::remove_all(staging, ec);
   CreateDirs(staging);
   try {
-    const cv::Size size = CopyImages(o, photos, turns, staging, same_size_required, scale);
+    const cv::Size size = CopyImages(o, photos, turns, staging, same_size_required, scale, groups);
     fs::remove_all(out_dir, ec);
     fs::rename(staging, out_dir);
     return size;
@@ -245,7 +251,16 @@ SfmSummary RunSfm(const SfmOptions& o) {
   CreateDirs(logs);
   CreateDirs(JoinPath(work, "models"));
   double scale = 1;
-  const cv::Size size = PrepareImages(o, photos, screen.rotation_deg, images, calibrated, &scale);
+  SizeGroups size_groups;
+  const cv::Size size =
+      PrepareImages(o, photos, screen.rotation_deg, images, calibrated, &scale, &size_groups);
+  // Photos of several sizes (two phones, some cropped or resized): one camera per size, since
+  // COLMAP's one shared camera takes the first photo's size and the others then fail to
+  // register (6 of 16), and a camera per photo leaves small captures unconstrained.
+  if (size_groups.size() > 1) {
+    LogWarning("sfm: the photos come in ", size_groups.size(),
+               " sizes; each size gets its own camera intrinsics");
+  }
   if (calibrated) {
     if (camera.width != size.width || camera.height != size.height) {
       ThrowError("sfm: the calibration '", o.camera_json, "' is for ", camera.width, "x",
@@ -335,7 +350,21 @@ SfmSummary RunSfm(const SfmOptions& o) {
       }
       extract.insert(extract.end(), {"--ImageReader.mask_path", masks});
     }
-    run("feature_extractor", extract);
+    if (size_groups.size() > 1) {
+      // One extraction per size: each adds one shared camera to the database.
+      int k = 0;
+      for (const auto& [wh, names] : size_groups) {
+        const std::string list = JoinPath(work, "image_list_" + std::to_string(k++) + ".txt");
+        std::string text;
+        for (const auto& n : names) text += n + "\n";
+        WriteFileAtomic(list, text);
+        std::vector<std::string> group = extract;
+        group.insert(group.end(), {"--image_list_path", list});
+        run("feature_extractor", group);
+      }
+    } else {
+      run("feature_extractor", extract);
+    }
     run(o.matcher + "_matcher", {"--database_path", database, "--SiftMatching.use_gpu", "0",
                                  "--SiftMatching.num_threads", threads,
                                  "--SiftMatching.guided_matching", affine ? "1" : "0"});

@@ -5,13 +5,14 @@
 #include <filesystem>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
+#include "expect_error.h"
 #include "facemvs/core/camera_json.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/eval/camera_metrics.h"
 #include "facemvs/synth/synth.h"
-#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -92,6 +93,37 @@ TEST(Sfm, BuiltinHeadWithoutShared) {
   EXPECT_EQ(s.registered, 24);
   EXPECT_LE(e.rotation_median_deg, 0.1);
   EXPECT_LE(e.center_median_m, 0.001);
+  fs::remove_all(c.dir);
+}
+
+// Photos of two sizes (a second phone, or some resized): one camera per size. With one shared
+// camera of the first photo's size the others failed to register (6 of 16 did); with one
+// camera per photo this small capture came out 8.9 degrees off.
+TEST(Sfm, PhotosOfTwoSizes) {
+  SynthOptions o;
+  o.views = 10;
+  o.arc_deg = 90;
+  o.width = 480, o.height = 360;
+  o.background = SynthBackground::kClutter;
+  const Capture c = Synthesize("two_sizes", MakeBuiltinSubject(), o);
+  for (const auto& [id, image] : c.truth.images) {
+    if (id % 3 != 0) continue;
+    const std::string path = (c.dir / "images" / image.name).string();
+    cv::Mat smaller;
+    cv::resize(cv::imread(path), smaller, cv::Size(384, 288), 0, 0, cv::INTER_AREA);
+    cv::imwrite(path, smaller);
+  }
+  SfmOptions so;
+  so.images_dir = (c.dir / "images").string();
+  so.workspace = (c.dir / "ws").string();
+  const SfmSummary s = RunSfm(so);
+  const SparseModel estimated = ReadSparseModelText((c.dir / "ws/sparse").string());
+  const CameraErrors e = CompareCameras(estimated, c.truth);
+  std::printf("two sizes: %d/%d registered, %zu cameras, rotation median %.4f deg\n", s.registered,
+              s.images, estimated.cameras.size(), e.rotation_median_deg);
+  EXPECT_EQ(s.registered, 10);
+  EXPECT_EQ(estimated.cameras.size(), 2u);
+  EXPECT_LE(e.rotation_median_deg, 0.25);  // measured 0.15 (10 views of 480x360 and 384x288)
   fs::remove_all(c.dir);
 }
 
