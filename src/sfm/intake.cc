@@ -41,17 +41,17 @@ cv::Mat Thumbnail(const cv::Mat& bgr) {
   return small;
 }
 
-cv::Mat Turned(const cv::Mat& image, int clockwise_deg) {
-  if (clockwise_deg == 0) return image;
+}  // namespace
+
+cv::Mat TurnClockwise(const cv::Mat& image, int degrees) {
+  if (degrees == 0) return image;
   cv::Mat out;
   cv::rotate(image, out,
-             clockwise_deg == 90    ? cv::ROTATE_90_CLOCKWISE
-             : clockwise_deg == 180 ? cv::ROTATE_180
-                                    : cv::ROTATE_90_COUNTERCLOCKWISE);
+             degrees == 90    ? cv::ROTATE_90_CLOCKWISE
+             : degrees == 180 ? cv::ROTATE_180
+                              : cv::ROTATE_90_COUNTERCLOCKWISE);
   return out;
 }
-
-}  // namespace
 
 void PhotoScreenOptions::Check() const {
   if (!(duplicate_max_difference >= 0)) ThrowError("The duplicate threshold must be >= 0.");
@@ -114,7 +114,7 @@ PhotoScreen ScreenPhotos(const std::vector<std::string>& photos, const PhotoScre
       for (const Info* info : faceless) {
         std::vector<int> turns;
         for (int deg : {90, 180, 270}) {
-          if (!detector->Detect(Turned(info->small, deg)).empty()) turns.push_back(deg);
+          if (!detector->Detect(TurnClockwise(info->small, deg)).empty()) turns.push_back(deg);
         }
         if (turns.size() == 1) screen.rotation_deg[info->name] = turns[0];
       }

@@ -45,12 +45,7 @@ cv::Size CopyImages(const SfmOptions& o, const std::vector<std::string>& photos,
   for (const std::string& photo : photos) {
     cv::Mat image = ReadImage(photo);
     const auto turn = turns.find(fs::path(photo).filename().string());
-    if (turn != turns.end()) {
-      cv::rotate(image, image,
-                 turn->second == 90    ? cv::ROTATE_90_CLOCKWISE
-                 : turn->second == 180 ? cv::ROTATE_180
-                                       : cv::ROTATE_90_COUNTERCLOCKWISE);
-    }
+    if (turn != turns.end()) image = TurnClockwise(image, turn->second);
     if (size.area() == 0) size = image.size(), first = photo;
     if (image.size() != size && same_size_required) {
       ThrowError("Image '", photo, "' is ", image.cols, "x", image.rows, " but '", first, "' is ",

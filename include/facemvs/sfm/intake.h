@@ -4,6 +4,7 @@
 #pragma once
 
 #include <map>
+#include <opencv2/core/mat.hpp>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,9 @@ struct PhotoScreen {
   std::map<std::string, std::string> dropped;  // file name -> why (one sentence)
   std::map<std::string, double> sharpness;     // file name -> relative to the median
 };
+
+// `image` turned clockwise by 0, 90, 180 or 270 degrees.
+cv::Mat TurnClockwise(const cv::Mat& image, int degrees);
 
 // `detector` may be null (no orientation check).
 PhotoScreen ScreenPhotos(const std::vector<std::string>& photos, const PhotoScreenOptions& options,
