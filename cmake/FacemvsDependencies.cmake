@@ -1,6 +1,6 @@
 # Every dependency is a Debian 12 package installed by scripts/setup.sh.
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d videoio video)
 find_package(embree 3 REQUIRED)
 find_package(OpenMP REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)

@@ -13,6 +13,7 @@ PACKAGES=(
   libcgal-dev libopenmesh-dev
   libembree-dev libosmesa6-dev
   libhdf5-dev libtbb-dev
+  libavformat-dev libavcodec-dev libavutil-dev libswscale-dev
   libcli11-dev nlohmann-json3-dev
   libgtest-dev libbenchmark-dev
   python3 python3-numpy python3-skimage python3-pil python3-venv python3-pip

@@ -31,6 +31,7 @@
 #include "facemvs/synth/synth.h"
 #include "facemvs/texture/texture.h"
 #include "facemvs/version.h"
+#include "facemvs/video/keyframes.h"
 
 namespace facemvs {
 namespace {
@@ -168,8 +169,47 @@ void AddSynth(CLI::App& app) {
                   "Blinks and breathing between shots: blendshape weight, or mm for meshes "
                   "(--realistic 0.25)")
       ->capture_default_str();
+  // A walk-around video instead of photos.
+  auto video = std::make_shared<VideoSynthOptions>();
+  auto shaken = std::make_shared<std::vector<std::string>>();
+  auto stops = std::make_shared<std::vector<std::string>>();
+  cmd->add_option("--video", video->path,
+                  "Render a walk-around video (H.264 MP4) to this file instead of photos; the "
+                  "truth (every frame's camera, the mesh) goes to --out");
+  cmd->add_option("--video-seconds", video->seconds, "Video length, s")->capture_default_str();
+  cmd->add_option("--fps", video->fps, "Video frame rate")->capture_default_str();
+  cmd->add_option("--shutter", video->shutter,
+                  "Exposure as a fraction of the frame interval (motion blur)")
+      ->capture_default_str();
+  cmd->add_option("--bitrate", video->bitrate_mbps, "H.264 bitrate, Mbit/s")->capture_default_str();
+  cmd->add_option("--video-rotation", video->rotation_deg,
+                  "Store frames turned with this rotation metadata (90: a portrait phone video)")
+      ->capture_default_str();
+  cmd->add_option("--shake", video->shake_deg, "Hand shake amplitude, degrees")
+      ->capture_default_str();
+  cmd->add_option("--shaken", *shaken,
+                  "START:SECONDS of strong shake (smeared frames; repeatable)");
+  cmd->add_option("--stop", *stops, "START:SECONDS where the camera stands still (repeatable)");
   cmd->callback([=]() {
     StageTimer timer("synth");
+    const auto spans = [](const std::vector<std::string>& in, const char* flag) {
+      std::vector<TimeSpan> out;
+      for (const std::string& s : in) {
+        const auto colon = s.find(':');
+        TimeSpan span;
+        try {
+          if (colon == std::string::npos) throw std::invalid_argument("no :");
+          span.start_s = std::stod(s.substr(0, colon));
+          span.seconds = std::stod(s.substr(colon + 1));
+        } catch (const std::exception&) {
+          ThrowError(flag, " '", s, "' is not of the form START:SECONDS, e.g. 8:2.");
+        }
+        out.push_back(span);
+      }
+      return out;
+    };
+    video->shaken = spans(*shaken, "--shaken");
+    video->stops = spans(*stops, "--stop");
     if (*realistic) {
       SynthOptions mix = *o;
       mix.MakeRealistic();
@@ -235,6 +275,16 @@ void AddSynth(CLI::App& app) {
         model->expressions.emplace_back(e.substr(0, eq), w);
       }
       subject = MakeModelSubject(*model);
+    }
+    if (!video->path.empty()) {
+      const SynthSummary summary = RunSynthVideo(*o, *video, subject);
+      nlohmann::json options = o->ToJson();
+      options["subject"] = subject.description;
+      options["video"] = video->ToJson();
+      Record(o->out_dir, options, timer);
+      std::printf("synth: a %d-frame video in %.1f s -> %s (truth in %s)\n", summary.views,
+                  summary.seconds, video->path.c_str(), o->out_dir.c_str());
+      return;
     }
     const SynthSummary summary = RunSynth(*o, subject);
     nlohmann::json options = o->ToJson();
@@ -715,11 +765,41 @@ void AddMesh(CLI::App& app) {
   });
 }
 
+void AddFrames(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "frames", "Keyframes of a walk-around video: sharp frames spread evenly over the walk");
+  auto o = std::make_shared<FramesStageOptions>();
+  auto workspace = std::make_shared<std::string>();
+  cmd->add_option("video", o->video_path, "The video (.mp4 .mov .m4v .avi .mkv .webm)")->required();
+  cmd->add_option("--workspace", *workspace, "Workspace: writes frames/ and frames.json")
+      ->required();
+  cmd->add_option("--frames", o->keyframes.frames, "Keyframes to take")->capture_default_str();
+  cmd->add_option("--blur-ratio", o->keyframes.blur_min_ratio,
+                  "Frames below this fraction of the median sharpness around them are blurred")
+      ->capture_default_str();
+  AddModelOptions(cmd, &o->model_path, "3DMM HDF5: the face's yaw sets the viewpoint");
+  cmd->callback([=]() {
+    StageTimer timer("frames");
+    EnsureWritableDir(*workspace);
+    o->model_path = ResolveModelPath(o->model_path);
+    o->out_dir = JoinPath(*workspace, "frames");
+    o->frames_json = JoinPath(*workspace, "frames.json");
+    const FramesSummary s = RunFramesStage(*o);
+    Record(*workspace, {{"video", o->video_path}, {"frames", o->keyframes.frames}}, timer);
+    std::printf("frames: %d keyframes of %d frames (%d blurred) in %.1f s -> %s\n", s.chosen,
+                s.decoded, s.blurred, s.seconds, o->out_dir.c_str());
+  });
+}
+
 void AddRun(CLI::App& app) {
   auto* cmd = app.add_subcommand("run", "The whole pipeline over one capture, resumable");
   auto o = std::make_shared<RunOptions>();
-  cmd->add_option("images", o->images_dir, "Folder of photos")->required();
+  cmd->add_option("images", o->images_dir,
+                  "Folder of photos, or a walk-around video (.mp4 .mov .m4v .avi .mkv .webm)")
+      ->required();
   cmd->add_option("--workspace", o->workspace, "Workspace folder")->required();
+  cmd->add_option("--frames", o->video_frames, "With a video: keyframes to take")
+      ->capture_default_str();
   cmd->add_option("--calibration", o->calibration_dir, "Chessboard photos: calibrate first");
   cmd->add_option("--camera", o->camera_json, "camera.json from an earlier calibration");
   cmd->add_option("--cameras-from", o->cameras_from, "colmap (structure from motion) or import")
@@ -779,6 +859,8 @@ void AddBatch(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--camera", o->run.camera_json, "camera.json for every capture");
   cmd->add_option("--max-image-size", o->run.max_image_size, "Longer image side, px")
+      ->capture_default_str();
+  cmd->add_option("--frames", o->run.video_frames, "Captures that are a video: keyframes to take")
       ->capture_default_str();
   cmd->callback([=]() {
     std::error_code ec;
@@ -869,6 +951,7 @@ int Main(int argc, char** argv) {
   AddEval(app);
   AddRun(app);
   AddSynth(app);
+  AddFrames(app);
   AddDemo(app);
   AddBatch(app);
   std::string command;

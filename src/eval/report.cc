@@ -130,10 +130,23 @@ void Summary(std::ostringstream& html, const nlohmann::json& r) {
     for (const auto& f : c.value("formats", nlohmann::json::array())) {
       formats += (formats.empty() ? "" : ", ") + f.get<std::string>();
     }
-    html << "<p><b>Captured:</b> " << c.value("photos", 0) << " photos";
-    if (c.contains("width")) html << " of " << c["width"] << " &times; " << c["height"] << " px";
-    if (!formats.empty()) html << " (" << Escape(formats) << ")";
-    html << ". <b>Cameras:</b> " << c.value("views_registered", 0) << " views registered";
+    if (c.contains("video")) {
+      const auto& v = c["video"];
+      const auto& info = Member(v, "video");
+      html << "<p><b>Captured:</b> a " << Fixed(Number(info, "seconds", 0), 1) << " s video ("
+           << info.value("width", 0) << " &times; " << info.value("height", 0) << " px, "
+           << Fixed(Number(info, "fps", 0), 0) << " fps, " << v.value("decoded_frames", 0)
+           << " frames): " << Member(v, "keyframes").size() << " keyframes taken, "
+           << v.value("blurred_frames", 0) << " blurred frames not used (below).</p>\n<p>";
+    } else {
+      html << "<p><b>Captured:</b> " << c.value("photos", 0) << " photos";
+    }
+    if (!c.contains("video")) {
+      if (c.contains("width")) html << " of " << c["width"] << " &times; " << c["height"] << " px";
+      if (!formats.empty()) html << " (" << Escape(formats) << ")";
+      html << ". ";
+    }
+    html << "<b>Cameras:</b> " << c.value("views_registered", 0) << " views registered";
     if (r.contains("pose_sources")) {
       const auto& s = r["pose_sources"];
       int colmap = 0, landmarks = 0, features = 0;
@@ -186,6 +199,66 @@ void Summary(std::ostringstream& html, const nlohmann::json& r) {
          << " for the stages that ran.</p>\n";
   }
   html << "</div>\n";
+}
+
+// The video's frames over time: sharpness against its neighbours (grey; red where blurred),
+// the viewpoint along the walk (blue line), and the keyframes taken (green ticks).
+void FramesSection(std::ostringstream& html, const nlohmann::json& v) {
+  const auto& per = Member(v, "per_frame");
+  const auto& t = Member(per, "time_s");
+  if (t.empty()) return;
+  const auto& sharp = Member(per, "relative_sharpness");
+  const auto& blurred = Member(per, "blurred");
+  const auto& view = Member(per, "viewpoint");
+  const int w = 720, h = 220, left = 40, bottom = 36, top_pad = 10;
+  const double t_end = std::max(1e-6, t.back().get<double>());
+  double v_max = 1e-6;
+  for (const auto& x : view) v_max = std::max(v_max, x.get<double>());
+  const auto X = [&](double time) { return left + (w - left - 10) * time / t_end; };
+  const auto Y = [&](double frac) { return h - bottom - (h - bottom - top_pad) * frac; };
+  html << "<h2>Frames from the video</h2>\n<p class=\"hint\">Every frame's sharpness (weakest "
+          "direction of detail, against the median of the frames around it: grey bars, red where "
+          "blurred and not used; full height = 2&times;), the viewpoint along the walk (blue, "
+       << Escape(v.value("viewpoint_units", "")) << ") and the keyframes taken (green).</p>\n";
+  html << "<figure class=\"plot\"><svg width=\"" << w << "\" height=\"" << h
+       << "\" role=\"img\">\n";
+  for (int s = 0; s <= static_cast<int>(t_end); s += std::max(1, static_cast<int>(t_end / 10))) {
+    html << "<text x=\"" << X(s) << "\" y=\"" << h - bottom + 14
+         << "\" text-anchor=\"middle\" font-size=\"10\">" << s << " s</text>\n";
+  }
+  const double bar = std::max(1.0, (w - left - 10.0) / t.size());
+  for (size_t i = 0; i < t.size() && i < sharp.size(); ++i) {
+    const double frac = std::min(1.0, sharp[i].get<double>() / 2);
+    const bool b = i < blurred.size() && blurred[i].get<int>() != 0;
+    html << "<rect x=\"" << X(t[i].get<double>()) << "\" y=\"" << Y(frac) << "\" width=\"" << bar
+         << "\" height=\"" << Y(0) - Y(frac) << "\" fill=\"" << (b ? "#d9534f" : "#bbb") << "\"/>";
+  }
+  html << "\n<polyline fill=\"none\" stroke=\"#3b7dd8\" stroke-width=\"1.5\" points=\"";
+  for (size_t i = 0; i < t.size() && i < view.size(); ++i) {
+    html << X(t[i].get<double>()) << "," << Y(view[i].get<double>() / v_max) << " ";
+  }
+  html << "\"/>\n";
+  for (const auto& k : Member(v, "keyframes")) {
+    const double x = X(Number(k, "time_s", 0));
+    html << "<line x1=\"" << x << "\" x2=\"" << x << "\" y1=\"" << Y(0) << "\" y2=\"" << Y(1)
+         << "\" stroke=\"#2a9d3a\" stroke-width=\"1\" opacity=\"0.7\"><title>"
+         << Escape(k.value("name", "")) << "</title></line>";
+  }
+  html << "\n</svg><figcaption>The video's frames over time</figcaption></figure>\n";
+  if (!Member(v, "notes").empty()) {
+    html << "<ul>";
+    for (const auto& n : v["notes"]) html << "<li>" << Escape(n.get<std::string>()) << "</li>";
+    html << "</ul>\n";
+  }
+  html << "<table><tr><th>Keyframe</th><th>Time (s)</th><th>Sharpness vs its neighbours</th>"
+          "<th>Why</th></tr>\n";
+  for (const auto& k : Member(v, "keyframes")) {
+    html << "<tr><td>" << Escape(k.value("name", "")) << "</td><td>"
+         << Fixed(Number(k, "time_s", 0), 2) << "</td><td>"
+         << Fixed(Number(k, "sharpness_vs_neighbourhood", 0), 2) << "&times;</td><td>"
+         << Escape(k.value("why", "")) << "</td></tr>\n";
+  }
+  html << "</table>\n";
 }
 
 // Bars of per-view PSNR (dB) with coverage as a second, thin bar.
@@ -400,6 +473,9 @@ std::string ReportHtml(const nlohmann::json& report) {
       }
       html << "</div>\n";
     }
+  }
+  if (report.contains("capture") && report["capture"].contains("video")) {
+    FramesSection(html, report["capture"]["video"]);
   }
   const bool plots = (report.contains("images") && report["images"].contains("per_view")) ||
                      (report.contains("geometry") && report["geometry"].contains("histogram")) ||

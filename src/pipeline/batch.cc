@@ -10,6 +10,7 @@
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/logging.h"
+#include "facemvs/video/video_io.h"
 
 namespace facemvs {
 namespace {
@@ -30,8 +31,24 @@ BatchEntry RunOne(const BatchOptions& o, const std::string& name) {
     const std::string capture = JoinPath(o.captures_dir, name);
     RunOptions run = o.run;
     run.images_dir = DirExists(JoinPath(capture, "images")) ? JoinPath(capture, "images") : capture;
+    // A capture that is a video: the one video file in a folder without photos.
+    if (!DirExists(JoinPath(capture, "images"))) {
+      std::vector<std::string> videos;
+      bool photos = false;
+      for (const std::string& f : ListDirectory(capture)) {
+        if (IsVideoPath(f)) videos.push_back(JoinPath(capture, f));
+        const std::string ext = FileExtensionLower(f);
+        photos |=
+            ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".tif" || ext == ".tiff";
+      }
+      if (videos.size() == 1 && !photos) run.images_dir = videos[0];
+    }
     run.workspace = JoinPath(o.out_dir, name);
-    if (DirExists(JoinPath(capture, "sparse")) && run.import_path.empty()) {
+    if (run.IsVideo() && DirExists(JoinPath(capture, "sparse")) &&
+        FileExists(JoinPath(capture, "truth/mesh.obj"))) {
+      // A synthetic video: its sparse/ holds every frame's true camera, to measure against.
+      run.reference_cameras = JoinPath(capture, "sparse");
+    } else if (DirExists(JoinPath(capture, "sparse")) && run.import_path.empty()) {
       run.cameras_from = "import";
       run.import_path = JoinPath(capture, "sparse");
     }

@@ -33,6 +33,8 @@
 #include "facemvs/render/renderer.h"
 #include "facemvs/sfm/sfm.h"
 #include "facemvs/texture/texture.h"
+#include "facemvs/video/keyframes.h"
+#include "facemvs/video/video_io.h"
 #include "run_report.h"
 
 namespace facemvs {
@@ -129,6 +131,18 @@ nlohmann::json NoOptions(const RunContext&) { return nlohmann::json::object(); }
 Paths NoPaths(const RunContext&) { return {}; }
 std::string Applies(const RunContext&) { return ""; }
 
+std::string RunFrames(RunContext& c) {
+  FramesStageOptions f;
+  f.video_path = c.o.images_dir;
+  f.out_dir = c.at("frames");
+  f.frames_json = c.at("frames.json");
+  f.model_path = c.model_path;
+  f.keyframes.frames = c.o.video_frames;
+  const FramesSummary s = RunFramesStage(f);
+  return StrCat("ran: ", s.chosen, " keyframes of ", s.decoded, " frames (", s.blurred,
+                " blurred)");
+}
+
 std::string RunCalibrate(RunContext& c) {
   CalibrationOptions options;
   options.images_dir = c.o.calibration_dir;
@@ -189,7 +203,7 @@ std::string RunCameras(RunContext& c) {
   if (o.cameras_from == "import") {
     ImportOptions im;
     im.workspace = o.workspace;
-    im.images_dir = o.images_dir;
+    im.images_dir = o.PhotosDir();
     if (FileExtensionLower(o.import_path) == ".json") {
       im.transforms_path = o.import_path;
     } else {
@@ -198,8 +212,15 @@ std::string RunCameras(RunContext& c) {
     RunImport(im);
   } else {
     SfmOptions s;
-    s.images_dir = o.images_dir;
+    s.images_dir = o.PhotosDir();
     s.workspace = o.workspace;
+    if (o.IsVideo()) {
+      // Keyframes in time order a few degrees apart: each overlaps its next 8 (about 35
+      // degrees at 40 over 180), far fewer pairs than all of them.
+      s.matcher = "sequential";
+      s.sequential_overlap = 8;
+      s.sequential_quadratic = false;
+    }
     s.camera_json = c.camera_json;
     s.max_image_size = o.max_image_size;
     s.face.model_path = c.model_path;
@@ -315,6 +336,12 @@ std::string RunDepth(RunContext& c) {
   DepthStageOptions d;
   d.workspace = c.o.workspace;
   d.max_image_size = c.o.max_image_size;
+  if (c.o.IsVideo()) {
+    // A video's keyframes lie a few degrees apart: 6 sources reach as far as 4 do in a
+    // photo capture (40 keyframes over 180 degrees: the fused error median 0.33 -> 0.28 mm).
+    d.patch_match.num_sources = 6;
+    d.patch_match.best_k = 3;
+  }
   RunDepthStage(d);
   return "";
 }
@@ -426,6 +453,18 @@ std::string RunReportStage(RunContext&) { return ""; }
 // The pipeline, in order: the one place a stage is declared.
 const std::vector<StageSpec>& Stages() {
   static const std::vector<StageSpec> stages = {
+      {"frames", "keyframes of a video (sharp, spread over the walk) -> frames/, frames.json",
+       [](const RunContext& c) -> nlohmann::json {
+         return {{"video", c.o.images_dir}, {"frames", c.o.video_frames}, {"model", c.model_path}};
+       },
+       [](const RunContext& c) -> Paths { return {c.o.images_dir}; },
+       [](const RunContext& c) -> Paths {
+         return {c.at("frames.json"), c.at("frames")};
+       },
+       [](const RunContext& c) -> std::string {
+         return c.o.IsVideo() ? "" : "photos, not a video";
+       },
+       RunFrames},
       {"calibrate", "chessboard photos (--calibration) -> calibration/camera.json",
        [](const RunContext& c) -> nlohmann::json {
          return {{"dir", c.o.calibration_dir}};
@@ -441,7 +480,7 @@ const std::vector<StageSpec>& Stages() {
          return {{"from", c.o.cameras_from}, {"import", c.o.import_path}, {"camera", c.camera_json},
                  {"holdout", c.o.holdout},   {"model", c.model_path},     {"init", c.o.sfm_init}};
        },
-       [](const RunContext& c) -> Paths { return {c.o.images_dir}; },
+       [](const RunContext& c) -> Paths { return {c.o.PhotosDir()}; },
        [](const RunContext& c) -> Paths {
          return {c.at("sparse/cameras.txt"), c.at("eval/cameras_all/cameras.txt")};
        },
@@ -467,7 +506,9 @@ const std::vector<StageSpec>& Stages() {
        RunHoldout},
       {"depth", "PatchMatch depth and normal maps -> dense/stereo/",
        [](const RunContext& c) -> nlohmann::json {
-         return {{"max_image_size", c.o.max_image_size}};
+         nlohmann::json j = {{"max_image_size", c.o.max_image_size}};
+         if (c.o.IsVideo()) j["sources"] = 6;
+         return j;
        },
        [](const RunContext& c) -> Paths {
          return {c.at("sparse"), c.at("masks")};
@@ -551,13 +592,24 @@ std::string PipelineStagesHelp() {
 
 void RunOptions::Check() const {
   if (workspace.empty()) ThrowError("run needs --workspace.");
-  if (images_dir.empty()) ThrowError("run needs the folder of photos.");
+  if (images_dir.empty()) ThrowError("run needs the folder of photos (or a video).");
   if (sfm_init != "auto" && sfm_init != "colmap" && sfm_init != "landmarks") {
     ThrowError("--sfm-init must be auto, colmap or landmarks, not '", sfm_init, "'.");
   }
-  if (!DirExists(images_dir)) {
-    ThrowError("run: the photo folder '", images_dir, "' does not exist.");
+  if (!DirExists(images_dir) && !IsVideo()) {
+    ThrowError(
+        FileExists(images_dir)
+            ? StrCat(
+                  "run: '", images_dir,
+                  "' is neither a folder of photos nor a video (.mp4 .mov .m4v .avi .mkv .webm).")
+            : StrCat("run: the photo folder '", images_dir, "' does not exist."));
   }
+  if (IsVideo() && cameras_from == "import") {
+    ThrowError(
+        "run: --cameras-from import takes photos named as its cameras; a video's keyframes are "
+        "chosen by the run.");
+  }
+  if (video_frames < 3) ThrowError("--frames must be at least 3, not ", video_frames, ".");
   if (cameras_from != "colmap" && cameras_from != "import") {
     ThrowError("--cameras-from must be colmap or import, not '", cameras_from, "'.");
   }
@@ -573,6 +625,21 @@ void RunOptions::Check() const {
       ThrowError("Unknown stage '", *s, "'; stages are ", names, ".");
     }
   }
+}
+
+std::string StatusOfStage(const RunSummary& summary, const std::string& stage) {
+  for (const auto& st : summary.stages) {
+    if (st.name == stage) return st.status;
+  }
+  return "";
+}
+
+bool RunOptions::IsVideo() const {
+  return FileExists(images_dir) && !DirExists(images_dir) && IsVideoPath(images_dir);
+}
+
+std::string RunOptions::PhotosDir() const {
+  return IsVideo() ? JoinPath(workspace, "frames") : images_dir;
 }
 
 RunSummary RunPipeline(const RunOptions& o) {
@@ -594,6 +661,7 @@ RunSummary RunPipeline(const RunOptions& o) {
   if (!o.calibration_dir.empty()) c.camera_json = c.at("calibration/camera.json");
   const nlohmann::json versions = BuildVersions();
   const nlohmann::json run_options = {{"images", o.images_dir},
+                                      {"video_frames", o.video_frames},
                                       {"calibration", o.calibration_dir},
                                       {"camera", o.camera_json},
                                       {"cameras_from", o.cameras_from},

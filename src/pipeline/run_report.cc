@@ -111,13 +111,13 @@ class ReportWriter {
   std::string At(const std::string& p) const { return JoinPath(in_.workspace, p); }
 
   void Capture() {
-    nlohmann::json capture = {{"photos_dir", o_.images_dir},
+    nlohmann::json capture = {{"photos_dir", o_.PhotosDir()},
                               {"cameras_from", o_.cameras_from},
                               {"views_registered", cameras_.images.size()},
                               {"views_held_out", held_out_.size()}};
     std::set<std::string> formats;
     int photos = 0;
-    for (const auto& name : ListDirectory(o_.images_dir)) {
+    for (const auto& name : ListDirectory(o_.PhotosDir())) {
       const std::string ext = FileExtensionLower(name);
       if (ext.empty()) continue;
       formats.insert(ext.substr(1));
@@ -129,6 +129,15 @@ class ReportWriter {
       const Camera& camera = cameras_.cameras.begin()->second;
       capture["width"] = camera.width;
       capture["height"] = camera.height;
+    }
+    if (o_.IsVideo() && FileExists(At("frames.json"))) {
+      // Which frames were kept and why (frames.json less its options).
+      nlohmann::json frames =
+          nlohmann::json::parse(ReadFileToString(At("frames.json")), nullptr, false);
+      if (!frames.is_discarded()) {
+        frames.erase("options");
+        capture["video"] = frames;
+      }
     }
     report_["capture"] = capture;
   }

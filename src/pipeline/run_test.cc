@@ -16,13 +16,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string StatusOf(const RunSummary& s, const std::string& stage) {
-  for (const auto& st : s.stages) {
-    if (st.name == stage) return st.status;
-  }
-  return "";
-}
-
 // The built-in head end to end with true cameras and every fourth view held out, then a
 // second run that finds every reconstruction stage up to date.
 TEST(Run, BuiltinHeadEndToEndAndResume) {
@@ -42,9 +35,9 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
   o.model_path = "none";  // held-out photos measured over their landmark face masks
   const RunSummary first = RunPipeline(o);
   for (const char* stage : {"cameras", "depth", "fuse", "mesh", "texture", "render", "eval", "report"}) {
-    EXPECT_EQ(StatusOf(first, stage), "ran") << stage;
+    EXPECT_EQ(StatusOfStage(first, stage), "ran") << stage;
   }
-  EXPECT_EQ(StatusOf(first, "fit").rfind("skipped", 0), 0u);
+  EXPECT_EQ(StatusOfStage(first, "fit").rfind("skipped", 0), 0u);
   const nlohmann::json& r = first.report;
   const double psnr = r["images"]["psnr_mean"].get<double>();
   const double accuracy = r["geometry"]["accuracy_median_mm"].get<double>();
@@ -119,7 +112,7 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
   const auto mesh_time = fs::last_write_time(dir / "ws/mesh/mesh.ply");
   const RunSummary second = RunPipeline(o);
   for (const char* stage : {"cameras", "landmarks", "depth", "fuse", "mesh", "render"}) {
-    EXPECT_EQ(StatusOf(second, stage), "up to date") << stage;
+    EXPECT_EQ(StatusOfStage(second, stage), "up to date") << stage;
   }
   EXPECT_EQ(fs::last_write_time(dir / "ws/mesh/mesh.ply"), mesh_time);
   EXPECT_DOUBLE_EQ(second.report["images"]["psnr_mean"].get<double>(), psnr);
@@ -128,8 +121,8 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
   forced.from_stage = "mesh";
   forced.force = true;
   const RunSummary third = RunPipeline(forced);
-  EXPECT_EQ(StatusOf(third, "depth"), "skipped: outside --from/--to");
-  EXPECT_EQ(StatusOf(third, "mesh"), "ran");
+  EXPECT_EQ(StatusOfStage(third, "depth"), "skipped: outside --from/--to");
+  EXPECT_EQ(StatusOfStage(third, "mesh"), "ran");
   fs::remove_all(dir);
 }
 

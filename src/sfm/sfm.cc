@@ -170,6 +170,7 @@ void SfmOptions::Check() const {
   if (init == "landmarks") face.Check();
   if (images_dir.empty()) ThrowError("sfm needs --images.");
   if (workspace.empty()) ThrowError("sfm needs --workspace.");
+  if (sequential_overlap < 1) ThrowError("The sequential matcher's overlap must be at least 1.");
   if (matcher != "exhaustive" && matcher != "sequential") {
     ThrowError("--matcher must be exhaustive or sequential (got '", matcher, "').");
   }
@@ -360,9 +361,20 @@ SfmSummary RunSfm(const SfmOptions& o) {
     } else {
       run("feature_extractor", extract);
     }
-    run(o.matcher + "_matcher", {"--database_path", database, "--SiftMatching.use_gpu", "0",
-                                 "--SiftMatching.num_threads", threads,
-                                 "--SiftMatching.guided_matching", affine ? "1" : "0"});
+    std::vector<std::string> match = {"--database_path",
+                                      database,
+                                      "--SiftMatching.use_gpu",
+                                      "0",
+                                      "--SiftMatching.num_threads",
+                                      threads,
+                                      "--SiftMatching.guided_matching",
+                                      affine ? "1" : "0"};
+    if (o.matcher == "sequential") {
+      match.insert(match.end(),
+                   {"--SequentialMatching.overlap", std::to_string(o.sequential_overlap),
+                    "--SequentialMatching.quadratic_overlap", o.sequential_quadratic ? "1" : "0"});
+    }
+    run(o.matcher + "_matcher", match);
     std::vector<std::string> mapper = {"--database_path",
                                        database,
                                        "--image_path",

@@ -102,10 +102,10 @@ cv::Mat ShadePhoto(const SynthOptions& o, const RenderResult& surface, const Cam
   return out;
 }
 
-DevelopedPhoto DevelopPhoto(const SynthOptions& o, cv::Mat image, std::mt19937& rng) {
+cv::Mat DevelopImage(const SynthOptions& o, cv::Mat image, std::mt19937& rng, DevelopedPhoto* out) {
   const PhotoRealism& r = o.realism;
   std::uniform_real_distribution<double> unit(0, 1);
-  DevelopedPhoto d;
+  DevelopedPhoto& d = *out;
   // Exposure and white balance: one gain per channel.
   // (No draws for effects that are off: plain captures stay as earlier versions made them.)
   const double exposure = o.exposure_jitter > 0 ? 1 + o.exposure_jitter * (2 * unit(rng) - 1) : 1;
@@ -141,7 +141,14 @@ DevelopedPhoto DevelopPhoto(const SynthOptions& o, cv::Mat image, std::mt19937& 
     cv::sqrt(variance, variance);
     image += gauss.mul(variance);
   }
-  const cv::Mat bytes8 = ToByte(image);
+  return ToByte(image);
+}
+
+DevelopedPhoto DevelopPhoto(const SynthOptions& o, cv::Mat image, std::mt19937& rng) {
+  const PhotoRealism& r = o.realism;
+  std::uniform_real_distribution<double> unit(0, 1);
+  DevelopedPhoto d;
+  const cv::Mat bytes8 = DevelopImage(o, image, rng, &d);
   std::vector<uchar> buffer;
   if (r.jpeg_quality_min > 0) {
     d.jpeg_quality = r.jpeg_quality_min +

@@ -21,16 +21,7 @@
 
 namespace facemvs {
 namespace fs = std::filesystem;
-namespace {
-
-constexpr double kDegToRad = M_PI / 180.0;
-
-std::string ViewName(int i, const SynthOptions& o) {
-  char name[32];
-  std::snprintf(name, sizeof(name), "view_%03d%s", i,
-                o.realism.jpeg_quality_min > 0 ? ".jpg" : ".png");
-  return name;
-}
+namespace synth_internal {
 
 Camera MakeCamera(const SynthOptions& o) {
   Intrinsics k;
@@ -46,15 +37,13 @@ Camera MakeCamera(const SynthOptions& o) {
   return camera;
 }
 
-// Background seen along a ray: plain, or a textured sphere of radius 2.5 m around the head
-// (a still room: consistent across views, as a real background is).
 Eigen::Vector3f BackgroundColor(const SynthOptions& o, const Eigen::Vector3d& origin,
                                 const Eigen::Vector3d& dir, const Eigen::Vector3d& center) {
   if (o.background == SynthBackground::kPlain) {
     const float shade = static_cast<float>(0.05 * dir.normalized().y());
     return Eigen::Vector3f(0.60f, 0.62f, 0.64f) + Eigen::Vector3f::Constant(shade);
   }
-  const double radius = 2.5;
+  const double radius = kBackgroundRadius;
   const Eigen::Vector3d oc = origin - center;
   const double b = oc.dot(dir), c = oc.squaredNorm() - radius * radius, a = dir.squaredNorm();
   const double t = (-b + std::sqrt(std::max(0.0, b * b - a * c))) / a;
@@ -69,6 +58,45 @@ Eigen::Vector3f BackgroundColor(const SynthOptions& o, const Eigen::Vector3d& or
                                               static_cast<int>(cell.z()), o.seed + 4000u);
   if (block > 0.6f) color = color * 0.5f + Eigen::Vector3f(block, 1 - block, 0.5f) * 0.5f;
   return (color * (0.8f + 0.4f * n3)).cwiseMin(1.0f);
+}
+
+nlohmann::json TruthJson(const SynthOptions& o, const Camera& camera, const SynthSubject& subject) {
+  const Intrinsics k = camera.GetIntrinsics();
+  return {
+      {"units", "metres"},
+      {"subject", subject.description},
+      {"up", {0, 1, 0}},
+      {"forward", {0, 0, 1}},
+      {"head_center", {subject.head_center.x(), subject.head_center.y(), subject.head_center.z()}},
+      {"camera",
+       {{"model", CameraModelName(camera.model)},
+        {"width", camera.width},
+        {"height", camera.height},
+        {"fx", k.fx},
+        {"fy", k.fy},
+        {"cx", k.cx},
+        {"cy", k.cy},
+        {"k1", k.k1},
+        {"k2", k.k2}}},
+      {"options", o.ToJson()},
+      {"mesh", "mesh.obj"},
+      {"subject_truth", subject.truth}};
+}
+
+}  // namespace synth_internal
+
+namespace {
+
+using synth_internal::BackgroundColor;
+using synth_internal::kDegToRad;
+using synth_internal::MakeCamera;
+using synth_internal::StagingDir;
+
+std::string ViewName(int i, const SynthOptions& o) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "view_%03d%s", i,
+                o.realism.jpeg_quality_min > 0 ? ".jpg" : ".png");
+  return name;
 }
 
 struct BoardShot {
@@ -157,49 +185,6 @@ nlohmann::json PoseJson(const Rigid3d& t) {
   return {{"qw", q.w()}, {"qx", q.x()}, {"qy", q.y()}, {"qz", q.z()},
           {"tx", t.translation.x()}, {"ty", t.translation.y()}, {"tz", t.translation.z()}};
 }
-
-// The staging folder beside the output; removed unless the run finishes.
-class StagingDir {
- public:
-  explicit StagingDir(const std::string& out) : out_(fs::absolute(out).lexically_normal()) {
-    if (out_.filename().empty()) out_ = out_.parent_path();
-    std::error_code ec;
-    if (fs::exists(out_, ec) && !fs::is_directory(out_, ec)) {
-      ThrowError("Output '", out_.string(), "' exists and is not a folder; choose another --out.");
-    }
-    if (fs::is_directory(out_, ec) && !fs::is_empty(out_, ec) &&
-        !fs::exists(out_ / "truth" / "truth.json", ec)) {
-      ThrowError("Output folder '", out_.string(),
-                 "' is not empty and not an earlier synth capture; choose a new or empty folder.");
-    }
-    const fs::path parent = out_.parent_path();
-    if (!fs::is_directory(parent, ec)) CreateDirs(parent.string());
-    staging_ = parent / (out_.filename().string() + ".partial-" + std::to_string(::getpid()));
-    fs::remove_all(staging_, ec);
-    if (!fs::create_directory(staging_, ec) || ::access(staging_.c_str(), W_OK) != 0) {
-      ThrowError("Cannot write into '", parent.string(),
-                 "' (permission denied or read-only); choose a writable --out.");
-    }
-  }
-  ~StagingDir() {
-    if (!committed_) {
-      std::error_code ec;
-      fs::remove_all(staging_, ec);
-    }
-  }
-  std::string Path(const std::string& rel) const { return (staging_ / rel).string(); }
-  void Commit() {
-    std::error_code ec;
-    if (fs::exists(out_, ec)) fs::remove_all(out_, ec);
-    fs::rename(staging_, out_, ec);
-    if (ec) ThrowError("Cannot move the capture into '", out_.string(), "': ", ec.message(), ".");
-    committed_ = true;
-  }
-
- private:
-  fs::path out_, staging_;
-  bool committed_ = false;
-};
 
 }  // namespace
 
@@ -528,28 +513,10 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
     WriteFileAtomic(out.Path("calibration/board.json"), board.dump(2) + "\n");
   }
 
-  const Intrinsics k = camera.GetIntrinsics();
-  nlohmann::json truth = {
-      {"units", "metres"},
-      {"subject", subject.description},
-      {"up", {0, 1, 0}},
-      {"forward", {0, 0, 1}},
-      {"head_center", {subject.head_center.x(), subject.head_center.y(), subject.head_center.z()}},
-      {"camera",
-       {{"model", CameraModelName(camera.model)},
-        {"width", camera.width},
-        {"height", camera.height},
-        {"fx", k.fx},
-        {"fy", k.fy},
-        {"cx", k.cx},
-        {"cy", k.cy},
-        {"k1", k.k1},
-        {"k2", k.k2}}},
-      {"options", o.ToJson()},
-      {"mesh", "mesh.obj"},
-      {"depth_maps", "depth_maps/NAME.geometric.bin (COLMAP dense format, z in metres, 0 = none)"},
-      {"masks", "masks/NAME.png (subject coverage)"},
-      {"subject_truth", subject.truth}};
+  nlohmann::json truth = synth_internal::TruthJson(o, camera, subject);
+  truth["depth_maps"] =
+      "depth_maps/NAME.geometric.bin (COLMAP dense format, z in metres, 0 = none)";
+  truth["masks"] = "masks/NAME.png (subject coverage)";
   if (!shots.empty()) truth["shots"] = shots;
   if (has_face_region) truth["face_masks"] = "face_masks/NAME.png (model face region)";
   WriteFileAtomic(out.Path("truth/truth.json"), truth.dump(2) + "\n");

@@ -10,7 +10,9 @@
 namespace facemvs {
 
 struct RunOptions {
-  std::string images_dir;       // the photos
+  // The photos: a folder, or a walk-around video (keyframes chosen by the frames stage).
+  std::string images_dir;
+  int video_frames = 40;  // keyframes taken from a video
   std::string workspace;
   std::string calibration_dir;  // chessboard photos: calibrate first, then hold intrinsics
   std::string camera_json;      // or a calibration from earlier
@@ -37,6 +39,9 @@ struct RunOptions {
   // identical to an uninterrupted one's, wherever the workspace lives.
   std::string executable;
   void Check() const;
+  bool IsVideo() const;
+  // The folder of photos the cameras stage reads: images_dir, or WS/frames for a video.
+  std::string PhotosDir() const;
 };
 
 struct StageStatus {
@@ -57,5 +62,8 @@ const std::vector<std::string>& PipelineStages();
 std::string PipelineStagesHelp();
 
 RunSummary RunPipeline(const RunOptions& options);
+
+// The status of `stage` in a summary ("" when it is not there).
+std::string StatusOfStage(const RunSummary& summary, const std::string& stage);
 
 }  // namespace facemvs

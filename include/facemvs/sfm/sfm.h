@@ -21,6 +21,10 @@ struct SfmOptions {
   // SIMPLE_RADIAL camera shared by all images.
   std::string camera_json;
   std::string matcher = "exhaustive";  // exhaustive | sequential
+  // With sequential: each photo (in name order, as a video's frames) is matched with this many
+  // next ones, and with those 2, 4, 8... further when quadratic.
+  int sequential_overlap = 10;
+  bool sequential_quadratic = true;
   std::string mask_dir;                // 8-bit masks (NAME.png): features only where non-zero
   int max_image_size = 1600;           // longer side; larger photos are resized (intrinsics too)
   // COLMAP's default SIFT peak threshold (0.0067) finds 60-100 features on smooth skin at

@@ -117,4 +117,37 @@ struct SynthSummary {
 // Writes the capture into options.out_dir atomically (built beside it, then renamed).
 SynthSummary RunSynth(const SynthOptions& options, const SynthSubject& subject);
 
+struct TimeSpan {
+  double start_s = 0, seconds = 0;
+  bool Contains(double t) const { return t >= start_s && t < start_s + seconds; }
+};
+
+// A phone walking around the subject while filming: the arc at a steady pace (stopping where
+// asked), the height and distance wandering, the hand shaking (hard in `shaken` stretches),
+// motion blur from the camera's motion over the exposure, auto exposure and white balance
+// drifting, focus breathing, sensor noise, then H.264 at a phone's bitrate.
+struct VideoSynthOptions {
+  std::string path;  // the MP4 written
+  double seconds = 20;
+  double fps = 30;
+  double shutter = 0.5;      // exposure, as a fraction of the frame interval (1/60 s at 30 fps)
+  double bitrate_mbps = 12;  // phones: 12-17 Mbit/s at 1080p
+  // Stored turned with rotation metadata (90: a portrait phone video; the frames rendered
+  // are width x height upright).
+  int rotation_deg = 0;
+  double shake_deg = 0.15;       // hand-held shake, amplitude
+  std::vector<TimeSpan> shaken;  // stretches of strong shake: smeared frames
+  double shaken_deg = 3;         // circles of this radius, 4 per second (75 degrees/s)
+  std::vector<TimeSpan> stops;   // stretches where the camera stands still
+  double shape_update_s = 0.5;   // how often breathing and expression change the mesh
+  void Check() const;
+  nlohmann::json ToJson() const;
+};
+
+// The video at video.path; the truth in options.out_dir (sparse/: every frame's camera,
+// named as the frames stage names keyframes; truth/: mesh, truth.json with per-frame times,
+// azimuths and blur). options.views is ignored.
+SynthSummary RunSynthVideo(const SynthOptions& options, const VideoSynthOptions& video,
+                           const SynthSubject& subject);
+
 }  // namespace facemvs
