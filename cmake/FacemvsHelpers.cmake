@@ -24,7 +24,7 @@ function(facemvs_add_test module name)
     FACEMVS_BINARY="$<TARGET_FILE:facemvs>")
   add_test(NAME ${module}/${name} COMMAND ${target})
   set(labels ${module} ${ARG_LABELS})
-  set(timeout 600)
+  set(timeout 1200)  # generous: tests run two at a time, on machines up to 3x slower
   if(ARG_TIMEOUT)
     set(timeout ${ARG_TIMEOUT})
   endif()

@@ -4,7 +4,7 @@ facemvs_add_library(mesh
   PRIVATE_DEPS CGAL::CGAL OpenMeshCore OpenMeshTools)
 
 facemvs_add_test(mesh reconstruct SOURCES reconstruct_test.cc DEPS facemvs_mesh facemvs_eval facemvs_synth facemvs_mvs
-                 LABELS slow TIMEOUT 900)
+                 LABELS slow TIMEOUT 1200)
 # OpenMesh's VectorT is deliberately left uninitialised by its default constructor, which
 # GCC 12 reports inside OpenMesh's own property arrays (not in our code).
 set_source_files_properties(reconstruct.cc PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")

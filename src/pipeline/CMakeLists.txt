@@ -5,7 +5,7 @@ facemvs_add_library(pipeline
        facemvs_sfm facemvs_face facemvs_mvs facemvs_mesh facemvs_texture facemvs_video
   PRIVATE_DEPS embree CGAL::CGAL ${HDF5_C_LIBRARIES})
 target_include_directories(facemvs_pipeline PRIVATE ${HDF5_C_INCLUDE_DIRS})
-facemvs_add_test(pipeline run SOURCES run_test.cc DEPS facemvs_pipeline facemvs_synth LABELS slow TIMEOUT 600)
+facemvs_add_test(pipeline run SOURCES run_test.cc DEPS facemvs_pipeline facemvs_synth LABELS slow TIMEOUT 1200)
 facemvs_add_test(pipeline eval SOURCES eval_command_test.cc DEPS facemvs_pipeline facemvs_synth LABELS eval TIMEOUT 300)
 facemvs_add_test(pipeline video_run SOURCES video_run_test.cc DEPS facemvs_pipeline facemvs_synth
                  LABELS regression TIMEOUT 1200)

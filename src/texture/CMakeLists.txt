@@ -5,4 +5,4 @@ facemvs_add_library(texture
 
 facemvs_add_test(texture texture SOURCES texture_test.cc
                  DEPS facemvs_texture facemvs_render facemvs_synth facemvs_eval facemvs_mvs facemvs_mesh
-                 LABELS slow TIMEOUT 900)
+                 LABELS slow TIMEOUT 1200)

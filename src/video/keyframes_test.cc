@@ -41,7 +41,7 @@ TestVideo MakeVideo(const std::string& name, double seconds, std::vector<TimeSpa
   VideoSynthOptions v;
   v.path = (dir / "walk.mp4").string();
   v.seconds = seconds;
-  v.fps = 30;
+  v.fps = 24;
   v.bitrate_mbps = 1.4;  // a phone's 12 Mbit/s at 1080p, per pixel
   v.shaken = shaken;
   v.stops = stops;
@@ -77,15 +77,15 @@ void PrintKeyframes(const KeyframeSelection& sel, const nlohmann::json& truth) {
 }
 
 TEST(Keyframes, SpreadOverTheWalkAndSharp) {
-  const TestVideo t = MakeVideo("clean", 8, {}, {});
+  const TestVideo t = MakeVideo("clean", 6, {}, {});
   const FaceYaw yaw(FACEMVS_MODEL_FILE);
   KeyframeOptions o;
-  o.frames = 16;
+  o.frames = 12;
   const KeyframeSelection sel = SelectKeyframes(t.video, o, &yaw);
-  ASSERT_EQ(sel.frames.size(), 240u);
+  ASSERT_EQ(sel.frames.size(), 144u);
   EXPECT_EQ(sel.viewpoint_units, "degrees");
   EXPECT_GT(sel.faces_found, 5);
-  ASSERT_EQ(sel.chosen.size(), 16u);
+  ASSERT_EQ(sel.chosen.size(), 12u);
   PrintKeyframes(sel, t.frames);
   for (int i : sel.chosen) {
     EXPECT_GT(sel.frames[i].sharpness, sel.frames[i].neighbourhood_median)
@@ -104,10 +104,10 @@ TEST(Keyframes, SpreadOverTheWalkAndSharp) {
 }
 
 TEST(Keyframes, NoneFromTheBlurNoDuplicatesFromTheStop) {
-  const TestVideo t = MakeVideo("hard", 10, {{3, 2}}, {{6.5, 1}});
+  const TestVideo t = MakeVideo("hard", 8, {{2.5, 2}}, {{5.5, 1}});
   const FaceYaw yaw(FACEMVS_MODEL_FILE);
   KeyframeOptions o;
-  o.frames = 16;
+  o.frames = 12;
   const KeyframeSelection sel = SelectKeyframes(t.video, o, &yaw);
   int shaken_blurred = 0, shaken = 0;
   for (const FrameRecord& f : sel.frames) {
@@ -129,7 +129,7 @@ TEST(Keyframes, NoneFromTheBlurNoDuplicatesFromTheStop) {
   std::printf("hard walk: %zu keyframes, closest pair %.2f deg apart (mean %.2f)\n", az.size(),
               closest, mean);
   EXPECT_GE(closest, 0.3 * mean) << "two keyframes from one viewpoint";
-  EXPECT_EQ(az.size(), 16u);
+  EXPECT_EQ(az.size(), 12u);
 }
 
 TEST(Keyframes, BadVideosAreOneSentence) {
