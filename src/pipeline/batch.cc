@@ -10,6 +10,7 @@
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/logging.h"
+#include "facemvs/sfm/sfm.h"
 #include "facemvs/video/video_io.h"
 
 namespace facemvs {
@@ -34,14 +35,10 @@ BatchEntry RunOne(const BatchOptions& o, const std::string& name) {
     // A capture that is a video: the one video file in a folder without photos.
     if (!DirExists(JoinPath(capture, "images"))) {
       std::vector<std::string> videos;
-      bool photos = false;
       for (const std::string& f : ListDirectory(capture)) {
         if (IsVideoPath(f)) videos.push_back(JoinPath(capture, f));
-        const std::string ext = FileExtensionLower(f);
-        photos |=
-            ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".tif" || ext == ".tiff";
       }
-      if (videos.size() == 1 && !photos) run.images_dir = videos[0];
+      if (videos.size() == 1 && ListImages(capture).empty()) run.images_dir = videos[0];
     }
     run.workspace = JoinPath(o.out_dir, name);
     if (run.IsVideo() && DirExists(JoinPath(capture, "sparse")) &&

@@ -131,6 +131,9 @@ nlohmann::json NoOptions(const RunContext&) { return nlohmann::json::object(); }
 Paths NoPaths(const RunContext&) { return {}; }
 std::string Applies(const RunContext&) { return ""; }
 
+// PatchMatch sources per reference view for a video's closely spaced keyframes (see RunDepth).
+constexpr int kVideoDepthSources = 6;
+
 std::string RunFrames(RunContext& c) {
   FramesStageOptions f;
   f.video_path = c.o.images_dir;
@@ -339,7 +342,7 @@ std::string RunDepth(RunContext& c) {
   if (c.o.IsVideo()) {
     // A video's keyframes lie a few degrees apart: 6 sources reach as far as 4 do in a
     // photo capture (40 keyframes over 180 degrees: the fused error median 0.33 -> 0.28 mm).
-    d.patch_match.num_sources = 6;
+    d.patch_match.num_sources = kVideoDepthSources;
     d.patch_match.best_k = 3;
   }
   RunDepthStage(d);
@@ -507,7 +510,7 @@ const std::vector<StageSpec>& Stages() {
       {"depth", "PatchMatch depth and normal maps -> dense/stereo/",
        [](const RunContext& c) -> nlohmann::json {
          nlohmann::json j = {{"max_image_size", c.o.max_image_size}};
-         if (c.o.IsVideo()) j["sources"] = 6;
+         if (c.o.IsVideo()) j["sources"] = kVideoDepthSources;
          return j;
        },
        [](const RunContext& c) -> Paths {

@@ -56,6 +56,13 @@ Camera MakeCamera(const SynthOptions& options);
 // (a still room: consistent across views, as a real background is).
 Eigen::Vector3f BackgroundColor(const SynthOptions& options, const Eigen::Vector3d& origin,
                                 const Eigen::Vector3d& dir, const Eigen::Vector3d& center);
+// Where that sphere is hit along the ray.
+Eigen::Vector3d BackgroundPoint(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir,
+                                const Eigen::Vector3d& center);
+// The background into every pixel of `color` (CV_32FC3 BGR) that `mask` leaves empty.
+void FillBackground(const SynthOptions& options, const Camera& camera,
+                    const Rigid3d& cam_from_world, const cv::Mat& mask,
+                    const Eigen::Vector3d& head_center, cv::Mat* color);
 constexpr double kBackgroundRadius = 2.5;
 
 // What truth/truth.json says of every capture: units, axes, the lens, options, the subject.

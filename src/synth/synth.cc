@@ -37,17 +37,22 @@ Camera MakeCamera(const SynthOptions& o) {
   return camera;
 }
 
+Eigen::Vector3d BackgroundPoint(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir,
+                                const Eigen::Vector3d& center) {
+  const double radius = kBackgroundRadius;
+  const Eigen::Vector3d oc = origin - center;
+  const double b = oc.dot(dir), c = oc.squaredNorm() - radius * radius, a = dir.squaredNorm();
+  const double t = (-b + std::sqrt(std::max(0.0, b * b - a * c))) / a;
+  return origin + t * dir;
+}
+
 Eigen::Vector3f BackgroundColor(const SynthOptions& o, const Eigen::Vector3d& origin,
                                 const Eigen::Vector3d& dir, const Eigen::Vector3d& center) {
   if (o.background == SynthBackground::kPlain) {
     const float shade = static_cast<float>(0.05 * dir.normalized().y());
     return Eigen::Vector3f(0.60f, 0.62f, 0.64f) + Eigen::Vector3f::Constant(shade);
   }
-  const double radius = kBackgroundRadius;
-  const Eigen::Vector3d oc = origin - center;
-  const double b = oc.dot(dir), c = oc.squaredNorm() - radius * radius, a = dir.squaredNorm();
-  const double t = (-b + std::sqrt(std::max(0.0, b * b - a * c))) / a;
-  const Eigen::Vector3f p = (origin + t * dir).cast<float>();
+  const Eigen::Vector3f p = BackgroundPoint(origin, dir, center).cast<float>();
   using synth_internal::Fbm;
   const float n1 = Fbm(p, 2.0f, 4, o.seed + 1000u), n2 = Fbm(p, 8.0f, 4, o.seed + 2000u);
   const float n3 = Fbm(p, 40.0f, 2, o.seed + 3000u);
@@ -58,6 +63,22 @@ Eigen::Vector3f BackgroundColor(const SynthOptions& o, const Eigen::Vector3d& or
                                               static_cast<int>(cell.z()), o.seed + 4000u);
   if (block > 0.6f) color = color * 0.5f + Eigen::Vector3f(block, 1 - block, 0.5f) * 0.5f;
   return (color * (0.8f + 0.4f * n3)).cwiseMin(1.0f);
+}
+
+void FillBackground(const SynthOptions& o, const Camera& camera, const Rigid3d& cam_from_world,
+                    const cv::Mat& mask, const Eigen::Vector3d& head_center, cv::Mat* color) {
+  const Eigen::Matrix3d world_from_cam = cam_from_world.rotation.inverse().toRotationMatrix();
+  const Eigen::Vector3d eye = cam_from_world.Inverse().translation;
+#pragma omp parallel for schedule(dynamic, 8)
+  for (int y = 0; y < camera.height; ++y) {
+    for (int x = 0; x < camera.width; ++x) {
+      if (mask.at<uint8_t>(y, x)) continue;
+      const Eigen::Vector2d n = camera.CamFromImg({x + 0.5, y + 0.5});
+      const Eigen::Vector3f rgb =
+          BackgroundColor(o, eye, world_from_cam * Eigen::Vector3d(n.x(), n.y(), 1), head_center);
+      color->at<cv::Vec3f>(y, x) = cv::Vec3f(rgb.z(), rgb.y(), rgb.x());
+    }
+  }
 }
 
 nlohmann::json TruthJson(const SynthOptions& o, const Camera& camera, const SynthSubject& subject) {
@@ -439,17 +460,8 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
     cv::Mat color = shaded ? synth_internal::ShadePhoto(o, r, camera, cam_from_subject, caster)
                            : r.color.clone();
     // The room stays where it is: the background follows the camera, not the subject.
-    const Eigen::Matrix3d world_from_cam = image.cam_from_world.rotation.inverse().toRotationMatrix();
-    const Eigen::Vector3d eye = image.ProjectionCenter();
-    for (int y = 0; y < camera.height; ++y) {
-      for (int x = 0; x < camera.width; ++x) {
-        if (r.mask.at<uint8_t>(y, x)) continue;
-        const Eigen::Vector2d n = camera.CamFromImg({x + 0.5, y + 0.5});
-        const Eigen::Vector3f rgb = BackgroundColor(
-            o, eye, world_from_cam * Eigen::Vector3d(n.x(), n.y(), 1), subject.head_center);
-        color.at<cv::Vec3f>(y, x) = cv::Vec3f(rgb.z(), rgb.y(), rgb.x());
-      }
-    }
+    synth_internal::FillBackground(o, camera, image.cam_from_world, r.mask, subject.head_center,
+                                   &color);
     const synth_internal::DevelopedPhoto photo = synth_internal::DevelopPhoto(o, color, rng);
     WriteFileAtomic(out.Path("images/" + image.name), photo.bytes);
     WriteDenseMapFile(r.depth, out.Path("truth/depth_maps/" + image.name + ".geometric.bin"));

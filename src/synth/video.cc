@@ -159,16 +159,6 @@ class CameraPath {
   std::vector<double> progress_;
 };
 
-// Where the background sphere is hit along a ray from `origin`.
-Eigen::Vector3d BackgroundPoint(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir,
-                                const Eigen::Vector3d& center) {
-  const double radius = synth_internal::kBackgroundRadius;
-  const Eigen::Vector3d oc = origin - center;
-  const double b = oc.dot(dir), c = oc.squaredNorm() - radius * radius, a = dir.squaredNorm();
-  const double t = (-b + std::sqrt(std::max(0.0, b * b - a * c))) / a;
-  return origin + t * dir;
-}
-
 // Motion blur from the camera's motion over the exposure: each pixel averages the frame
 // along the path its scene point takes between shutter open and close (the scene is still
 // within the exposure; occlusion changes inside it are ignored). Returns the median path
@@ -191,7 +181,7 @@ double BlurByMotion(const Camera& camera, const Rigid3d& mid, const Rigid3d& ope
       const float z = depth.at<float>(y, x);
       const Eigen::Vector3d world =
           z > 0 ? world_from_mid * (z * ray)
-                : BackgroundPoint(eye, world_from_mid.rotation * ray, center);
+                : synth_internal::BackgroundPoint(eye, world_from_mid.rotation * ray, center);
       const Eigen::Vector3d a = open * world, b = close * world;
       if (a.z() <= 0 || b.z() <= 0) continue;
       // The pixel sees, at time tau, what the mid frame shows at q - (p_tau - q).
@@ -319,18 +309,7 @@ SynthSummary RunSynthVideo(const SynthOptions& o, const VideoSynthOptions& v,
     cv::Mat color = shaded
                         ? synth_internal::ShadePhoto(o, r, camera, cam_from_subject, caster.get())
                         : r.color.clone();
-    const Eigen::Matrix3d world_from_cam = cam_from_world.rotation.inverse().toRotationMatrix();
-    const Eigen::Vector3d eye = cam_from_world.Inverse().translation;
-#pragma omp parallel for schedule(dynamic, 8)
-    for (int y = 0; y < camera.height; ++y) {
-      for (int x = 0; x < camera.width; ++x) {
-        if (r.mask.at<uint8_t>(y, x)) continue;
-        const Eigen::Vector2d n = camera.CamFromImg({x + 0.5, y + 0.5});
-        const Eigen::Vector3f rgb = synth_internal::BackgroundColor(
-            o, eye, world_from_cam * Eigen::Vector3d(n.x(), n.y(), 1), subject.head_center);
-        color.at<cv::Vec3f>(y, x) = cv::Vec3f(rgb.z(), rgb.y(), rgb.x());
-      }
-    }
+    synth_internal::FillBackground(o, camera, cam_from_world, r.mask, subject.head_center, &color);
     const double half = 0.5 * v.shutter / v.fps;
     const double blur_px =
         v.shutter > 0
