@@ -21,7 +21,8 @@ function(facemvs_add_test module name)
   target_compile_definitions(${target} PRIVATE
     FACEMVS_SHARED_DIR="${FACEMVS_SHARED_DIR}"
     FACEMVS_MODEL_FILE="${FACEMVS_SHIPPED_MODEL}"
-    FACEMVS_BINARY="$<TARGET_FILE:facemvs>")
+    FACEMVS_BINARY="$<TARGET_FILE:facemvs>"
+    FACEMVS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_test(NAME ${module}/${name} COMMAND ${target})
   set(labels ${module} ${ARG_LABELS})
   set(timeout 1200)  # generous: tests run two at a time, on machines up to 3x slower

@@ -15,6 +15,7 @@ PACKAGES=(
   libhdf5-dev libtbb-dev
   libavformat-dev libavcodec-dev libavutil-dev libswscale-dev
   libcli11-dev nlohmann-json3-dev
+  slurm-wlm munge
   libgtest-dev libbenchmark-dev
   python3 python3-numpy python3-skimage python3-pil python3-venv python3-pip
   chromium libjs-three

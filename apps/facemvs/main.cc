@@ -109,6 +109,9 @@ void AddSynth(CLI::App& app) {
   cmd->add_option("--out", o->out_dir, "Output folder (created; replaced if an earlier capture)")
       ->required();
   cmd->add_option("--views", o->views, "Number of views")->capture_default_str();
+  cmd->add_option("--rig", o->rig_cameras,
+                  "A fixed rig: render from this COLMAP model's cameras (names, poses, one "
+                  "shared intrinsics) instead of an arc around the subject");
   cmd->add_option("--arc", o->arc_deg, "Arc around the head, degrees")->capture_default_str();
   cmd->add_option("--elevation-jitter", o->elevation_jitter_deg, "Elevation jitter, +- degrees")
       ->capture_default_str();
@@ -277,6 +280,7 @@ void AddSynth(CLI::App& app) {
       subject = MakeModelSubject(*model);
     }
     if (!video->path.empty()) {
+      if (!o->rig_cameras.empty()) ThrowError("synth: --rig renders photos, not a --video.");
       const SynthSummary summary = RunSynthVideo(*o, *video, subject);
       nlohmann::json options = o->ToJson();
       options["subject"] = subject.description;
@@ -802,7 +806,9 @@ void AddRun(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--calibration", o->calibration_dir, "Chessboard photos: calibrate first");
   cmd->add_option("--camera", o->camera_json, "camera.json from an earlier calibration");
-  cmd->add_option("--cameras-from", o->cameras_from, "colmap (structure from motion) or import")
+  cmd->add_option("--cameras-from", o->cameras_from,
+                  "colmap (structure from motion), import, or a rig's fixed cameras: an earlier "
+                  "workspace or a COLMAP model (photos matched by name; no structure from motion)")
       ->capture_default_str();
   cmd->add_option("--import", o->import_path, "With import: COLMAP model folder or transforms.json");
   AddModelOptions(cmd, &o->model_path, "3DMM HDF5: face-aware cameras, masks, fit, metric scale");
@@ -848,12 +854,55 @@ void AddRun(CLI::App& app) {
   });
 }
 
+void PrintBatch(const std::vector<BatchEntry>& entries, const std::string& out_dir) {
+  int failed = 0, unfinished = 0;
+  std::printf("%-24s %-9s %8s %9s %7s %9s %9s %s\n", "capture", "status", "seconds", "PSNR dB",
+              "SSIM", "covered", "acc. mm", "job");
+  for (const BatchEntry& e : entries) {
+    failed += e.status == "failed" || e.status == "cancelled";
+    unfinished += e.status == "pending" || e.status == "running";
+    std::printf("%-24s %-9s %8.1f %9s %7s %9s %9s %s %s\n", e.name.c_str(), e.status.c_str(),
+                e.seconds, e.has_images ? std::to_string(e.psnr).substr(0, 6).c_str() : "-",
+                e.has_images ? std::to_string(e.ssim).substr(0, 6).c_str() : "-",
+                e.has_images ? std::to_string(100 * e.coverage).substr(0, 5).c_str() : "-",
+                e.has_geometry ? std::to_string(e.accuracy_median_mm).substr(0, 6).c_str() : "-",
+                e.job_id.c_str(), e.error.c_str());
+  }
+  std::printf("batch: %zu captures, %d failed or cancelled, %d not finished -> %s/summary.html\n",
+              entries.size(), failed, unfinished, out_dir.c_str());
+}
+
 void AddBatch(CLI::App& app) {
   auto* cmd = app.add_subcommand("batch", "One run per capture folder, one summary table");
   auto o = std::make_shared<BatchOptions>();
-  cmd->add_option("captures", o->captures_dir, "Folder whose sub-folders are captures")->required();
-  cmd->add_option("--out", o->out_dir, "Folder of workspaces and summary.csv")->required();
-  cmd->add_option("--jobs", o->jobs, "Captures run at the same time")->capture_default_str();
+  auto collect = std::make_shared<std::string>();
+  auto no_wait = std::make_shared<bool>(false);
+  cmd->add_option("captures", o->captures_dir, "Folder whose sub-folders are captures");
+  cmd->add_option("--out", o->out_dir, "Folder of workspaces and summary.csv / .json / .html");
+  cmd->add_option("--scheduler", o->scheduler,
+                  "local (this machine, --jobs at once) or slurm (one job array, a task per "
+                  "capture)")
+      ->capture_default_str();
+  cmd->add_option("--jobs", o->jobs, "local: captures run at the same time")->capture_default_str();
+  cmd->add_option("--partition", o->slurm.partition,
+                  "slurm: the partition (default: the cluster's)");
+  cmd->add_option("--max-parallel", o->slurm.max_parallel,
+                  "slurm: tasks running at once (0: as many as the cluster allows)")
+      ->capture_default_str();
+  cmd->add_option("--cpus-per-task", o->slurm.cpus_per_task, "slurm: CPUs per capture")
+      ->capture_default_str();
+  cmd->add_flag("--no-wait", *no_wait,
+                "slurm: return once submitted; 'facemvs batch --collect OUT' writes the summary");
+  cmd->add_option(
+      "--collect", *collect,
+      "Write the summary of the batch in this OUT folder as it stands (no captures run)");
+  cmd->add_flag("--resume", o->resume,
+                "Run only the captures without a finished result (failed, cancelled, new)");
+  cmd->add_option(
+         "--cameras-from", o->run.cameras_from,
+         "colmap (each capture recovers its cameras), or a rig: an earlier workspace or "
+         "a COLMAP model whose fixed cameras every capture reuses (photos matched by name)")
+      ->capture_default_str();
   AddModelOptions(cmd, &o->run.model_path, "3DMM HDF5 for every capture");
   cmd->add_option("--holdout", o->run.holdout, "Keep every K-th view for evaluation only")
       ->capture_default_str();
@@ -863,23 +912,38 @@ void AddBatch(CLI::App& app) {
   cmd->add_option("--frames", o->run.video_frames, "Captures that are a video: keyframes to take")
       ->capture_default_str();
   cmd->callback([=]() {
+    if (!collect->empty()) {
+      if (!o->captures_dir.empty() || o->resume) {
+        ThrowError("batch --collect OUT takes no captures folder and no --resume.");
+      }
+      PrintBatch(CollectBatch(*collect, false), *collect);
+      return;
+    }
+    if (o->captures_dir.empty() || o->out_dir.empty()) {
+      ThrowError("batch needs a captures folder and --out (or --collect OUT).");
+    }
+    o->wait = !*no_wait;
     std::error_code ec;
     o->run.executable = std::filesystem::read_symlink("/proc/self/exe", ec).string();
     const std::vector<BatchEntry> entries = RunBatch(*o);
-    int failed = 0;
-    std::printf("%-24s %-7s %8s %9s %7s %9s %9s\n", "capture", "status", "seconds", "PSNR dB",
-                "SSIM", "covered", "acc. mm");
-    for (const BatchEntry& e : entries) {
-      failed += e.status == "ok" ? 0 : 1;
-      std::printf("%-24s %-7s %8.1f %9s %7s %9s %9s %s\n", e.name.c_str(), e.status.c_str(),
-                  e.seconds, e.has_images ? std::to_string(e.psnr).substr(0, 6).c_str() : "-",
-                  e.has_images ? std::to_string(e.ssim).substr(0, 6).c_str() : "-",
-                  e.has_images ? std::to_string(100 * e.coverage).substr(0, 5).c_str() : "-",
-                  e.has_geometry ? std::to_string(e.accuracy_median_mm).substr(0, 6).c_str() : "-",
-                  e.error.c_str());
+    if (!o->wait) {
+      std::printf(
+          "batch: submitted; 'facemvs batch --collect %s' writes the summary when they "
+          "finish\n",
+          o->out_dir.c_str());
     }
-    std::printf("batch: %zu captures, %d failed -> %s/summary.csv\n", entries.size(), failed,
-                o->out_dir.c_str());
+    PrintBatch(entries, o->out_dir);
+  });
+  // What a scheduler's task runs: one capture of the batch in OUT (hidden from --help).
+  auto* task = app.add_subcommand("batch-task", "One capture of a batch (run by a scheduler)");
+  task->group("");
+  auto out = std::make_shared<std::string>();
+  auto index = std::make_shared<int>(-1);
+  task->add_option("out", *out, "The batch's OUT folder")->required();
+  task->add_option("index", *index, "The capture's index in OUT/batch.json")->required();
+  task->callback([=]() {
+    const BatchEntry e = RunBatchTask(*out, *index);
+    if (e.status != "ok") ThrowError("batch: capture '", e.name, "' failed: ", e.error);
   });
 }
 

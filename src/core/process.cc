@@ -67,15 +67,24 @@ int RunProcess(const std::vector<std::string>& argv, const ProcessOptions& optio
     log_fd = ::open(options.log_path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
     if (log_fd < 0) ThrowError("Cannot write log file '", options.log_path, "'.");
   }
+  int out_fd = -1;
+  if (!options.stdout_path.empty()) {
+    out_fd = ::open(options.stdout_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (out_fd < 0) {
+      if (log_fd >= 0) ::close(log_fd);
+      ThrowError("Cannot write '", options.stdout_path, "'.");
+    }
+  }
   const pid_t pid = ::fork();
   if (pid < 0) {
     if (log_fd >= 0) ::close(log_fd);
+    if (out_fd >= 0) ::close(out_fd);
     ThrowError("Cannot start '", argv[0], "': ", std::strerror(errno), ".");
   }
   if (pid == 0) {
     const int null_fd = ::open("/dev/null", O_RDWR);
     ::dup2(null_fd, STDIN_FILENO);
-    ::dup2(log_fd >= 0 ? log_fd : null_fd, STDOUT_FILENO);
+    ::dup2(out_fd >= 0 ? out_fd : log_fd >= 0 ? log_fd : null_fd, STDOUT_FILENO);
     ::dup2(log_fd >= 0 ? log_fd : null_fd, STDERR_FILENO);
     if (!options.working_directory.empty() && ::chdir(options.working_directory.c_str()) != 0) {
       ::_exit(126);
@@ -84,6 +93,7 @@ int RunProcess(const std::vector<std::string>& argv, const ProcessOptions& optio
     ::_exit(127);
   }
   if (log_fd >= 0) ::close(log_fd);
+  if (out_fd >= 0) ::close(out_fd);
   running_child.store(pid);
   int status = 0;
   while (::waitpid(pid, &status, 0) < 0) {

@@ -8,9 +8,8 @@
 #include "facemvs/core/file_util.h"
 
 namespace facemvs {
-namespace {
 
-std::string Escape(const std::string& s) {
+std::string HtmlEscape(const std::string& s) {
   std::string out;
   for (char c : s) {
     switch (c) {
@@ -32,6 +31,8 @@ std::string Escape(const std::string& s) {
   }
   return out;
 }
+
+namespace {
 
 std::string Fixed(double v, int digits) {
   char buf[64];
@@ -74,7 +75,7 @@ void Rows(std::ostringstream& html, const nlohmann::json& section, const std::ve
     } else if (v.is_boolean()) {
       text = v.get<bool>() ? "yes" : "no";
     } else if (v.is_string()) {
-      text = Escape(v.get<std::string>());
+      text = HtmlEscape(v.get<std::string>());
     } else {
       continue;
     }
@@ -143,7 +144,7 @@ void Summary(std::ostringstream& html, const nlohmann::json& r) {
     }
     if (!c.contains("video")) {
       if (c.contains("width")) html << " of " << c["width"] << " &times; " << c["height"] << " px";
-      if (!formats.empty()) html << " (" << Escape(formats) << ")";
+      if (!formats.empty()) html << " (" << HtmlEscape(formats) << ")";
       html << ". ";
     }
     html << "<b>Cameras:</b> " << c.value("views_registered", 0) << " views registered";
@@ -179,7 +180,7 @@ void Summary(std::ostringstream& html, const nlohmann::json& r) {
   }
   if (r.contains("geometry")) {
     const auto& g = r["geometry"];
-    html << "<p><b>Against the reference mesh</b> (" << Escape(g.value("region", "all"))
+    html << "<p><b>Against the reference mesh</b> (" << HtmlEscape(g.value("region", "all"))
          << "): accuracy median " << Fixed(Number(g, "accuracy_median_mm"), 3) << " mm, recall "
          << Fixed(100 * Number(g, "recall_1mm"), 1) << " % at 1 mm.</p>\n";
   }
@@ -219,7 +220,7 @@ void FramesSection(std::ostringstream& html, const nlohmann::json& v) {
   html << "<h2>Frames from the video</h2>\n<p class=\"hint\">Every frame's sharpness (weakest "
           "direction of detail, against the median of the frames around it: grey bars, red where "
           "blurred and not used; full height = 2&times;), the viewpoint along the walk (blue, "
-       << Escape(v.value("viewpoint_units", "")) << ") and the keyframes taken (green).</p>\n";
+       << HtmlEscape(v.value("viewpoint_units", "")) << ") and the keyframes taken (green).</p>\n";
   html << "<figure class=\"plot\"><svg width=\"" << w << "\" height=\"" << h
        << "\" role=\"img\">\n";
   for (int s = 0; s <= static_cast<int>(t_end); s += std::max(1, static_cast<int>(t_end / 10))) {
@@ -242,21 +243,21 @@ void FramesSection(std::ostringstream& html, const nlohmann::json& v) {
     const double x = X(Number(k, "time_s", 0));
     html << "<line x1=\"" << x << "\" x2=\"" << x << "\" y1=\"" << Y(0) << "\" y2=\"" << Y(1)
          << "\" stroke=\"#2a9d3a\" stroke-width=\"1\" opacity=\"0.7\"><title>"
-         << Escape(k.value("name", "")) << "</title></line>";
+         << HtmlEscape(k.value("name", "")) << "</title></line>";
   }
   html << "\n</svg><figcaption>The video's frames over time</figcaption></figure>\n";
   if (!Member(v, "notes").empty()) {
     html << "<ul>";
-    for (const auto& n : v["notes"]) html << "<li>" << Escape(n.get<std::string>()) << "</li>";
+    for (const auto& n : v["notes"]) html << "<li>" << HtmlEscape(n.get<std::string>()) << "</li>";
     html << "</ul>\n";
   }
   html << "<table><tr><th>Keyframe</th><th>Time (s)</th><th>Sharpness vs its neighbours</th>"
           "<th>Why</th></tr>\n";
   for (const auto& k : Member(v, "keyframes")) {
-    html << "<tr><td>" << Escape(k.value("name", "")) << "</td><td>"
+    html << "<tr><td>" << HtmlEscape(k.value("name", "")) << "</td><td>"
          << Fixed(Number(k, "time_s", 0), 2) << "</td><td>"
          << Fixed(Number(k, "sharpness_vs_neighbourhood", 0), 2) << "&times;</td><td>"
-         << Escape(k.value("why", "")) << "</td></tr>\n";
+         << HtmlEscape(k.value("why", "")) << "</td></tr>\n";
   }
   html << "</table>\n";
 }
@@ -283,14 +284,14 @@ void PsnrPlot(std::ostringstream& html, const nlohmann::json& views) {
     const double x = left + i * bw + 0.15 * bw;
     const double bh = (h - bottom - 10) * p / top;
     html << "<rect x=\"" << x << "\" y=\"" << h - bottom - bh << "\" width=\"" << 0.55 * bw
-         << "\" height=\"" << bh << "\" fill=\"#3b7dd8\"><title>" << Escape(v.value("name", ""))
+         << "\" height=\"" << bh << "\" fill=\"#3b7dd8\"><title>" << HtmlEscape(v.value("name", ""))
          << ": " << Fixed(p, 2) << " dB</title></rect>\n";
     const double ch = (h - bottom - 10) * cov;
     html << "<rect x=\"" << x + 0.6 * bw << "\" y=\"" << h - bottom - ch << "\" width=\""
          << 0.15 * bw << "\" height=\"" << ch << "\" fill=\"#e08a2c\"><title>coverage "
          << Fixed(100 * cov, 1) << " %</title></rect>\n";
     html << "<text x=\"" << x + 0.35 * bw << "\" y=\"" << h - bottom + 14
-         << "\" text-anchor=\"middle\" font-size=\"10\">" << Escape(v.value("name", ""))
+         << "\" text-anchor=\"middle\" font-size=\"10\">" << HtmlEscape(v.value("name", ""))
          << "</text>\n";
   }
   html << "</svg><figcaption>PSNR of each held-out view (blue, dB) and the share of its mask "
@@ -347,7 +348,7 @@ void LayoutPlot(std::ostringstream& html, const nlohmann::json& layout) {
     const std::string color = held ? "#e08a2c" : "#3b7dd8";
     html << "<line x1=\"" << x << "\" y1=\"" << y << "\" x2=\"" << x + dx << "\" y2=\"" << y + dy
          << "\" stroke=\"" << color << "\"/><circle cx=\"" << x << "\" cy=\"" << y
-         << "\" r=\"4\" fill=\"" << color << "\"><title>" << Escape(v.value("name", ""))
+         << "\" r=\"4\" fill=\"" << color << "\"><title>" << HtmlEscape(v.value("name", ""))
          << (held ? " (held out)" : "") << "</title></circle>\n";
   }
   html << "</svg><figcaption>Cameras seen from above (along the axis their centres vary "
@@ -359,13 +360,13 @@ void Viewer(std::ostringstream& html, const nlohmann::json& v) {
   html << "<h2>The textured mesh in 3D</h2>\n<div id=\"viewer\"><canvas id=\"view3d\" width=\"720\""
        << " height=\"" << static_cast<int>(720 / v.value("aspect", 4.0 / 3)) << "\"></canvas>";
   if (v.contains("still")) {
-    html << "<img id=\"still\" src=\"" << Escape(v["still"].get<std::string>())
+    html << "<img id=\"still\" src=\"" << HtmlEscape(v["still"].get<std::string>())
          << "\" alt=\"a render of the mesh\" hidden>";
   }
   html << "</div>\n<p class=\"hint\">Drag to turn, scroll to zoom, right-drag to pan. "
           "<span id=\"view3d-check\">3d view: not drawn</span></p>\n";
   for (const auto& s : v.value("scripts", nlohmann::json::array())) {
-    html << "<script src=\"" << Escape(s.get<std::string>()) << "\"></script>\n";
+    html << "<script src=\"" << HtmlEscape(s.get<std::string>()) << "\"></script>\n";
   }
   html << "<script>var FACEMVS_VIEW = " << v.dump() << ";</script>\n";
   html << R"JS(<script>
@@ -456,7 +457,7 @@ std::string ReportHtml(const nlohmann::json& report) {
             "the error map is |photo &minus; render| &times; 4 over the evaluation mask (bright: "
             "large; the mask's pixels the mesh misses count against black), grey outside it.</p>\n";
     for (const auto& v : report["held_out_views"]) {
-      const std::string name = Escape(v.value("name", ""));
+      const std::string name = HtmlEscape(v.value("name", ""));
       html << "<h3>" << name;
       if (v.contains("psnr")) {
         html << ": PSNR " << Fixed(Number(v, "psnr"), 1) << " dB, SSIM "
@@ -468,8 +469,8 @@ std::string ReportHtml(const nlohmann::json& report) {
                {"photo", "held-out photo"},
                {"render", "render of the mesh (Embree)"},
                {"error", "error map"}}) {
-        html << "<figure><img src=\"" << Escape(v.value(key, "")) << "\" alt=\"" << caption << " "
-             << name << "\"><figcaption>" << caption << "</figcaption></figure>";
+        html << "<figure><img src=\"" << HtmlEscape(v.value(key, "")) << "\" alt=\"" << caption
+             << " " << name << "\"><figcaption>" << caption << "</figcaption></figure>";
       }
       html << "</div>\n";
     }
@@ -498,7 +499,7 @@ std::string ReportHtml(const nlohmann::json& report) {
       html << "<table><tr><th>View</th><th>PSNR (dB)</th><th>SSIM</th><th>Mask covered (%)</th>"
            << "<th>PSNR covered only (dB)</th></tr>\n";
       for (const auto& v : report["images"]["per_view"]) {
-        html << "<tr><td>" << Escape(v.value("name", "")) << "</td><td>"
+        html << "<tr><td>" << HtmlEscape(v.value("name", "")) << "</td><td>"
              << Fixed(Number(v, "psnr"), 2) << "</td><td>" << Fixed(Number(v, "ssim"), 3)
              << "</td><td>" << Fixed(100 * Number(v, "coverage", 1), 1) << "</td><td>"
              << Fixed(Number(v, "psnr_covered"), 2) << "</td></tr>\n";
@@ -523,21 +524,20 @@ std::string ReportHtml(const nlohmann::json& report) {
     html << "<h3>Where the camera poses came "
             "from</h3>\n<table><tr><th>View</th><th>Source</th></tr>\n";
     for (const auto& [name, source] : Member(sources, "views").items()) {
-      html << "<tr><td>" << Escape(name) << "</td><td>"
-           << Escape(source.is_string() ? source.get<std::string>() : source.dump())
+      html << "<tr><td>" << HtmlEscape(name) << "</td><td>"
+           << HtmlEscape(source.is_string() ? source.get<std::string>() : source.dump())
            << "</td></tr>\n";
     }
     for (const auto& u : sources.value("unregistered", nlohmann::json::array())) {
-      html << "<tr><td>" << Escape(u.is_string() ? u.get<std::string>() : u.dump())
+      html << "<tr><td>" << HtmlEscape(u.is_string() ? u.get<std::string>() : u.dump())
            << "</td><td>not registered</td></tr>\n";
     }
     for (const auto& [name, why] : Member(sources, "left_out").items()) {
-      html << "<tr><td>" << Escape(name)
-           << "</td><td>left out: " << Escape(why.is_string() ? why.get<std::string>() : why.dump())
-           << "</td></tr>\n";
+      html << "<tr><td>" << HtmlEscape(name) << "</td><td>left out: "
+           << HtmlEscape(why.is_string() ? why.get<std::string>() : why.dump()) << "</td></tr>\n";
     }
     for (const auto& [name, deg] : Member(sources, "turned_deg").items()) {
-      html << "<tr><td>" << Escape(name) << "</td><td>stored turned; used turned " << deg.dump()
+      html << "<tr><td>" << HtmlEscape(name) << "</td><td>stored turned; used turned " << deg.dump()
            << " degrees clockwise</td></tr>\n";
     }
     html << "</table>\n";
@@ -545,8 +545,8 @@ std::string ReportHtml(const nlohmann::json& report) {
   if (report.contains("stages")) {
     html << "<h3>Stages</h3>\n<table><tr><th>Stage</th><th>Status</th><th>Time</th></tr>\n";
     for (const auto& st : report["stages"]) {
-      html << "<tr><td>" << Escape(st.value("name", "")) << "</td><td>"
-           << Escape(st.value("status", "")) << "</td><td>" << Seconds(st.value("seconds", 0.0))
+      html << "<tr><td>" << HtmlEscape(st.value("name", "")) << "</td><td>"
+           << HtmlEscape(st.value("status", "")) << "</td><td>" << Seconds(st.value("seconds", 0.0))
            << "</td></tr>\n";
     }
     html << "</table>\n";
@@ -554,13 +554,13 @@ std::string ReportHtml(const nlohmann::json& report) {
   if (report.contains("figures") && !report["figures"].empty()) {
     html << "<h3>Depth, confidence, landmarks, texture</h3>\n";
     for (const auto& f : report["figures"]) {
-      html << "<figure class=\"fig\"><img src=\"" << Escape(f.value("path", "")) << "\" alt=\""
-           << Escape(f.value("title", "")) << "\"><figcaption>" << Escape(f.value("title", ""))
-           << "</figcaption></figure>\n";
+      html << "<figure class=\"fig\"><img src=\"" << HtmlEscape(f.value("path", "")) << "\" alt=\""
+           << HtmlEscape(f.value("title", "")) << "\"><figcaption>"
+           << HtmlEscape(f.value("title", "")) << "</figcaption></figure>\n";
     }
   }
   if (report.contains("note")) {
-    html << "<p class=\"hint\">" << Escape(report["note"].get<std::string>()) << "</p>\n";
+    html << "<p class=\"hint\">" << HtmlEscape(report["note"].get<std::string>()) << "</p>\n";
   }
   // For readers and for the headless-browser test: what loaded and what went wrong.
   html << "<p class=\"checks\"><span id=\"image-check\">images: not checked</span>; "
@@ -573,7 +573,8 @@ std::string ReportHtml(const nlohmann::json& report) {
        << "'page errors: '+facemvsErrors.length+(facemvsErrors.length?' ('+facemvsErrors.join("
        << "'; ')+')':'');},0);});</script>\n";
   if (report.contains("attribution")) {
-    html << "<p class=\"hint\">" << Escape(report["attribution"].get<std::string>()) << "</p>\n";
+    html << "<p class=\"hint\">" << HtmlEscape(report["attribution"].get<std::string>())
+         << "</p>\n";
   }
   html << "</body></html>\n";
   return html.str();

@@ -1,6 +1,6 @@
 find_package(dlib REQUIRED)
 facemvs_add_library(face
-  SOURCES landmarks.cc masks.cc face_stage.cc
+  SOURCES landmarks.cc masks.cc face_stage.cc camera_check.cc
   DEPS facemvs_core
   PRIVATE_DEPS facemvs_morph facemvs_render dlib::dlib Ceres::ceres)
 
@@ -11,3 +11,4 @@ if(FACEMVS_BUILD_BENCHMARKS)
   add_executable(skin_benchmark skin_benchmark.cc)
   target_link_libraries(skin_benchmark PRIVATE facemvs_face benchmark::benchmark)
 endif()
+facemvs_add_test(face camera_check SOURCES camera_check_test.cc DEPS facemvs_face LABELS robustness)

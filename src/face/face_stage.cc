@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <cmath>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <opencv2/core/utility.hpp>
 #include <optional>
 
@@ -35,6 +36,7 @@ void LandmarksStageOptions::Check() const {
   }
   detector.Check();
   triangulation.Check();
+  if (check_cameras) camera_check.Check();
 }
 
 LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
@@ -46,6 +48,7 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
   {
     std::error_code ec;
     std::filesystem::remove(JoinPath(o.workspace, "landmarks3d.txt"), ec);
+    std::filesystem::remove(JoinPath(o.workspace, "camera_check.json"), ec);
   }
   for (const char* dir : {"landmarks", "landmarks5"}) {
     std::error_code ec;
@@ -131,6 +134,23 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
       reselected = true;
     }
     if (reselected) landmarks = TriangulateLandmarks(model, per_image, o.triangulation);
+  }
+  if (o.check_cameras) {
+    // Detections only: a view fitted from the projection below agrees by construction.
+    summary.camera_checks = CheckCamerasWithLandmarks(model, per_image, o.camera_check);
+    nlohmann::json views = nlohmann::json::array();
+    for (const LandmarkCameraCheck& c : summary.camera_checks) {
+      views.push_back({{"name", c.name},
+                       {"landmarks", c.landmarks},
+                       {"median_px", c.median_px},
+                       {"threshold_px", c.threshold_px},
+                       {"moved", c.moved}});
+    }
+    const nlohmann::json record = {
+        {"method",
+         "each view's detected landmarks 17-67 against their triangulation from the other views"},
+        {"views", views}};
+    WriteFileAtomic(JoinPath(o.workspace, "camera_check.json"), record.dump(2) + "\n");
   }
   // Views the detector missed (it is trained on near-frontal faces): where the 3D landmarks
   // project into the image from the front, fit the shape in the box the detector would have

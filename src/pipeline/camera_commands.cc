@@ -82,6 +82,15 @@ int RunImport(const ImportOptions& o) {
   }
   if (o.triangulate == "always" || (o.triangulate == "auto" && model.points3D.empty() && all_photos)) {
     const KnownPoseTriangulationSummary t = TriangulateKnownPoses(images, o.triangulation, &model);
+    if (o.inconsistent_is_error && !t.inconsistent.empty()) {
+      std::string names;
+      for (const auto& n : t.inconsistent) names += (names.empty() ? "" : ", ") + n;
+      ThrowError("rig: the camera", t.inconsistent.size() == 1 ? " of " : "s of ", names,
+                 t.inconsistent.size() == 1 ? " has" : " have",
+                 " moved: the photo's features break the epipolar geometry the rig gives with "
+                 "the other views; recalibrate the rig or leave ",
+                 t.inconsistent.size() == 1 ? "that photo" : "those photos", " out.");
+    }
     // Views whose poses contradict their photos would put their depth in the wrong place.
     for (const std::string& name : t.inconsistent) {
       for (auto it = model.images.begin(); it != model.images.end(); ++it) {

@@ -40,6 +40,12 @@
 namespace facemvs {
 namespace {
 
+std::string Fixed1(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.1f", v);
+  return buf;
+}
+
 namespace fs = std::filesystem;
 
 fs::file_time_type NewestTime(const std::string& path) {
@@ -198,12 +204,87 @@ void SplitHeldOut(const RunContext& c) {
   WriteSparseModelText(held, c.at("eval/cameras_holdout"));
 }
 
+// The rig's fixed cameras: an earlier workspace's (every view, held-out ones too) or a COLMAP
+// model's, without their points (they belong to another subject).
+SparseModel ReadRig(const std::string& rig) {
+  SparseModel model;
+  if (FileExists(JoinPath(rig, "eval/cameras_all/cameras.txt"))) {
+    model = ReadSparseModelText(JoinPath(rig, "eval/cameras_all"));
+  } else if (DirExists(JoinPath(rig, "sparse"))) {
+    model = ReadSparseModel(JoinPath(rig, "sparse"));
+  } else {
+    model = ReadSparseModel(rig);
+  }
+  if (model.images.empty()) ThrowError("rig: '", rig, "' has no cameras.");
+  model.points3D.clear();
+  for (auto& [id, image] : model.images) image.points2D.clear();
+  return model;
+}
+
+// Rig mode: this capture's photos take the rig's cameras of the same name (the extension may
+// differ); photos without one are an error, cameras without a photo are left out.
+std::string RigCameras(RunContext& c) {
+  const RunOptions& o = c.o;
+  const SparseModel rig = ReadRig(o.cameras_from);
+  std::map<std::string, const Image*> by_stem;
+  for (const auto& [id, image] : rig.images) by_stem[FileStem(image.name)] = &image;
+  SparseModel model;
+  model.cameras = rig.cameras;
+  std::vector<std::string> unmatched;
+  for (const std::string& path : ListImages(o.PhotosDir())) {
+    const std::string photo = fs::path(path).filename().string();
+    const auto it = by_stem.find(FileStem(photo));
+    if (it == by_stem.end()) {
+      unmatched.push_back(photo);
+      continue;
+    }
+    Image image = *it->second;
+    image.name = photo;
+    model.images[image.image_id] = image;
+    by_stem.erase(it);
+  }
+  if (!unmatched.empty()) {
+    std::string names, cameras;
+    for (const auto& n : unmatched) names += (names.empty() ? "" : ", ") + n;
+    for (const auto& [id, image] : rig.images) {
+      if (cameras.size() < 60) cameras += (cameras.empty() ? "" : ", ") + image.name;
+    }
+    ThrowError("rig: ", unmatched.size() == 1 ? "photo " : "photos ", names, " in '", o.PhotosDir(),
+               "' match no camera of the rig '", o.cameras_from, "' by name (it has ", cameras,
+               "...); name each photo as its rig camera.");
+  }
+  if (model.images.size() < 3) {
+    ThrowError("rig: only ", model.images.size(), " photos in '", o.PhotosDir(),
+               "' match cameras of the rig '", o.cameras_from, "'; at least 3 are needed.");
+  }
+  if (!by_stem.empty()) {
+    LogWarning("rig: ", by_stem.size(), " of ", rig.images.size(),
+               " rig cameras have no photo in this capture (e.g. ", by_stem.begin()->second->name,
+               "); they are left out");
+  }
+  const std::string rig_dir = c.at("rig_cameras");
+  EnsureWritableDir(rig_dir);
+  WriteSparseModelText(model, rig_dir);
+  ImportOptions im;
+  im.workspace = o.workspace;
+  im.images_dir = o.PhotosDir();
+  im.colmap_dir = rig_dir;
+  im.triangulate = "always";
+  // A rig camera whose photo contradicts the others has moved: an error, never left out.
+  im.inconsistent_is_error = true;
+  RunImport(im);
+  return StrCat("ran: ", model.images.size(), " cameras of the rig ", o.cameras_from,
+                " (no structure from motion)");
+}
+
 std::string RunCameras(RunContext& c) {
   const RunOptions& o = c.o;
   std::string note;
   std::error_code ec;
   fs::remove(c.at("pose_sources.json"), ec);
-  if (o.cameras_from == "import") {
+  if (o.IsRig()) {
+    note = RigCameras(c);
+  } else if (o.cameras_from == "import") {
     ImportOptions im;
     im.workspace = o.workspace;
     im.images_dir = o.PhotosDir();
@@ -257,8 +338,10 @@ std::string RunCameras(RunContext& c) {
 std::string RunLandmarks(RunContext& c) {
   LandmarksStageOptions l;
   l.workspace = c.o.workspace;
+  l.check_cameras = c.o.IsRig();
+  LandmarksSummary s;
   try {
-    RunLandmarksStage(l);
+    s = RunLandmarksStage(l);
   } catch (const Error& e) {
     // No face, or a face in too few photos (a statue, a turned-away head): the capture is
     // reconstructed as an object.
@@ -266,6 +349,29 @@ std::string RunLandmarks(RunContext& c) {
     fs::remove(c.at("landmarks3d.txt"), ec);
     LogWarning("run: ", e.what(), " Reconstructing it as an object.");
     return "skipped: no face capture (an object is reconstructed)";
+  }
+  std::vector<std::string> moved;
+  double worst = 0, typical_max = 0;
+  for (const LandmarkCameraCheck& m : s.camera_checks) {
+    if (m.moved) {
+      moved.push_back(m.name);
+      worst = std::max(worst, m.median_px);
+    } else if (m.landmarks > 0) {
+      typical_max = std::max(typical_max, m.median_px);
+    }
+  }
+  if (!moved.empty()) {
+    std::error_code ec;
+    fs::remove(c.at("landmarks3d.txt"), ec);
+    std::string names;
+    for (const auto& n : moved) names += (names.empty() ? "" : ", ") + n;
+    ThrowError("rig: the camera", moved.size() == 1 ? " of " : "s of ", names,
+               moved.size() == 1 ? " has" : " have", " moved since the rig '", c.o.cameras_from,
+               "' was calibrated: the face's landmarks lie up to ", Fixed1(worst),
+               " px (median) from where the other cameras put them (", Fixed1(typical_max),
+               " px at most for the others; see camera_check.json); recalibrate the rig or "
+               "leave ",
+               moved.size() == 1 ? "that photo" : "those photos", " out.");
   }
   return "";
 }
@@ -483,12 +589,18 @@ const std::vector<StageSpec>& Stages() {
          return {{"from", c.o.cameras_from}, {"import", c.o.import_path}, {"camera", c.camera_json},
                  {"holdout", c.o.holdout},   {"model", c.model_path},     {"init", c.o.sfm_init}};
        },
-       [](const RunContext& c) -> Paths { return {c.o.PhotosDir()}; },
+       [](const RunContext& c) -> Paths {
+         if (c.o.IsRig()) return {c.o.PhotosDir(), c.o.cameras_from};
+         return {c.o.PhotosDir()};
+       },
        [](const RunContext& c) -> Paths {
          return {c.at("sparse/cameras.txt"), c.at("eval/cameras_all/cameras.txt")};
        },
        Applies, RunCameras},
-      {"landmarks", "68 face landmarks per view, triangulated -> landmarks3d.txt", NoOptions,
+      {"landmarks", "68 face landmarks per view, triangulated -> landmarks3d.txt",
+       [](const RunContext& c) -> nlohmann::json {
+         return {{"check_cameras", c.o.IsRig()}};
+       },
        [](const RunContext& c) -> Paths { return {c.at("sparse")}; },
        [](const RunContext& c) -> Paths { return {c.at("landmarks3d.txt")}; }, Applies,
        RunLandmarks},
@@ -607,14 +719,18 @@ void RunOptions::Check() const {
                   "' is neither a folder of photos nor a video (.mp4 .mov .m4v .avi .mkv .webm).")
             : StrCat("run: the photo folder '", images_dir, "' does not exist."));
   }
-  if (IsVideo() && cameras_from == "import") {
+  if (IsVideo() && (cameras_from == "import" || IsRig())) {
     ThrowError(
-        "run: --cameras-from import takes photos named as its cameras; a video's keyframes are "
+        "run: --cameras-from import or a rig takes photos named as its cameras; a video's "
+        "keyframes are "
         "chosen by the run.");
   }
   if (video_frames < 3) ThrowError("--frames must be at least 3, not ", video_frames, ".");
-  if (cameras_from != "colmap" && cameras_from != "import") {
-    ThrowError("--cameras-from must be colmap or import, not '", cameras_from, "'.");
+  if (IsRig() && !DirExists(cameras_from)) {
+    ThrowError(
+        "--cameras-from must be colmap, import, or a rig's cameras (an earlier workspace or "
+        "a COLMAP model folder); '",
+        cameras_from, "' is none of these.");
   }
   if (cameras_from == "import" && import_path.empty()) {
     ThrowError("--cameras-from import needs --import (a COLMAP model folder or transforms.json).");
@@ -636,6 +752,8 @@ std::string StatusOfStage(const RunSummary& summary, const std::string& stage) {
   }
   return "";
 }
+
+bool RunOptions::IsRig() const { return cameras_from != "colmap" && cameras_from != "import"; }
 
 bool RunOptions::IsVideo() const {
   return FileExists(images_dir) && !DirExists(images_dir) && IsVideoPath(images_dir);

@@ -231,6 +231,9 @@ void SynthOptions::Check() const {
   if (board_columns < 2 || board_rows < 2 || !(board_square > 0)) {
     ThrowError("The chessboard needs at least 2x2 inner corners and a positive square size.");
   }
+  if (!rig_cameras.empty() && !DirExists(rig_cameras)) {
+    ThrowError("synth: the rig '", rig_cameras, "' is not a COLMAP model folder.");
+  }
   lighting.Check();
   realism.Check();
   MakeCamera(*this).Check();
@@ -238,6 +241,7 @@ void SynthOptions::Check() const {
 
 nlohmann::json SynthOptions::ToJson() const {
   return {{"views", views},
+          {"rig_cameras", rig_cameras},
           {"arc_deg", arc_deg},
           {"elevation_jitter_deg", elevation_jitter_deg},
           {"distance_m", distance},
@@ -404,6 +408,18 @@ SparseModel MakeArcCameras(const SynthOptions& o, const Eigen::Vector3d& head_ce
   return model;
 }
 
+SparseModel ReadRigCameras(const SynthOptions& o) {
+  SparseModel model = ReadSparseModel(o.rig_cameras);
+  if (model.images.empty()) ThrowError("synth: the rig '", o.rig_cameras, "' has no images.");
+  if (model.cameras.size() != 1) {
+    ThrowError("synth: the rig '", o.rig_cameras, "' has ", model.cameras.size(),
+               " camera models; synth renders a rig of one shared camera model.");
+  }
+  model.points3D.clear();
+  for (auto& [id, image] : model.images) image.points2D.clear();
+  return model;
+}
+
 SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
   o.Check();
   const auto start = std::chrono::steady_clock::now();
@@ -414,7 +430,8 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
   const bool has_face_region = !subject.face_region.empty();
   if (has_face_region) CreateDirs(out.Path("truth/face_masks"));
 
-  const SparseModel model = MakeArcCameras(o, subject.head_center);
+  const SparseModel model =
+      o.rig_cameras.empty() ? MakeArcCameras(o, subject.head_center) : ReadRigCameras(o);
   const Camera& camera = model.cameras.begin()->second;
   auto renderer = CreateRenderer(RendererType::kEmbree, subject.mesh, o.lighting);
 
@@ -535,7 +552,7 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
   out.Commit();
 
   SynthSummary summary;
-  summary.views = o.views;
+  summary.views = static_cast<int>(model.images.size());
   summary.calibration_views = o.calibration_views;
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return summary;

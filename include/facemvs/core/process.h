@@ -16,6 +16,8 @@ struct ProcessOptions {
   std::vector<std::string> environment;
   // The child's working directory; empty keeps the parent's.
   std::string working_directory;
+  // When set, stdout alone is written here (replaced) and stderr goes to log_path.
+  std::string stdout_path;
 };
 
 // Runs argv[0] (searched on PATH) and waits; returns its exit status (128 + signal when it was

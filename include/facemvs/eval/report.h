@@ -12,4 +12,7 @@ void WriteReport(const nlohmann::json& report, const std::string& json_path,
                  const std::string& html_path);
 std::string ReportHtml(const nlohmann::json& report);
 
+// Text made safe inside HTML elements and attribute values.
+std::string HtmlEscape(const std::string& text);
+
 }  // namespace facemvs

@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "facemvs/face/camera_check.h"
 #include "facemvs/face/landmarks.h"
 #include "facemvs/face/masks.h"
 
@@ -16,6 +17,10 @@ struct LandmarksStageOptions {
   double min_face_fraction = 0.25;
   LandmarkDetectorOptions detector;
   TriangulationOptions triangulation;
+  // Fixed cameras (a rig): check each against the other views' landmarks; the result goes to
+  // the summary and WORKSPACE/camera_check.json (the caller decides what a moved one means).
+  bool check_cameras = false;
+  LandmarkCameraCheckOptions camera_check;
   void Check() const;
 };
 
@@ -27,6 +32,7 @@ struct LandmarksSummary {
   std::vector<std::string> reselected;     // ... where the largest was not the subject
   int landmarks3d = 0;
   double rms_px = 0;  // over all triangulated landmarks and their views
+  std::vector<LandmarkCameraCheck> camera_checks;  // with check_cameras
 };
 
 LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& options);

@@ -53,6 +53,9 @@ struct ImportOptions {
   // every photo is there), always, never.
   std::string triangulate = "auto";
   KnownPoseTriangulationOptions triangulation;
+  // Views whose poses contradict their photos: left out with a warning, or (fixed rig
+  // cameras, where it means a camera moved) an error naming them.
+  bool inconsistent_is_error = false;
   void Check() const;
 };
 // Writes WORKSPACE/sparse (text); returns the number of images.

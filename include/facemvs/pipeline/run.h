@@ -16,7 +16,10 @@ struct RunOptions {
   std::string workspace;
   std::string calibration_dir;  // chessboard photos: calibrate first, then hold intrinsics
   std::string camera_json;      // or a calibration from earlier
-  std::string cameras_from = "colmap";  // colmap (structure from motion) | import
+  // colmap (structure from motion) | import | a rig: an earlier workspace or a COLMAP model
+  // whose fixed cameras this capture's photos take by name (no structure from motion; each
+  // camera checked against the capture's own landmarks and features).
+  std::string cameras_from = "colmap";
   std::string import_path;      // with import: a COLMAP model folder or a transforms.json
   std::string model_path;  // 3DMM; empty: $FACEMVS_MODEL, else the shipped one; "none": no model
   // With colmap: auto (face-aware recovery when COLMAP registers too few photos and a model
@@ -40,6 +43,7 @@ struct RunOptions {
   std::string executable;
   void Check() const;
   bool IsVideo() const;
+  bool IsRig() const;
   // The folder of photos the cameras stage reads: images_dir, or WS/frames for a video.
   std::string PhotosDir() const;
 };

@@ -65,6 +65,10 @@ struct SynthOptions {
   double board_square = 0.024;        // metres
   RenderOptions lighting;
   PhotoRealism realism;
+  // A fixed rig: the cameras of this COLMAP model (one camera shared by every image, names
+  // kept) instead of cameras placed on the arc around this subject's head; the views, size,
+  // field of view and distortion come from it.
+  std::string rig_cameras;
 
   // The plausible mix of --realistic: every PhotoRealism effect, exposure jitter, read noise
   // and a room behind the subject.
@@ -107,6 +111,8 @@ Eigen::Vector3d EstimateHeadCenter(const TriangleMesh& mesh);
 
 // Cameras on the arc (what synth renders from).
 SparseModel MakeArcCameras(const SynthOptions& options, const Eigen::Vector3d& head_center);
+// The rig's cameras (options.rig_cameras), without its points.
+SparseModel ReadRigCameras(const SynthOptions& options);
 
 struct SynthSummary {
   int views = 0;
