@@ -14,6 +14,7 @@
 #include "cli_util.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
+#include "facemvs/core/process.h"
 
 namespace facemvs {
 namespace {
@@ -188,6 +189,25 @@ TEST_F(BadInput, ColmapMissingFromPath) {
                               Run(Capture() / "images", ws));
   ExpectOneSentence(r, "is not on PATH");
   ExpectClean(ws, false);
+}
+
+// A batch for a Slurm cluster that is not there: sbatch's failure in one sentence, nothing
+// submitted; a rig folder that does not exist; --collect of a folder that holds no batch.
+TEST_F(BadInput, BatchWithoutACluster) {
+  const fs::path captures = root_ / "batch_captures";
+  fs::create_directories(captures);
+  fs::copy(Capture(), captures / "one", fs::copy_options::recursive);
+  const fs::path out = root_ / "batch_out";
+  const std::string batch =
+      "-q batch " + Quote(captures.string()) + " --out " + Quote(out.string()) + " --model none ";
+  const Result r = RunCommand("env SLURM_CONF=/nonexistent/slurm.conf " + Quote(FACEMVS_BINARY) +
+                              " " + batch + "--scheduler slurm --no-wait");
+  ExpectOneSentence(r, FindOnPath("sbatch").empty() ? "is not on PATH" : "sinfo");
+  EXPECT_FALSE(fs::exists(out / "batch.json"));  // nothing submitted, no batch to collect
+  ExpectOneSentence(Facemvs(batch + "--cameras-from " + Quote((root_ / "no_rig").string())),
+                    "no_rig");
+  ExpectOneSentence(Facemvs("-q batch --collect " + Quote((root_ / "no_batch").string())),
+                    "holds no batch");
 }
 
 TEST_F(BadInput, ColmapRegistersNothing) {

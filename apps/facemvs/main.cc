@@ -925,7 +925,22 @@ void AddBatch(CLI::App& app) {
     o->wait = !*no_wait;
     std::error_code ec;
     o->run.executable = std::filesystem::read_symlink("/proc/self/exe", ec).string();
+    StageTimer timer("batch");
     const std::vector<BatchEntry> entries = RunBatch(*o);
+    Record(o->out_dir,
+           {{"captures", o->captures_dir},
+            {"scheduler", o->scheduler},
+            {"jobs", o->jobs},
+            {"partition", o->slurm.partition},
+            {"max_parallel", o->slurm.max_parallel},
+            {"cpus_per_task", o->slurm.cpus_per_task},
+            {"wait", o->wait},
+            {"resume", o->resume},
+            {"cameras_from", o->run.cameras_from},
+            {"model", o->run.model_path},
+            {"holdout", o->run.holdout},
+            {"max_image_size", o->run.max_image_size}},
+           timer);
     if (!o->wait) {
       std::printf(
           "batch: submitted; 'facemvs batch --collect %s' writes the summary when they "

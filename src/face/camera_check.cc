@@ -10,7 +10,7 @@
 namespace facemvs {
 
 void LandmarkCameraCheckOptions::Check() const {
-  if (!(max_median_px > 0)) ThrowError("The camera check needs a positive distance.");
+  if (!(max_turn_deg > 0)) ThrowError("The camera check needs a positive turn.");
   if (!(max_yaw_deg > 0 && max_yaw_deg <= 90)) ThrowError("The check's yaw must be 0 to 90.");
   triangulation.Check();
 }
@@ -24,6 +24,16 @@ std::map<int, LandmarkCameraCheck> LeaveOneOut(const SparseModel& model,
                                                const std::set<int>& trusted,
                                                const LandmarkCameraCheckOptions& o) {
   std::map<int, LandmarkCameraCheck> out;
+  // Which views see the face: judged from every trusted view (RANSAC keeps a moved one out
+  // of the face's direction even where it spoils a leave-one-out triangulation).
+  std::map<int, Landmarks2D> all;
+  for (int id : trusted) all[id] = per_image.at(id);
+  std::map<int, Eigen::Vector3d> all_points;
+  for (const Landmark3D& l : TriangulateLandmarks(model, all, o.triangulation)) {
+    all_points[l.id] = l.point;
+  }
+  Eigen::Vector3d center, forward;
+  const bool framed = FaceFrame(all_points, &center, &forward);
   for (const auto& [image_id, points] : per_image) {
     const Image& image = model.images.at(image_id);
     const Camera& camera = model.CameraOf(image);
@@ -38,10 +48,8 @@ std::map<int, LandmarkCameraCheck> LeaveOneOut(const SparseModel& model,
       for (const Landmark3D& l : TriangulateLandmarks(model, others, o.triangulation)) {
         by_id[l.id] = l.point;
       }
-      Eigen::Vector3d center, forward;
-      const bool facing = FaceFrame(by_id, &center, &forward) &&
-                          (image.ProjectionCenter() - center).normalized().dot(forward) >=
-                              std::cos(o.max_yaw_deg * M_PI / 180);
+      const bool facing = framed && (image.ProjectionCenter() - center).normalized().dot(forward) >=
+                                        std::cos(o.max_yaw_deg * M_PI / 180);
       std::vector<double> d;
       for (int id = 17; facing && id < kNumLandmarks; ++id) {
         const auto it = by_id.find(id);
@@ -55,7 +63,8 @@ std::map<int, LandmarkCameraCheck> LeaveOneOut(const SparseModel& model,
         c.median_px = d[d.size() / 2];
       }
     }
-    c.threshold_px = o.max_median_px * camera.width / 800.0;
+    const Intrinsics k = camera.GetIntrinsics();
+    c.threshold_px = 0.5 * (k.fx + k.fy) * std::tan(o.max_turn_deg * M_PI / 180);
     out[image_id] = c;
   }
   return out;
@@ -92,7 +101,10 @@ std::vector<LandmarkCameraCheck> CheckCamerasWithLandmarks(
       std::set<int> rest = trusted;
       rest.erase(candidate);
       std::map<int, LandmarkCameraCheck> alt = LeaveOneOut(model, per_image, rest, o);
-      const double score = worst_of(alt, candidate);
+      // A removal that leaves views unjudged proves nothing about them.
+      int lost = 0;
+      for (int id : rest) lost += checks[id].landmarks > 0 && alt[id].landmarks == 0;
+      const double score = 1000.0 * lost + worst_of(alt, candidate);
       if (score < best_score) best_score = score, best = candidate, best_checks = std::move(alt);
     }
     // Only a view beyond its own limit is set aside.

@@ -439,6 +439,7 @@ std::vector<BatchEntry> RunBatch(const BatchOptions& o) {
   BatchPlan plan;
   const std::string out = Absolute(o.out_dir);
   if (o.resume && FileExists(JoinPath(out, kPlanFile))) plan = BatchPlan::Read(out);
+  const std::string earlier_scheduler = plan.scheduler.empty() ? "local" : plan.scheduler;
   plan.captures_dir = Absolute(o.captures_dir);
   plan.out_dir = out;
   plan.scheduler = o.scheduler;
@@ -472,6 +473,20 @@ std::vector<BatchEntry> RunBatch(const BatchOptions& o) {
     return CollectBatch(out, false);
   }
   if (o.resume) {
+    // A capture still queued or running would run twice.
+    BatchOptions earlier;
+    earlier.scheduler = earlier_scheduler;
+    const std::unique_ptr<BatchScheduler> previous = MakeBatchScheduler(earlier);
+    for (const auto& job : plan.jobs) {
+      if (job.id == "local") continue;
+      for (const auto& [i, st] : previous->Query(plan, job)) {
+        if (!st.Finished() && plan.JobOf(i) == &job) {
+          ThrowError("batch: capture ", plan.names[i], " is still ",
+                     st.state == "PENDING" ? "pending" : "running", " as Slurm task ", st.job_id,
+                     "; wait for it or scancel ", job.id, " before --resume.");
+        }
+      }
+    }
     std::string names;
     for (int i : todo) names += (names.empty() ? "" : ", ") + plan.names[i];
     LogInfo("batch: resuming ", todo.size(), " of ", plan.names.size(), " captures: ", names);
@@ -480,7 +495,14 @@ std::vector<BatchEntry> RunBatch(const BatchOptions& o) {
   for (int i : todo) fs::remove(EntryPath(plan, plan.names[i]), ec);
   plan.Write();  // tasks read it
   const std::unique_ptr<BatchScheduler> scheduler = MakeBatchScheduler(o);
-  const std::string job_id = scheduler->Submit(plan, todo);
+  std::string job_id;
+  try {
+    job_id = scheduler->Submit(plan, todo);
+  } catch (const Error&) {
+    // Nothing was submitted: a new batch leaves no plan behind.
+    if (plan.jobs.empty()) fs::remove(JoinPath(out, kPlanFile), ec);
+    throw;
+  }
   plan.jobs.push_back({job_id.empty() ? "local" : job_id, todo});
   plan.Write();
   if (!job_id.empty()) {

@@ -93,6 +93,10 @@ TEST(SlurmBatch, SixCapturesOneBrokenOneCancelledThenResume) {
   ASSERT_EQ(plan.jobs.size(), 1u);
   ASSERT_EQ(plan.names.size(), 6u);
   const std::string job = plan.jobs[0].id;
+  // Resuming while tasks are queued would run them twice: refused.
+  const Result early = Facemvs("-q batch " + common + " --resume");
+  ExpectOneSentence(early, "before --resume");
+  EXPECT_EQ(BatchPlan::Read(out).jobs.size(), 1u);
   const int cancelled_index = 3;  // d_cancelled (sorted names)
   ASSERT_EQ(plan.names[cancelled_index], "d_cancelled");
 

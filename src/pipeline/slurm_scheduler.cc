@@ -40,8 +40,10 @@ std::string SlurmCommand(const std::vector<std::string>& argv, const std::string
     std::string err = FileExists(p.log_path) ? ReadFileToString(p.log_path) : "";
     const size_t nl = err.find('\n');
     if (nl != std::string::npos) err = err.substr(0, nl);
-    ThrowError("batch: '", argv[0], "' failed (exit ", status,
-               "): ", err.empty() ? std::string("no message") : err, ".");
+    ThrowError("batch: '", argv[0], "' failed (exit ", status, ": ",
+               err.empty() ? std::string("no message") : err,
+               "); check that the Slurm cluster answers 'sinfo' (SLURM_CONF names its "
+               "slurm.conf).");
   }
   return out;
 }

@@ -14,13 +14,14 @@
 namespace facemvs {
 
 struct LandmarkCameraCheckOptions {
-  // A camera moved when its landmarks lie further than this from where the others put them
-  // (median over landmarks 17-67, px at 800 px image width, scaled with the width; dlib's
-  // points scatter 2-3 px at that width).
-  double max_median_px = 10;
+  // A camera moved when its landmarks lie further from where the others put them (median
+  // over landmarks 17-67) than a turn of this many degrees shifts them: 38 px at a focal
+  // length of 2200 px, where dlib's points drift 3-6 px in frontal views and up to about 25 px
+  // in oblique ones with an open jaw.
+  double max_turn_deg = 1.0;
   // Only views that see the face within this yaw are checked: the detector's points drift in
   // oblique views.
-  double max_yaw_deg = 60;
+  double max_yaw_deg = 45;
   int min_landmarks = 20;
   TriangulationOptions triangulation;
   void Check() const;
