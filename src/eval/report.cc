@@ -32,13 +32,13 @@ std::string HtmlEscape(const std::string& s) {
   return out;
 }
 
-namespace {
-
-std::string Fixed(double v, int digits) {
+std::string FormatFixed(double v, int digits) {
   char buf[64];
   std::snprintf(buf, sizeof(buf), "%.*f", digits, v);
   return buf;
 }
+
+namespace {
 
 double Number(const nlohmann::json& j, const char* key, double fallback = NAN) {
   return j.contains(key) && j[key].is_number() ? j[key].get<double>() : fallback;
@@ -51,7 +51,7 @@ const nlohmann::json& Member(const nlohmann::json& j, const char* key) {
 }
 
 std::string Seconds(double s) {
-  if (s < 60) return Fixed(s, s < 10 ? 1 : 0) + " s";
+  if (s < 60) return FormatFixed(s, s < 10 ? 1 : 0) + " s";
   const int m = static_cast<int>(s / 60);
   return std::to_string(m) + " min " + std::to_string(static_cast<int>(s - 60 * m)) + " s";
 }
@@ -71,7 +71,7 @@ void Rows(std::ostringstream& html, const nlohmann::json& section, const std::ve
     const auto& v = section[r.key];
     std::string text;
     if (v.is_number()) {
-      text = Fixed(v.get<double>() * r.factor, r.digits);
+      text = FormatFixed(v.get<double>() * r.factor, r.digits);
     } else if (v.is_boolean()) {
       text = v.get<bool>() ? "yes" : "no";
     } else if (v.is_string()) {
@@ -134,9 +134,9 @@ void Summary(std::ostringstream& html, const nlohmann::json& r) {
     if (c.contains("video")) {
       const auto& v = c["video"];
       const auto& info = Member(v, "video");
-      html << "<p><b>Captured:</b> a " << Fixed(Number(info, "seconds", 0), 1) << " s video ("
+      html << "<p><b>Captured:</b> a " << FormatFixed(Number(info, "seconds", 0), 1) << " s video ("
            << info.value("width", 0) << " &times; " << info.value("height", 0) << " px, "
-           << Fixed(Number(info, "fps", 0), 0) << " fps, " << v.value("decoded_frames", 0)
+           << FormatFixed(Number(info, "fps", 0), 0) << " fps, " << v.value("decoded_frames", 0)
            << " frames): " << Member(v, "keyframes").size() << " keyframes taken, "
            << v.value("blurred_frames", 0) << " blurred frames not used (below).</p>\n<p>";
     } else {
@@ -174,26 +174,29 @@ void Summary(std::ostringstream& html, const nlohmann::json& r) {
   if (r.contains("images")) {
     const auto& im = r["images"];
     html << "<p class=\"headline\"><b>Held-out views:</b> PSNR "
-         << Fixed(Number(im, "psnr_mean"), 1) << " dB, SSIM " << Fixed(Number(im, "ssim_mean"), 3)
-         << ", " << Fixed(100 * Number(im, "coverage_mean", 1), 1) << " % of the face covered ("
-         << Fixed(Number(im, "psnr_covered_mean"), 1) << " dB on the covered pixels alone).</p>\n";
+         << FormatFixed(Number(im, "psnr_mean"), 1) << " dB, SSIM "
+         << FormatFixed(Number(im, "ssim_mean"), 3) << ", "
+         << FormatFixed(100 * Number(im, "coverage_mean", 1), 1) << " % of the face covered ("
+         << FormatFixed(Number(im, "psnr_covered_mean"), 1)
+         << " dB on the covered pixels alone).</p>\n";
   }
   if (r.contains("geometry")) {
     const auto& g = r["geometry"];
     html << "<p><b>Against the reference mesh</b> (" << HtmlEscape(g.value("region", "all"))
-         << "): accuracy median " << Fixed(Number(g, "accuracy_median_mm"), 3) << " mm, recall "
-         << Fixed(100 * Number(g, "recall_1mm"), 1) << " % at 1 mm.</p>\n";
+         << "): accuracy median " << FormatFixed(Number(g, "accuracy_median_mm"), 3)
+         << " mm, recall " << FormatFixed(100 * Number(g, "recall_1mm"), 1) << " % at 1 mm.</p>\n";
   }
   if (r.contains("fit")) {
     const auto& f = r["fit"];
     html << "<p><b>Face:</b> ";
     if (f.contains("face_width_mm")) {
-      html << Fixed(Number(f, "face_width_mm"), 0) << " mm wide, "
-           << Fixed(Number(f, "face_height_mm"), 0) << " mm from nasion to chin (metric, from the "
+      html << FormatFixed(Number(f, "face_width_mm"), 0) << " mm wide, "
+           << FormatFixed(Number(f, "face_height_mm"), 0)
+           << " mm from nasion to chin (metric, from the "
            << "fitted 3D Morphable Model); ";
     }
-    html << "model scale " << Fixed(Number(f, "scale"), 3) << " &plusmn; "
-         << Fixed(Number(f, "scale_stddev"), 3) << ".</p>\n";
+    html << "model scale " << FormatFixed(Number(f, "scale"), 3) << " &plusmn; "
+         << FormatFixed(Number(f, "scale_stddev"), 3) << ".</p>\n";
   }
   if (r.contains("seconds_total")) {
     html << "<p><b>Time:</b> " << Seconds(Number(r, "seconds_total"))
@@ -255,8 +258,8 @@ void FramesSection(std::ostringstream& html, const nlohmann::json& v) {
           "<th>Why</th></tr>\n";
   for (const auto& k : Member(v, "keyframes")) {
     html << "<tr><td>" << HtmlEscape(k.value("name", "")) << "</td><td>"
-         << Fixed(Number(k, "time_s", 0), 2) << "</td><td>"
-         << Fixed(Number(k, "sharpness_vs_neighbourhood", 0), 2) << "&times;</td><td>"
+         << FormatFixed(Number(k, "time_s", 0), 2) << "</td><td>"
+         << FormatFixed(Number(k, "sharpness_vs_neighbourhood", 0), 2) << "&times;</td><td>"
          << HtmlEscape(k.value("why", "")) << "</td></tr>\n";
   }
   html << "</table>\n";
@@ -285,11 +288,11 @@ void PsnrPlot(std::ostringstream& html, const nlohmann::json& views) {
     const double bh = (h - bottom - 10) * p / top;
     html << "<rect x=\"" << x << "\" y=\"" << h - bottom - bh << "\" width=\"" << 0.55 * bw
          << "\" height=\"" << bh << "\" fill=\"#3b7dd8\"><title>" << HtmlEscape(v.value("name", ""))
-         << ": " << Fixed(p, 2) << " dB</title></rect>\n";
+         << ": " << FormatFixed(p, 2) << " dB</title></rect>\n";
     const double ch = (h - bottom - 10) * cov;
     html << "<rect x=\"" << x + 0.6 * bw << "\" y=\"" << h - bottom - ch << "\" width=\""
          << 0.15 * bw << "\" height=\"" << ch << "\" fill=\"#e08a2c\"><title>coverage "
-         << Fixed(100 * cov, 1) << " %</title></rect>\n";
+         << FormatFixed(100 * cov, 1) << " %</title></rect>\n";
     html << "<text x=\"" << x + 0.35 * bw << "\" y=\"" << h - bottom + 14
          << "\" text-anchor=\"middle\" font-size=\"10\">" << HtmlEscape(v.value("name", ""))
          << "</text>\n";
@@ -317,16 +320,16 @@ void HistogramPlot(std::ostringstream& html, const nlohmann::json& histogram) {
     const double x = left + i * bw;
     html << "<rect x=\"" << x + 1 << "\" y=\"" << h - bottom - bh << "\" width=\"" << bw - 2
          << "\" height=\"" << bh << "\" fill=\"" << (i + 1 == n ? "#c0392b" : "#5a9e5a")
-         << "\"><title>" << Fixed(100 * c / std::max(1.0, total), 1) << " %</title></rect>\n";
+         << "\"><title>" << FormatFixed(100 * c / std::max(1.0, total), 1) << " %</title></rect>\n";
     if (i % 5 == 0) {
       html << "<text x=\"" << x << "\" y=\"" << h - bottom + 14 << "\" font-size=\"11\">"
-           << Fixed(i * bin, 1) << "</text>\n";
+           << FormatFixed(i * bin, 1) << "</text>\n";
     }
   }
   html << "<text x=\"" << w - 10 << "\" y=\"" << h - bottom + 14
-       << "\" text-anchor=\"end\" font-size=\"11\">&ge; " << Fixed((n - 1) * bin, 1)
+       << "\" text-anchor=\"end\" font-size=\"11\">&ge; " << FormatFixed((n - 1) * bin, 1)
        << " mm</text>\n</svg><figcaption>Distance of the mesh's vertices to the reference, in "
-       << Fixed(bin, 1) << " mm bins (red: farther)</figcaption></figure>\n";
+       << FormatFixed(bin, 1) << " mm bins (red: farther)</figcaption></figure>\n";
 }
 
 void LayoutPlot(std::ostringstream& html, const nlohmann::json& layout) {
@@ -460,9 +463,9 @@ std::string ReportHtml(const nlohmann::json& report) {
       const std::string name = HtmlEscape(v.value("name", ""));
       html << "<h3>" << name;
       if (v.contains("psnr")) {
-        html << ": PSNR " << Fixed(Number(v, "psnr"), 1) << " dB, SSIM "
-             << Fixed(Number(v, "ssim"), 3) << ", " << Fixed(100 * Number(v, "coverage", 1), 1)
-             << " % of the mask covered";
+        html << ": PSNR " << FormatFixed(Number(v, "psnr"), 1) << " dB, SSIM "
+             << FormatFixed(Number(v, "ssim"), 3) << ", "
+             << FormatFixed(100 * Number(v, "coverage", 1), 1) << " % of the mask covered";
       }
       html << "</h3>\n<div class=\"views\">";
       for (const auto& [key, caption] : std::vector<std::pair<std::string, std::string>>{
@@ -500,9 +503,10 @@ std::string ReportHtml(const nlohmann::json& report) {
            << "<th>PSNR covered only (dB)</th></tr>\n";
       for (const auto& v : report["images"]["per_view"]) {
         html << "<tr><td>" << HtmlEscape(v.value("name", "")) << "</td><td>"
-             << Fixed(Number(v, "psnr"), 2) << "</td><td>" << Fixed(Number(v, "ssim"), 3)
-             << "</td><td>" << Fixed(100 * Number(v, "coverage", 1), 1) << "</td><td>"
-             << Fixed(Number(v, "psnr_covered"), 2) << "</td></tr>\n";
+             << FormatFixed(Number(v, "psnr"), 2) << "</td><td>"
+             << FormatFixed(Number(v, "ssim"), 3) << "</td><td>"
+             << FormatFixed(100 * Number(v, "coverage", 1), 1) << "</td><td>"
+             << FormatFixed(Number(v, "psnr_covered"), 2) << "</td></tr>\n";
       }
       html << "</table>\n";
     }

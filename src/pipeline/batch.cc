@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "batch_internal.h"
+#include "facemvs/core/camera_json.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
@@ -83,10 +84,8 @@ std::string MakeThumbnail(const BatchPlan& plan, const std::string& name) {
       std::advance(it, model.images.size() / 2);
       const Camera& full = model.CameraOf(it->second);
       const double s = std::min(1.0, 320.0 / std::max(full.width, full.height));
-      Intrinsics k = full.GetIntrinsics();
-      k.fx *= s, k.fy *= s, k.cx *= s, k.cy *= s;
-      const Camera small = Camera::Create(full.model, std::max(1, static_cast<int>(full.width * s)),
-                                          std::max(1, static_cast<int>(full.height * s)), k);
+      const Camera small = ResizeCamera(full, std::max(1, static_cast<int>(full.width * s)),
+                                        std::max(1, static_cast<int>(full.height * s)));
       const RenderResult r = CreateRenderer(RendererType::kEmbree, ReadObjFile(mesh_path))
                                  ->Render(small, it->second.cam_from_world);
       r.color.convertTo(picture, CV_8UC3, 255.0);
@@ -100,12 +99,6 @@ std::string MakeThumbnail(const BatchPlan& plan, const std::string& name) {
   CreateDirs(JoinPath(plan.out_dir, "thumbnails"));
   WriteImage(JoinPath(plan.out_dir, rel), thumb);
   return rel;
-}
-
-std::string Fixed(double v, int digits) {
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "%.*f", digits, v);
-  return buf;
 }
 
 // One row per capture, sortable by any column (a click on its header), thumbnails beside.
@@ -131,7 +124,7 @@ std::string SummaryHtml(const BatchPlan& plan, const std::vector<BatchEntry>& en
        "<th>accuracy mm</th><th>views</th><th>held out</th><th>seconds</th>"
        "<th class=\"t\">job</th><th class=\"t\">reason</th></tr></thead><tbody>\n";
   const auto num = [](bool has, double v, int digits) {
-    return has ? "<td data-v=\"" + Fixed(v, 6) + "\">" + Fixed(v, digits) + "</td>"
+    return has ? "<td data-v=\"" + FormatFixed(v, 6) + "\">" + FormatFixed(v, digits) + "</td>"
                : std::string("<td data-v=\"\">-</td>");
   };
   for (const BatchEntry& e : entries) {
@@ -327,8 +320,7 @@ void BatchOptions::Check() const {
   }
   if (slurm.max_parallel < 0) ThrowError("--max-parallel must be 0 (no limit) or more.");
   if (slurm.cpus_per_task < 1) ThrowError("--cpus-per-task must be at least 1.");
-  if (run.cameras_from != "colmap" && run.cameras_from != "import" &&
-      !DirExists(run.cameras_from)) {
+  if (run.IsRig() && !DirExists(run.cameras_from)) {
     ThrowError("batch: --cameras-from '", run.cameras_from,
                "' is neither colmap nor a workspace or COLMAP model folder of the rig.");
   }
@@ -356,7 +348,7 @@ BatchEntry RunBatchCapture(const BatchPlan& plan, const std::string& name) {
       if (videos.size() == 1 && ListImages(capture).empty()) run.images_dir = videos[0];
     }
     run.workspace = JoinPath(plan.out_dir, name);
-    const bool rig = run.cameras_from != "colmap" && run.cameras_from != "import";
+    const bool rig = run.IsRig();
     if (run.IsVideo() && DirExists(JoinPath(capture, "sparse")) &&
         FileExists(JoinPath(capture, "truth/mesh.obj"))) {
       // A synthetic video: its sparse/ holds every frame's true camera, to measure against.
@@ -444,7 +436,7 @@ std::vector<BatchEntry> RunBatch(const BatchOptions& o) {
   plan.out_dir = out;
   plan.scheduler = o.scheduler;
   plan.run = o.run;
-  if (o.run.cameras_from != "colmap" && o.run.cameras_from != "import") {
+  if (o.run.IsRig()) {
     plan.run.cameras_from = Absolute(o.run.cameras_from);
   }
   // A resumed batch keeps its captures' order (running tasks refer to them by index) and

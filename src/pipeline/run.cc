@@ -40,12 +40,6 @@
 namespace facemvs {
 namespace {
 
-std::string Fixed1(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "%.1f", v);
-  return buf;
-}
-
 namespace fs = std::filesystem;
 
 fs::file_time_type NewestTime(const std::string& path) {
@@ -367,8 +361,8 @@ std::string RunLandmarks(RunContext& c) {
     for (const auto& n : moved) names += (names.empty() ? "" : ", ") + n;
     ThrowError("rig: the camera", moved.size() == 1 ? " of " : "s of ", names,
                moved.size() == 1 ? " has" : " have", " moved since the rig '", c.o.cameras_from,
-               "' was calibrated: the face's landmarks lie up to ", Fixed1(worst),
-               " px (median) from where the other cameras put them (", Fixed1(typical_max),
+               "' was calibrated: the face's landmarks lie up to ", FormatFixed(worst, 1),
+               " px (median) from where the other cameras put them (", FormatFixed(typical_max, 1),
                " px at most for the others; see camera_check.json); recalibrate the rig or "
                "leave ",
                moved.size() == 1 ? "that photo" : "those photos", " out.");

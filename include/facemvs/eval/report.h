@@ -14,5 +14,7 @@ std::string ReportHtml(const nlohmann::json& report);
 
 // Text made safe inside HTML elements and attribute values.
 std::string HtmlEscape(const std::string& text);
+// `v` with `digits` decimals, as the report pages show figures.
+std::string FormatFixed(double v, int digits);
 
 }  // namespace facemvs
