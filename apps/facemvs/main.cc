@@ -987,12 +987,19 @@ void AddTexture(CLI::App& app) {
   cmd->add_option("--min-cos", o->texture.min_cos, "Views at a steeper angle to the surface are not used")
       ->capture_default_str();
   cmd->add_flag("!--no-leveling", o->texture.level_colors, "Do not equalize colours across views");
+  cmd->add_flag("!--no-vignetting", o->texture.vignetting,
+                "Level exposure only, without the lens's vignetting");
   cmd->add_flag("!--no-3dmm", o->texture_3dmm, "Do not texture fit/face_3dmm.obj");
   cmd->callback([=]() {
     StageTimer timer("texture");
     const TextureSummary s = RunTextureStage(*o);
-    Record(o->workspace, {{"resolution", o->texture.resolution_factor}, {"views", o->texture.views_per_face},
-                          {"atlas_size", s.atlas_size}, {"charts", s.charts}},
+    Record(o->workspace,
+           {{"resolution", o->texture.resolution_factor},
+            {"views", o->texture.views_per_face},
+            {"leveling", o->texture.level_colors},
+            {"vignetting", o->texture.vignetting},
+            {"atlas_size", s.atlas_size},
+            {"charts", s.charts}},
            timer);
     std::printf("texture: %d charts (%d conformal), atlas %dx%d at %.1f texels/mm, %.0f%% used, "
                 "%.1f%% of texels unseen, in %.1f s -> %s\n",

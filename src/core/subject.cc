@@ -79,15 +79,15 @@ std::vector<size_t> OffSupportPlane(const std::vector<Eigen::Vector3d>& points,
   int above = 0, below = 0;
   for (const auto& p : points) {
     const double s = normal.dot(p) + offset;
-    above += s > 3 * tolerance;
-    below += s < -3 * tolerance;
+    above += s > o.cut_tolerances * tolerance;
+    below += s < -o.cut_tolerances * tolerance;
   }
   const double side = above >= below ? 1 : -1;
   std::vector<size_t> kept;
   std::vector<Eigen::Vector3d> kept_points, plane_points;
   for (size_t i = 0; i < points.size(); ++i) {
     const double s = side * (normal.dot(points[i]) + offset);
-    if (s > 3 * tolerance) {
+    if (s > o.cut_tolerances * tolerance) {
       kept.push_back(i);
       kept_points.push_back(points[i]);
     } else if (std::abs(s) <= tolerance) {
@@ -95,7 +95,7 @@ std::vector<size_t> OffSupportPlane(const std::vector<Eigen::Vector3d>& points,
     }
   }
   // A support reaches beyond what stands on it.
-  if (Spread(plane_points) < 1.5 * Spread(kept_points)) return all;
+  if (o.keep_narrow_support && Spread(plane_points) < 1.5 * Spread(kept_points)) return all;
   return kept;
 }
 
@@ -123,8 +123,11 @@ double Frusta::Fraction(const Eigen::Vector3d& p) const {
 
 void SubjectOptions::Check() const {
   if (!(min_frustum_fraction >= 0 && min_frustum_fraction <= 1) ||
-      !(min_plane_fraction > 0 && min_plane_fraction <= 1) || !(plane_tolerance > 0)) {
-    ThrowError("Subject options: fractions must be in (0, 1], tolerances positive.");
+      !(min_plane_fraction > 0 && min_plane_fraction <= 1) || !(plane_tolerance > 0) ||
+      !(cut_tolerances >= 1)) {
+    ThrowError(
+        "Subject options: fractions must be in (0, 1], tolerances positive (the cut at least "
+        "one).");
   }
 }
 

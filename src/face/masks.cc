@@ -190,7 +190,7 @@ cv::Mat FaceMaskInRegion(const cv::Mat& bgr, const cv::Mat& region, double face_
 
 void SubjectMaskOptions::Check() const {
   if (max_size < 64 || iterations < 1 || !(density_cell > 0) || !(density_fraction > 0) ||
-      !(band > 0)) {
+      !(band > 0) || !(splat_spacings > 0)) {
     ThrowError("Subject mask options must be positive (max size at least 64).");
   }
 }
@@ -254,10 +254,35 @@ cv::Mat SubjectMask(const cv::Mat& bgr, const std::vector<Eigen::Vector2d>& subj
   cv::resize(dense, dense, small.size(), 0, 0, cv::INTER_LINEAR);
   dense = dense > 127;
   if (cv::countNonZero(dense) == 0) return cv::Mat();
-  // GrabCut (Rother et al., "GrabCut", SIGGRAPH 2004) settles the outline: the dense region's
-  // core is subject, a band around its edge either, the rest of the photo background.
+  // The grid's outline is a cell or two loose. The points themselves give it: each grows to a
+  // disc of a few point spacings (the spacing from the region's area and the points in it),
+  // and the discs' union, closed, is the subject's outline wherever features were found.
+  cv::Mat hits(small.size(), CV_8U, cv::Scalar(255));
+  int in_dense = 0;
+  for (const Eigen::Vector2d& p : subject_pixels) {
+    const int x = static_cast<int>(p.x() * scale), y = static_cast<int>(p.y() * scale);
+    if (x < 0 || y < 0 || x >= small.cols || y >= small.rows) continue;
+    hits.at<uint8_t>(y, x) = 0;
+    in_dense += dense.at<uint8_t>(y, x) > 0;
+  }
+  const double spacing =
+      std::sqrt(cv::countNonZero(dense) / std::max(1.0, static_cast<double>(in_dense)));
+  const int radius = std::max(2, static_cast<int>(std::lround(o.splat_spacings * spacing)));
+  cv::Mat distance;
+  cv::distanceTransform(hits, distance, cv::DIST_L2, 3);
+  cv::Mat splats = distance < radius;
+  const cv::Mat round =
+      cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * radius + 1, 2 * radius + 1});
+  cv::morphologyEx(splats, splats, cv::MORPH_CLOSE, round);
+  cv::Mat grid_grown;
+  cv::dilate(dense, grid_grown, round);
+  dense = LargestFilledRegion(splats & grid_grown);
+  if (cv::countNonZero(dense) == 0) return cv::Mat();
+  // GrabCut (Rother et al., "GrabCut", SIGGRAPH 2004) settles the outline: the region's core is
+  // subject, a band around its edge either, the rest of the photo background.
   const cv::Rect box = cv::boundingRect(dense);
-  const int band = std::max(2, static_cast<int>(std::lround(o.band * std::max(box.width, box.height))));
+  const int band = std::max(
+      {2, radius, static_cast<int>(std::lround(o.band * std::max(box.width, box.height)))});
   const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * band + 1, 2 * band + 1});
   cv::Mat grown, core;
   cv::dilate(dense, grown, disc);

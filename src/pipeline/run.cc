@@ -72,14 +72,18 @@ std::vector<std::string> HoldoutNames(const SparseModel& model, int k) {
 }
 
 // GrabCut subject masks of the held-out photos (cameras in `holdout`, photos in `images`),
-// seeded by the subject's sparse points of `sparse` (the subject as all cameras frame it);
-// a view where none can be made gets no file.
+// seeded by the subject's sparse points of `sparse` (the subject as all cameras frame it, off
+// the board it stands on); a view where none can be made gets no file.
 void WriteSubjectMasks(const SparseModel& all_cameras, const SparseModel& holdout,
                        const SparseModel& sparse, const std::string& images,
                        const std::string& out_dir) {
   SparseModel scene = all_cameras;
   scene.points3D = sparse.points3D;
-  const std::vector<int64_t> ids = SubjectPointIds(scene, SubjectOptions());
+  // The subject's own outline: a board it stands on is not part of it.
+  SubjectOptions subject;
+  subject.keep_narrow_support = false;
+  subject.cut_tolerances = 1.5;
+  const std::vector<int64_t> ids = SubjectPointIds(scene, subject);
   LogInfo("holdout: ", ids.size(), " of ", scene.points3D.size(), " sparse points are the subject");
   if (ids.size() < 20) return;
   CreateDirs(out_dir);

@@ -130,50 +130,135 @@ Eigen::Vector3f FaceNormal(const TriangleMesh& m, int f) {
   return (m.vertices[m.faces[f][1]] - a).cross(m.vertices[m.faces[f][2]] - a).normalized();
 }
 
-// Per-view, per-channel gains: least squares on log colours of face centres seen by two
-// views, pulled weakly towards 1.
-std::vector<Eigen::Vector3f> LevelColors(const TriangleMesh& mesh, const std::vector<TextureView>& views,
-                                         const std::vector<Candidates>& cands,
-                                         const ViewSampler& sampler) {
+// Colour of a small patch around (x, y): a few taps, so that a pixel of misregistration or
+// sensor noise does not decide a view's gain.
+Eigen::Vector3f PatchMean(const cv::Mat& image, float x, float y) {
+  constexpr float r = 1.5f;
+  return (Bilinear(image, x, y) + Bilinear(image, x - r, y) + Bilinear(image, x + r, y) +
+          Bilinear(image, x, y - r) + Bilinear(image, x, y + r)) *
+         0.2f;
+}
+
+struct ColorLevels {
+  std::vector<Eigen::Vector3f> gains;
+  float vignetting[3] = {0, 0, 0};  // per channel: k of the log falloff k r^2
+  double residual_median = 0;       // |log ratio| between views after levelling, first channel
+
+  // The levelled colour of `color`, seen by view v at pixel (x, y).
+  Eigen::Vector3f Apply(const std::vector<TextureView>& views, int v, float x, float y,
+                        const Eigen::Vector3f& color) const;
+};
+
+// Squared distance of a pixel from the image centre, over the squared half diagonal.
+float RadiusSquared(const TextureView& view, float x, float y) {
+  const float hx = 0.5f * view.camera.width, hy = 0.5f * view.camera.height;
+  return ((x - hx) * (x - hx) + (y - hy) * (y - hy)) / (hx * hx + hy * hy);
+}
+
+// Per-view, per-channel gains (real cameras re-expose every photo: the Buddha set's differ by
+// up to 2x) and the lens's vignetting, a log falloff k r^2 shared by all views (the Buddha
+// set's corners are about a fifth darker than its centre; one term, because a subject in the
+// middle of the frame says little about the corners and a second one runs wild there): least
+// squares on log colour ratios between every pair of views that see a sampled surface point
+// unoccluded (not only the views blended there, so a view's gain ties it to all its
+// neighbours), robust to highlights and misregistration (Huber, reweighted), gains pulled
+// weakly towards 1.
+ColorLevels LevelColors(const TriangleMesh& mesh, const std::vector<TextureView>& views,
+                        const ViewSampler& sampler, bool vignetting) {
   const int n = static_cast<int>(views.size());
-  std::vector<Eigen::Vector3f> gains(n, Eigen::Vector3f::Ones());
-  const size_t stride = std::max<size_t>(1, mesh.faces.size() / 20000);
-  std::array<Eigen::MatrixXd, 3> ata;
-  std::array<Eigen::VectorXd, 3> atb;
-  for (int c = 0; c < 3; ++c) ata[c] = Eigen::MatrixXd::Zero(n, n), atb[c] = Eigen::VectorXd::Zero(n);
-  int64_t pairs = 0;
-  for (size_t f = 0; f < mesh.faces.size(); f += stride) {
+  ColorLevels levels;
+  levels.gains.assign(n, Eigen::Vector3f::Ones());
+  const int64_t nf = static_cast<int64_t>(mesh.faces.size());
+  const int64_t stride = std::max<int64_t>(1, nf / 20000);
+  struct Pair {
+    int a, b;
+    Eigen::Vector3f r;  // log(colour in b) - log(colour in a)
+    float r2_a, r2_b;   // squared radii of the two pixels
+  };
+  std::vector<std::vector<Pair>> per_face((nf + stride - 1) / stride);
+#pragma omp parallel for schedule(dynamic, 64)
+  for (int64_t s = 0; s < static_cast<int64_t>(per_face.size()); ++s) {
+    const int64_t f = s * stride;
     const Eigen::Vector3f p = (mesh.vertices[mesh.faces[f][0]] + mesh.vertices[mesh.faces[f][1]] +
                                mesh.vertices[mesh.faces[f][2]]) / 3.0f;
-    std::vector<std::pair<int, Eigen::Vector3f>> seen;
-    for (const auto& cand : cands[f]) {
-      if (cand.view < 0) continue;
+    const Eigen::Vector3f normal = FaceNormal(mesh, static_cast<int>(f));
+    struct Seen {
+      int view;
+      Eigen::Vector3f log_color;
+      float r2;
+    };
+    std::vector<Seen> seen;
+    for (int v = 0; v < n; ++v) {
       float x, y;
-      if (sampler.Weight(cand.view, p, FaceNormal(mesh, static_cast<int>(f)), &x, &y, false) <= 0) continue;
-      const Eigen::Vector3f col = Bilinear(views[cand.view].image, x, y);
-      if (col.minCoeff() < 0.02f) continue;  // too dark for a ratio
-      seen.emplace_back(cand.view, col);
+      if (sampler.Weight(v, p, normal, &x, &y, true) <= 0) continue;
+      const Eigen::Vector3f col = PatchMean(views[v].image, x, y);
+      // Too dark for a ratio, or clipped (a saturated highlight says nothing of the gain).
+      if (col.minCoeff() < 0.02f || col.maxCoeff() > 0.98f) continue;
+      seen.push_back({v, col.array().log().matrix(), RadiusSquared(views[v], x, y)});
     }
     for (size_t i = 0; i < seen.size(); ++i) {
       for (size_t j = i + 1; j < seen.size(); ++j) {
-        const int a = seen[i].first, b = seen[j].first;
-        for (int c = 0; c < 3; ++c) {
-          const double r = std::log(seen[j].second[c]) - std::log(seen[i].second[c]);
-          ata[c](a, a) += 1, ata[c](b, b) += 1, ata[c](a, b) -= 1, ata[c](b, a) -= 1;
-          atb[c](a) += r, atb[c](b) -= r;
-        }
-        ++pairs;
+        const Seen &a = seen[i], &b = seen[j];
+        per_face[s].push_back({a.view, b.view, b.log_color - a.log_color, a.r2, b.r2});
       }
     }
   }
-  if (pairs == 0) return gains;
-  const double lambda = 1e-2 * static_cast<double>(pairs) / n + 1e-6;
+  std::vector<Pair> pairs;
+  for (auto& v : per_face) pairs.insert(pairs.end(), v.begin(), v.end());
+  if (pairs.empty()) return levels;
+  // Unknowns: log gain per view, then k. The pair's ratio is predicted as
+  // x_a - x_b - k (r2_a - r2_b): both views' colours, levelled, agree.
+  const int terms = vignetting ? 1 : 0;
+  const int m = n + terms;
+  constexpr double kHuber = 0.05;  // log units: 5 % of brightness
+  const double lambda = 1e-2 * static_cast<double>(pairs.size()) / n + 1e-6;
+  std::vector<double> residuals;
   for (int c = 0; c < 3; ++c) {
-    ata[c] += lambda * Eigen::MatrixXd::Identity(n, n);
-    const Eigen::VectorXd x = ata[c].ldlt().solve(atb[c]);
-    for (int v = 0; v < n; ++v) gains[v][c] = std::clamp(std::exp(static_cast<float>(x[v])), 0.5f, 2.0f);
+    Eigen::VectorXd x = Eigen::VectorXd::Zero(m);
+    for (int iteration = 0; iteration < 4; ++iteration) {
+      Eigen::MatrixXd ata = Eigen::MatrixXd::Zero(m, m);
+      ata.topLeftCorner(n, n).diagonal().setConstant(lambda);
+      for (int t = n; t < m; ++t) ata(t, t) = 1e-6 * static_cast<double>(pairs.size());
+      Eigen::VectorXd atb = Eigen::VectorXd::Zero(m);
+      Eigen::VectorXd row = Eigen::VectorXd::Zero(m);
+      for (const Pair& q : pairs) {
+        row.setZero();
+        row[q.a] = 1, row[q.b] = -1;
+        if (terms) row[n] = -(q.r2_a - q.r2_b);
+        const double e = std::abs(q.r[c] - row.dot(x));
+        const double w = iteration == 0 || e <= kHuber ? 1.0 : kHuber / e;
+        // The row is sparse: its gain entries and the vignetting terms.
+        const int idx[3] = {q.a, q.b, n};
+        const int k = 2 + terms;
+        for (int i = 0; i < k; ++i) {
+          for (int j = 0; j < k; ++j) ata(idx[i], idx[j]) += w * row[idx[i]] * row[idx[j]];
+          atb(idx[i]) += w * row[idx[i]] * q.r[c];
+        }
+        if (iteration == 3 && c == 0) residuals.push_back(e);
+      }
+      x = ata.ldlt().solve(atb);
+    }
+    for (int v = 0; v < n; ++v)
+      levels.gains[v][c] = std::clamp(std::exp(static_cast<float>(x[v])), 0.5f, 2.0f);
+    if (terms) levels.vignetting[c] = static_cast<float>(x[n]);
   }
-  return gains;
+  std::nth_element(residuals.begin(), residuals.begin() + residuals.size() / 2, residuals.end());
+  levels.residual_median = residuals[residuals.size() / 2];
+  return levels;
+}
+
+Eigen::Vector3f ColorLevels::Apply(const std::vector<TextureView>& views, int v, float x, float y,
+                                   const Eigen::Vector3f& color) const {
+  const float r2 = RadiusSquared(views[v], x, y);
+  Eigen::Vector3f out = color.cwiseProduct(gains[v]);
+  for (int c = 0; c < 3; ++c) out[c] *= std::exp(-vignetting[c] * r2);
+  return out;
+}
+
+// "+24%": the brightening a correction factor applies.
+std::string FormatPercent(double factor) {
+  const long percent = std::lround(100 * (factor - 1));
+  return (percent >= 0 ? "+" : "") + std::to_string(percent) + "%";
 }
 
 // Fills texels outside the covered set from their covered neighbours, ring by ring.
@@ -351,8 +436,14 @@ TriangleMesh TextureMesh(const TriangleMesh& input, const std::vector<TextureVie
           atlas.size, "x", atlas.size, " at ", std::lround(atlas.texels_per_metre / 1000),
           " texels/mm, ", std::lround(100 * atlas.coverage), "% used");
 
-  std::vector<Eigen::Vector3f> gains(views.size(), Eigen::Vector3f::Ones());
-  if (o.level_colors) gains = LevelColors(mesh, views, cands, sampler);
+  ColorLevels levels;
+  levels.gains.assign(views.size(), Eigen::Vector3f::Ones());
+  if (o.level_colors) {
+    levels = LevelColors(mesh, views, sampler, o.vignetting);
+    LogInfo("texture: colours levelled over ", views.size(), " views, the views then differ by ",
+            std::lround(100 * levels.residual_median), "% (median), vignetting at the corners ",
+            FormatPercent(std::exp(-levels.vignetting[0])));
+  }
 
   // Bake, chart by chart (charts never share texels, so threads never write the same one).
   const int size = atlas.size;
@@ -398,7 +489,7 @@ TriangleMesh TextureMesh(const TriangleMesh& input, const std::vector<TextureVie
               float px, py;
               const float w = sampler.Weight(v, p, n, &px, &py, true);
               if (w <= 0) return;
-              sum += w * Bilinear(views[v].image, px, py).cwiseProduct(gains[v]);
+              sum += w * levels.Apply(views, v, px, py, Bilinear(views[v].image, px, py));
               wsum += w;
             };
             for (const auto& cand : cands[f]) {
@@ -438,7 +529,9 @@ TriangleMesh TextureMesh(const TriangleMesh& input, const std::vector<TextureVie
   s.faces_unseen_fraction =
       static_cast<double>(std::count(label.begin(), label.end(), -1)) / static_cast<double>(nf);
   s.gain_min = 1e9, s.gain_max = 0;
-  for (const auto& g : gains) {
+  s.vignetting_corner = std::exp(-levels.vignetting[0]);
+  s.level_residual = levels.residual_median;
+  for (const auto& g : levels.gains) {
     s.gain_min = std::min<double>(s.gain_min, g.minCoeff());
     s.gain_max = std::max<double>(s.gain_max, g.maxCoeff());
   }
@@ -508,6 +601,8 @@ nlohmann::json SummaryJson(const TextureSummary& s) {
           {"faces_unseen_fraction", s.faces_unseen_fraction},
           {"gain_min", s.gain_min},
           {"gain_max", s.gain_max},
+          {"vignetting_corner", s.vignetting_corner},
+          {"level_residual", s.level_residual},
           {"seconds_atlas", s.seconds_atlas},
           {"seconds", s.seconds}};
 }

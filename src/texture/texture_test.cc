@@ -200,57 +200,103 @@ TEST(Texture, TrueMeshOfBuiltinHead) {
   fs::remove_all(dir);
 }
 
-// Photos whose exposures differ by up to +-20 % (same cameras): with levelling the texture matches the one
-// baked from evenly exposed photos much better than without (blotches where views change).
-TEST(Texture, LevellingEvensOutExposure) {
-  const fs::path dir = fs::temp_directory_path() / "texture_exposure";
-  fs::remove_all(dir);
-  SynthOptions so;
-  so.calibration_views = 0;
-  so.width = 400, so.height = 300;
-  so.out_dir = (dir / "even").string();
-  RunSynth(so, MakeBuiltinSubject());
-  so.out_dir = (dir / "uneven").string();
-  so.exposure_jitter = 0.2;
-  RunSynth(so, MakeBuiltinSubject());
-  SparseModel all = ReadSparseModelText((dir / "even/sparse").string()), kept, held;
-  SplitViews(all, &kept, &held);
-  TriangleMesh truth = ReadObjFile((dir / "even/truth/mesh.obj").string());
-  truth.texture = cv::Mat();
-  truth.texcoords.clear();
-  truth.face_texcoords.clear();
-  const TriangleMesh reference = TextureMesh(truth, Views(kept, dir / "even/images"), TextureOptions());
-  TextureOptions level, plain;
-  plain.level_colors = false;
-  TextureSummary sl;
-  const TriangleMesh levelled = TextureMesh(truth, Views(kept, dir / "uneven/images"), level, &sl);
-  const TriangleMesh unlevelled = TextureMesh(truth, Views(kept, dir / "uneven/images"), plain);
-  // Compare renders in the held-out cameras up to one global gain (levelling fixes the
-  // views relative to each other, not the absolute exposure).
-  RenderOptions ro;
-  ro.unlit = true;
-  const auto psnr_to_reference = [&](const TriangleMesh& m) {
-    auto a = CreateRenderer(RendererType::kEmbree, reference, ro);
+// Textures of the built-in head from the same 18 cameras, compared in the 6 held-out ones
+// up to one global gain (levelling fixes the views relative to each other, not the absolute
+// exposure): the median PSNR against the texture from evenly exposed photos.
+class UnevenPhotos {
+ public:
+  UnevenPhotos(const std::string& name, const SynthOptions& uneven)
+      : dir_(fs::temp_directory_path() / name) {
+    fs::remove_all(dir_);
+    SynthOptions so;
+    so.calibration_views = 0;
+    so.width = 400, so.height = 300;
+    so.out_dir = (dir_ / "even").string();
+    RunSynth(so, MakeBuiltinSubject());
+    SynthOptions su = uneven;
+    su.calibration_views = 0;
+    su.width = so.width, su.height = so.height;
+    su.out_dir = (dir_ / "uneven").string();
+    RunSynth(su, MakeBuiltinSubject());
+    const SparseModel all = ReadSparseModelText((dir_ / "even/sparse").string());
+    SplitViews(all, &kept_, &held_);
+    truth_ = ReadObjFile((dir_ / "even/truth/mesh.obj").string());
+    truth_.texture = cv::Mat();
+    truth_.texcoords.clear();
+    truth_.face_texcoords.clear();
+    reference_ = TextureMesh(truth_, Views(kept_, dir_ / "even/images"), TextureOptions());
+  }
+  ~UnevenPhotos() { fs::remove_all(dir_); }
+
+  double Psnr(const TextureOptions& options, TextureSummary* summary) const {
+    const TriangleMesh m =
+        TextureMesh(truth_, Views(kept_, dir_ / "uneven/images"), options, summary);
+    RenderOptions ro;
+    ro.unlit = true;
+    auto a = CreateRenderer(RendererType::kEmbree, reference_, ro);
     auto b = CreateRenderer(RendererType::kEmbree, m, ro);
     std::vector<double> psnr;
-    for (const auto& [id, image] : held.images) {
-      const RenderResult ra = a->Render(held.CameraOf(image), image.cam_from_world);
-      const RenderResult rb = b->Render(held.CameraOf(image), image.cam_from_world);
-      const cv::Mat mask = ReadGrayImage((dir / "even/truth/masks" / (FileStem(image.name) + ".png")).string()) & ra.mask & rb.mask;
+    for (const auto& [id, image] : held_.images) {
+      const RenderResult ra = a->Render(held_.CameraOf(image), image.cam_from_world);
+      const RenderResult rb = b->Render(held_.CameraOf(image), image.cam_from_world);
+      const cv::Mat mask =
+          ReadGrayImage((dir_ / "even/truth/masks" / (FileStem(image.name) + ".png")).string()) &
+          ra.mask & rb.mask;
       const double gain = cv::mean(ra.color, mask)[1] / cv::mean(rb.color, mask)[1];
       psnr.push_back(ComputePsnr(ra.color, rb.color * gain, mask));
     }
     std::sort(psnr.begin(), psnr.end());
     return psnr[psnr.size() / 2];
-  };
-  const double with = psnr_to_reference(levelled), without = psnr_to_reference(unlevelled);
+  }
+
+ private:
+  fs::path dir_;
+  SparseModel kept_, held_;
+  TriangleMesh truth_, reference_;
+};
+
+// Photos whose exposures differ by up to +-20 % (same cameras): with levelling the texture
+// matches the one baked from evenly exposed photos much better than without (blotches where
+// views change).
+TEST(Texture, LevellingEvensOutExposure) {
+  SynthOptions uneven;
+  uneven.exposure_jitter = 0.2;
+  const UnevenPhotos photos("texture_exposure", uneven);
+  TextureOptions level, plain;
+  plain.level_colors = false;
+  TextureSummary sl;
+  const double with = photos.Psnr(level, &sl), without = photos.Psnr(plain, nullptr);
   std::printf("exposure +-20%%: gains %.3f-%.3f; against the evenly exposed texture: PSNR %.2f dB "
               "levelled, %.2f dB not\n", sl.gain_min, sl.gain_max, with, without);
   EXPECT_GE(with, 45.0);
   EXPECT_GE(with, without + 10.0);
   EXPECT_LT(sl.gain_min, 0.95);
   EXPECT_GT(sl.gain_max, 1.05);
-  fs::remove_all(dir);
+}
+
+// A lens that loses 30 % at the corners (synth's falloff, as the Buddha photos' 20-25 %) on
+// top of the exposures: the shared vignetting term takes it out of the texture, where gains
+// alone leave each view's darker rim wherever it is blended in.
+TEST(Texture, LevellingUndoesVignetting) {
+  SynthOptions uneven;
+  uneven.exposure_jitter = 0.2;
+  uneven.realism.vignetting = 0.3;
+  const UnevenPhotos photos("texture_vignetting", uneven);
+  TextureOptions with_lens, gains_only;
+  gains_only.vignetting = false;
+  TextureSummary sv, sg;
+  const double with = photos.Psnr(with_lens, &sv), without = photos.Psnr(gains_only, &sg);
+  std::printf(
+      "exposure +-20%%, vignetting 30%%: PSNR %.2f dB with the lens's falloff "
+      "(corner correction %.3f, residual %.4f), %.2f dB with gains only (residual %.4f)\n",
+      with, sv.vignetting_corner, sv.level_residual, without, sg.level_residual);
+  EXPECT_GE(with, without + 3.0);
+  // Synth's corners keep 70 % (a correction of 1.43 there), but the head fills the middle of
+  // the frame, where the falloff is a few percent: the one-term model, fitted there,
+  // extrapolates a smaller correction to the corners (measured 1.11).
+  EXPECT_GT(sv.vignetting_corner, 1.05);
+  EXPECT_LT(sv.vignetting_corner, 1.5);
+  EXPECT_DOUBLE_EQ(sg.vignetting_corner, 1.0);
 }
 
 TEST(Texture, BadInput) {

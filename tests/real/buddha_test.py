@@ -18,11 +18,13 @@ import sys
 import time
 
 SKIP = 77
-# Floors from this set at these settings (measured 2026-12-16: coverage 0.93-0.97 per view,
-# PSNR mean 17.7 dB over the subject masks with misses counted); the issue's own floors (26 dB
-# at full size with every view) are not met yet and are reported, not asserted.
-MIN_COVERAGE = 0.90
-MIN_PSNR_MEAN = 16.5
+# Floors from this set at these settings (measured 2026-12-17: coverage 0.967-0.988 per view,
+# PSNR mean 20.5 dB over the subject masks with misses counted, 25.3 dB on the covered pixels;
+# 2026-12-16, before colour levelling with vignetting and the splat-outline masks: 0.93-0.97
+# and 17.7 dB); the issue's own floor (26 dB at full size with every view) is not met yet and
+# is reported, not asserted.
+MIN_COVERAGE = 0.94
+MIN_PSNR_MEAN = 19.0
 MIN_FUSED_POINTS = 20000
 
 

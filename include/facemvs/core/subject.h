@@ -36,12 +36,18 @@ struct SubjectOptions {
   // the subject.
   double min_plane_fraction = 0.1;
   double plane_tolerance = 0.05;
+  // Points less than this many tolerances above the plane are the plane's.
+  double cut_tolerances = 3;
+  // A support no wider than 1.5x what stands on it (a board under an object) stays with the
+  // subject, for the depth stage to match it too; false: it goes (the subject's own outline,
+  // for its masks).
+  bool keep_narrow_support = true;
   void Check() const;
 };
 
 // The model's sparse points that belong to the subject (ids of model.points3D): framed by
-// most cameras and off a support plane wider than the subject. A thin board under an object
-// holds few points and stays (the Buddha's board does).
+// most cameras and off a support plane wider than the subject. A board under an object
+// stays unless keep_narrow_support is off.
 std::vector<int64_t> SubjectPointIds(const SparseModel& model, const SubjectOptions& options);
 
 }  // namespace facemvs

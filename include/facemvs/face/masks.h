@@ -43,12 +43,15 @@ cv::Mat FaceMaskInRegion(const cv::Mat& bgr, const cv::Mat& region, double face_
 // The subject of a photo that shows no face (an object on a table), for held-out
 // evaluation, from the subject's sparse 3D points projected into the photo: their densest
 // region (the subject's surface holds most of them; the table and room around it a few,
-// scattered), then GrabCut (Rother et al., "GrabCut", SIGGRAPH 2004) for its outline.
+// scattered), its outline drawn by the points themselves (each a disc of a few point
+// spacings, closed), then GrabCut (Rother et al., "GrabCut", SIGGRAPH 2004) in a band
+// around it.
 struct SubjectMaskOptions {
   int max_size = 1024;            // GrabCut runs on a copy with at most this longer side
   int iterations = 5;
   double density_cell = 1.0 / 170;  // density grid cell, as a fraction of the longer side
   double density_fraction = 0.25;   // dense: above this fraction of the 95th percentile
+  double splat_spacings = 2.5;      // each point grows to a disc of this many point spacings
   double band = 0.04;             // the outline is free within this fraction of the region's size
   void Check() const;
 };

@@ -28,13 +28,18 @@ struct TextureOptions {
   // per photo pixel of the best view).
   double resolution_factor = 2.0;
   // Views blended per face: the best by angle, resolution and distance to the mask border.
-  int views_per_face = 3;
+  // Real photos differ by more than exposure (light that changes with the viewpoint: 5 %
+  // median between two Buddha photos after levelling); more views average it out (held-out
+  // PSNR on the Buddha, covered pixels, 24.2 dB with 3, 25.6 with 8; the demo 36.8 and 37.2).
+  int views_per_face = 8;
   // Views seeing a face at more than acos(min_cos) from its normal are not used.
   double min_cos = 0.2;
   // Within this distance of a mask or image border, in pixels, a view's weight fades to 0.
   double border_pixels = 20;
   // Per-view, per-channel gains that make overlapping views agree (exposure differences).
   bool level_colors = true;
+  // With the gains, one vignetting falloff for all views (levelled colours are divided by it).
+  bool vignetting = true;
   // Texels around each chart filled from its border (against bleeding at coarse mip levels).
   int padding = 8;
   void Check() const;
@@ -51,6 +56,10 @@ struct TextureSummary {
   double unseen_fraction = 0;   // chart texels no view saw (filled from neighbours)
   double faces_unseen_fraction = 0;  // faces whose centre no view sees
   double gain_min = 1, gain_max = 1;  // colour levelling
+  // The vignetting model's correction extrapolated to the image corners (1: none), first
+  // channel; fitted where the subject is, usually the middle of the frame.
+  double vignetting_corner = 1;
+  double level_residual = 0;  // median |log ratio| between views after levelling
   double seconds_atlas = 0;  // of `seconds`: segmentation, flattening, packing
   double seconds = 0;
 };
