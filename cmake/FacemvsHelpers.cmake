@@ -7,10 +7,23 @@ function(facemvs_add_library name)
   target_link_libraries(facemvs_${name} PUBLIC ${ARG_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
 endfunction()
 
-# facemvs_add_test(MODULE NAME SOURCES ... DEPS ... [LABELS ...]): registers MODULE/NAME,
-# so that `ctest -R core/` runs one module's tests.
+# Labels, timeout and a scratch folder of this build tree for test MODULE/NAME, so that builds,
+# checkouts and parallel test runs never share scratch files.
+function(facemvs_test_properties module name timeout)
+  set(labels ${module} ${ARGN})
+  if(NOT timeout)
+    set(timeout 1200)  # generous: tests run two at a time, on machines up to 3x slower
+  endif()
+  set(scratch ${PROJECT_BINARY_DIR}/test_tmp/${module}_${name})
+  file(MAKE_DIRECTORY ${scratch})
+  set_tests_properties(${module}/${name} PROPERTIES LABELS "${labels}" TIMEOUT ${timeout}
+    SKIP_RETURN_CODE 77 ENVIRONMENT "TMPDIR=${scratch}")
+endfunction()
+
+# facemvs_add_test(MODULE NAME SOURCES ... DEPS ... [LABELS ...] [FILTER gtest-filter]):
+# registers MODULE/NAME, so that `ctest -R core/` runs one module's tests.
 function(facemvs_add_test module name)
-  cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;DEPS;LABELS" ${ARGN})
+  cmake_parse_arguments(ARG "" "TIMEOUT;FILTER" "SOURCES;DEPS;LABELS" ${ARGN})
   if(NOT FACEMVS_BUILD_TESTS)
     return()
   endif()
@@ -23,16 +36,21 @@ function(facemvs_add_test module name)
     FACEMVS_MODEL_FILE="${FACEMVS_SHIPPED_MODEL}"
     FACEMVS_BINARY="$<TARGET_FILE:facemvs>"
     FACEMVS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  add_test(NAME ${module}/${name} COMMAND ${target})
-  set(labels ${module} ${ARG_LABELS})
-  set(timeout 1200)  # generous: tests run two at a time, on machines up to 3x slower
-  if(ARG_TIMEOUT)
-    set(timeout ${ARG_TIMEOUT})
+  if(NOT ARG_FILTER)
+    set(ARG_FILTER "*")
   endif()
-  # Each test writes its scratch files in its own folder of this build tree, so that builds,
-  # checkouts and parallel test runs never share them.
-  set(scratch ${PROJECT_BINARY_DIR}/test_tmp/${module}_${name})
-  file(MAKE_DIRECTORY ${scratch})
-  set_tests_properties(${module}/${name} PROPERTIES LABELS "${labels}" TIMEOUT ${timeout}
-    SKIP_RETURN_CODE 77 ENVIRONMENT "TMPDIR=${scratch}")
+  add_test(NAME ${module}/${name} COMMAND ${target} --gtest_filter=${ARG_FILTER})
+  facemvs_test_properties(${module} ${name} "${ARG_TIMEOUT}" ${ARG_LABELS})
+endfunction()
+
+# facemvs_add_test_cases(MODULE NAME OF OTHER FILTER gtest-filter [LABELS ...]): registers
+# MODULE/NAME as the cases of MODULE/OTHER's executable that FILTER selects (a slow case
+# labelled apart from its quick siblings).
+function(facemvs_add_test_cases module name)
+  cmake_parse_arguments(ARG "" "OF;FILTER;TIMEOUT" "LABELS" ${ARGN})
+  if(NOT FACEMVS_BUILD_TESTS)
+    return()
+  endif()
+  add_test(NAME ${module}/${name} COMMAND ${module}_${ARG_OF}_test --gtest_filter=${ARG_FILTER})
+  facemvs_test_properties(${module} ${name} "${ARG_TIMEOUT}" ${ARG_LABELS})
 endfunction()
