@@ -220,19 +220,18 @@ ColorLevels LevelColors(const TriangleMesh& mesh, const std::vector<TextureView>
       ata.topLeftCorner(n, n).diagonal().setConstant(lambda);
       for (int t = n; t < m; ++t) ata(t, t) = 1e-6 * static_cast<double>(pairs.size());
       Eigen::VectorXd atb = Eigen::VectorXd::Zero(m);
-      Eigen::VectorXd row = Eigen::VectorXd::Zero(m);
       for (const Pair& q : pairs) {
-        row.setZero();
-        row[q.a] = 1, row[q.b] = -1;
-        if (terms) row[n] = -(q.r2_a - q.r2_b);
-        const double e = std::abs(q.r[c] - row.dot(x));
-        const double w = iteration == 0 || e <= kHuber ? 1.0 : kHuber / e;
-        // The row is sparse: its gain entries and the vignetting terms.
+        // The row holds at most three entries: the two gains and the vignetting term.
         const int idx[3] = {q.a, q.b, n};
+        const double coef[3] = {1, -1, -(q.r2_a - q.r2_b)};
         const int k = 2 + terms;
+        double predicted = 0;
+        for (int i = 0; i < k; ++i) predicted += coef[i] * x[idx[i]];
+        const double e = std::abs(q.r[c] - predicted);
+        const double w = iteration == 0 || e <= kHuber ? 1.0 : kHuber / e;
         for (int i = 0; i < k; ++i) {
-          for (int j = 0; j < k; ++j) ata(idx[i], idx[j]) += w * row[idx[i]] * row[idx[j]];
-          atb(idx[i]) += w * row[idx[i]] * q.r[c];
+          for (int j = 0; j < k; ++j) ata(idx[i], idx[j]) += w * coef[i] * coef[j];
+          atb(idx[i]) += w * coef[i] * q.r[c];
         }
         if (iteration == 3 && c == 0) residuals.push_back(e);
       }
