@@ -200,10 +200,20 @@ TEST_F(BadInput, BatchWithoutACluster) {
   const fs::path out = root_ / "batch_out";
   const std::string batch =
       "-q batch " + Quote(captures.string()) + " --out " + Quote(out.string()) + " --model none ";
+  // SLURM_CONF naming no file: refused at once (sbatch itself retries for a minute).
   const Result r = RunCommand("env SLURM_CONF=/nonexistent/slurm.conf " + Quote(FACEMVS_BINARY) +
                               " " + batch + "--scheduler slurm --no-wait");
-  ExpectOneSentence(r, FindOnPath("sbatch").empty() ? "is not on PATH" : "sinfo");
+  const bool sbatch = !FindOnPath("sbatch").empty();
+  ExpectOneSentence(r, sbatch ? "/nonexistent/slurm.conf" : "is not on PATH");
   EXPECT_FALSE(fs::exists(out / "batch.json"));  // nothing submitted, no batch to collect
+  // A slurm.conf sbatch cannot use: its failure, in one sentence.
+  const fs::path empty_conf = root_ / "empty_slurm.conf";
+  WriteFileAtomic(empty_conf.string(), "");
+  const Result broken =
+      RunCommand("env SLURM_CONF=" + Quote(empty_conf.string()) + " " + Quote(FACEMVS_BINARY) +
+                 " " + batch + "--scheduler slurm --no-wait");
+  ExpectOneSentence(broken, sbatch ? "sinfo" : "is not on PATH");
+  EXPECT_FALSE(fs::exists(out / "batch.json"));
   ExpectOneSentence(Facemvs(batch + "--cameras-from " + Quote((root_ / "no_rig").string())),
                     "no_rig");
   ExpectOneSentence(Facemvs("-q batch --collect " + Quote((root_ / "no_batch").string())),

@@ -8,8 +8,8 @@ facemvs_add_test(face face SOURCES face_test.cc DEPS facemvs_face facemvs_synth 
 
 if(FACEMVS_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
-  add_executable(skin_benchmark skin_benchmark.cc)
-  target_link_libraries(skin_benchmark PRIVATE facemvs_face benchmark::benchmark)
+  add_executable(face_benchmark face_benchmark.cc)
+  target_link_libraries(face_benchmark PRIVATE facemvs_face benchmark::benchmark)
 endif()
 facemvs_add_test(face camera_check SOURCES camera_check_test.cc DEPS facemvs_face LABELS robustness)
 facemvs_add_test(face subject_mask SOURCES subject_mask_test.cc DEPS facemvs_face)

@@ -85,7 +85,8 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
   }
   if (summary.detected.empty()) {
     ThrowError("landmarks: no face was found in any of the ", order.size(), " images in '", images,
-               "'; the face must be visible, upright and at least 80 pixels wide.");
+               "'; the face must be visible, upright and at least 80 pixels wide (in photos over "
+               "1600 pixels, 5 % of their longer side).");
   }
   // A statue, a poster or a false detection in a few photos of an object: not a face capture.
   const size_t needed = std::max<size_t>(

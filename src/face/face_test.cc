@@ -197,6 +197,57 @@ TEST(Landmarks, KeepsTheFaceConsistentAcrossViews) {
   fs::remove_all(w.dir);
 }
 
+// A large photo is searched on a copy of at most detect_max_side_px (and not up-sampled); the
+// landmarks are fitted at full size and land where they do in the photo at its own size.
+TEST(Landmarks, LargePhotoSearchedOnASmallerCopy) {
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
+  const fs::path dir = fs::temp_directory_path() / "facemvs_face_large";
+  ModelSubjectOptions mo;
+  mo.model_path = ModelPath();
+  mo.identity_seed = 3;
+  SynthOptions o;
+  o.out_dir = dir.string();
+  o.views = 1;
+  o.arc_deg = 0;
+  o.calibration_views = 0;
+  RunSynth(o, MakeModelSubject(mo));
+  const cv::Mat photo = ReadImage((dir / "images/view_000.png").string());
+  cv::Mat large;
+  cv::resize(photo, large, cv::Size(), 3, 3, cv::INTER_CUBIC);
+  const LandmarkDetector detector;
+  LandmarkDetectorOptions full_size;
+  full_size.detect_max_side_px = 4000;
+  const LandmarkDetector full_search(full_size);
+  const std::vector<FaceDetection> at_size = detector.Detect(photo);
+  const std::vector<FaceDetection> from_copy = detector.Detect(large);
+  const std::vector<FaceDetection> from_full = full_search.Detect(large);
+  ASSERT_EQ(at_size.size(), 1u);
+  ASSERT_EQ(from_copy.size(), 1u);
+  ASSERT_EQ(from_full.size(), 1u);
+  // Median distance to the landmarks of the photo at its own size, in its pixels.
+  const auto median_px = [&](const FaceDetection& f) {
+    std::vector<double> d;
+    for (int id = 0; id < kNumLandmarks; ++id) {
+      d.push_back((f.points[id] / 3 - at_size[0].points[id]).norm());
+    }
+    std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+    return d[d.size() / 2];
+  };
+  std::printf(
+      "%dx%d: box %dx%d searched at 1600 px, %dx%d at full size (x3 of %dx%d); "
+      "landmarks %.2f and %.2f px (median) from the photo at its own size\n",
+      large.cols, large.rows, from_copy[0].box.width, from_copy[0].box.height,
+      from_full[0].box.width, from_full[0].box.height, at_size[0].box.width, at_size[0].box.height,
+      median_px(from_copy[0]), median_px(from_full[0]));
+  // The box is found again at full size around the copy's: the landmarks are those of a
+  // full-size search (the box straight from the copy was 4 % larger, 1.42 px against 0.63).
+  EXPECT_LE(std::abs(from_copy[0].box.width - from_full[0].box.width), 2);
+  EXPECT_LE(std::abs(from_copy[0].box.x - from_full[0].box.x), 2);
+  EXPECT_LE(median_px(from_copy[0]), median_px(from_full[0]) + 0.1);
+  EXPECT_LE(median_px(from_copy[0]), 1.0);
+  fs::remove_all(dir);
+}
+
 TEST(Landmarks, NoFaceIsAClearError) {
   const fs::path dir = fs::temp_directory_path() / "facemvs_face_none";
   SynthOptions o;

@@ -11,6 +11,7 @@
 #include <locale>
 #include <mutex>
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 #include <sstream>
 
 #include "facemvs/core/error.h"
@@ -28,6 +29,8 @@ struct LandmarkDetector::Impl {
 void LandmarkDetectorOptions::Check() const {
   if (max_upsample < 0 || max_upsample > 3) ThrowError("max_upsample must be 0 to 3.");
   if (!(box_jitter >= 0 && box_jitter <= 0.2)) ThrowError("box_jitter must be 0 to 0.2.");
+  if (upsample_below_px < 0) ThrowError("upsample_below_px must be >= 0.");
+  if (detect_max_side_px < 160) ThrowError("detect_max_side_px must be >= 160.");
 }
 
 namespace {
@@ -74,30 +77,61 @@ LandmarkDetector::~LandmarkDetector() = default;
 
 std::vector<FaceDetection> LandmarkDetector::Detect(const cv::Mat& bgr) const {
   FACEMVS_CHECK(bgr.type() == CV_8UC3);
-  dlib::cv_image<dlib::bgr_pixel> image(bgr);
-  std::vector<dlib::rectangle> boxes;
+  const LandmarkDetectorOptions& o = impl_->options;
   dlib::frontal_face_detector detector;
   {
     std::lock_guard<std::mutex> lock(impl_->mutex);
     detector = impl_->detector;  // a copy per call: safe across threads
   }
+  const auto to_rect = [](const dlib::rectangle& b, double scale, cv::Point offset) {
+    const dlib::rectangle r(static_cast<long>(b.left() / scale), static_cast<long>(b.top() / scale),
+                            static_cast<long>(b.right() / scale),
+                            static_cast<long>(b.bottom() / scale));
+    return cv::Rect(static_cast<int>(r.left()) + offset.x, static_cast<int>(r.top()) + offset.y,
+                    static_cast<int>(r.width()), static_cast<int>(r.height()));
+  };
+  cv::Mat small = bgr;
+  double scale = 1;  // search pixels per photo pixel
+  const int side = std::max(bgr.cols, bgr.rows);
+  if (side > o.detect_max_side_px) {
+    scale = static_cast<double>(o.detect_max_side_px) / side;
+    cv::resize(bgr, small, cv::Size(), scale, scale, cv::INTER_AREA);
+  }
+  const dlib::cv_image<dlib::bgr_pixel> image(small);
+  std::vector<dlib::rectangle> found = detector(image);
+  const int levels = std::min(bgr.cols, bgr.rows) < o.upsample_below_px ? o.max_upsample : 0;
+  double search_scale = scale;
   dlib::array2d<dlib::bgr_pixel> up;
-  double scale = 1;
-  boxes = detector(image);
-  for (int level = 1; boxes.empty() && level <= impl_->options.max_upsample; ++level) {
+  for (int level = 1; found.empty() && level <= levels; ++level) {
     dlib::assign_image(up, image);
     for (int i = 0; i < level; ++i) dlib::pyramid_up(up);
-    scale = std::pow(2.0, level);
-    boxes = detector(up);
+    search_scale = scale * std::pow(2.0, level);
+    found = detector(up);
+  }
+  std::vector<cv::Rect> boxes;
+  for (const dlib::rectangle& b : found) boxes.push_back(to_rect(b, search_scale, {0, 0}));
+  if (scale < 1) {
+    // The box again at full size, in a crop around it: the shape predictor is sensitive to the
+    // box, and the search pyramid's steps fall elsewhere on the smaller copy (a box 4 % larger
+    // moved the landmarks by 0.8 px).
+    for (cv::Rect& box : boxes) {
+      const cv::Rect crop =
+          cv::Rect(box.x - box.width, box.y - box.height, 3 * box.width, 3 * box.height) &
+          cv::Rect(0, 0, bgr.cols, bgr.rows);
+      const cv::Mat region = bgr(crop).clone();
+      const dlib::cv_image<dlib::bgr_pixel> view(region);
+      double best = 0;
+      for (const dlib::rectangle& b : detector(view)) {
+        const cv::Rect r = to_rect(b, 1, crop.tl());
+        const double overlap = static_cast<double>((r & box).area()) / (r | box).area();
+        if (overlap > std::max(best, 0.5)) best = overlap, box = r;
+      }
+    }
   }
   std::vector<FaceDetection> faces;
-  for (const dlib::rectangle& b : boxes) {
-    const dlib::rectangle box(
-        static_cast<long>(b.left() / scale), static_cast<long>(b.top() / scale),
-        static_cast<long>(b.right() / scale), static_cast<long>(b.bottom() / scale));
+  for (const cv::Rect& box : boxes) {
     FaceDetection face;
-    face.box = cv::Rect(static_cast<int>(box.left()), static_cast<int>(box.top()),
-                        static_cast<int>(box.width()), static_cast<int>(box.height()));
+    face.box = box;
     face.points = Fit(bgr, face.box);
     faces.push_back(face);
   }

@@ -1,5 +1,6 @@
 // Slurm: one job array per submission (a task per capture), states from squeue while the
 // tasks live and from sacct afterwards.
+#include <cstdlib>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -27,6 +28,12 @@ std::string SlurmCommand(const std::vector<std::string>& argv, const std::string
     ThrowError("batch: '", argv[0],
                "' is not on PATH; --scheduler slurm needs the Slurm client "
                "commands (Debian's slurm-client) and a cluster to submit to.");
+  }
+  // Without its slurm.conf a Slurm client retries for a minute before it fails.
+  const char* conf = std::getenv("SLURM_CONF");
+  if (conf != nullptr && *conf != '\0' && !FileExists(conf)) {
+    ThrowError("batch: SLURM_CONF names '", conf,
+               "', which does not exist; point it at the cluster's slurm.conf, or unset it.");
   }
   ProcessOptions p;
   p.stdout_path = JoinPath(scratch_dir, argv[0] + ".out");

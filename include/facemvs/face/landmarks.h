@@ -24,8 +24,16 @@ struct FaceDetection {
 
 struct LandmarkDetectorOptions {
   std::string predictor_path = "/usr/share/dlib/shape_predictor_68_face_landmarks.dat";
-  // Pyramid up-sampling steps when no face is found at the original size.
+  // Pyramid up-sampling steps when no face is found at the original size, for photos whose
+  // shorter side is below upsample_below_px. In a larger photo a face under the detector's 80 px
+  // (a ninth of the short side) is a bystander or a poster, not the subject; up-sampling a
+  // large photo costs seconds, paid by every photo of an object, which has no face to find.
   int max_upsample = 1;
+  int upsample_below_px = 720;
+  // Faces are searched on a copy whose longer side is at most this, then found again at full
+  // size in a crop around each (the shape predictor is sensitive to the box); landmarks are
+  // fitted at full size.
+  int detect_max_side_px = 1600;
   // Test-time averaging of the shape predictor: the image mirrored (landmark ids swapped
   // left-right) and the box shifted and scaled by this fraction; the 68 points are the mean
   // over all fits. The regression trees' errors depend on the box and on the side, so the mean
