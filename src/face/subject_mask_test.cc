@@ -50,10 +50,51 @@ TEST(SubjectMask, OutlineFromSparsePoints) {
       cv::countNonZero(mask & ~truth) / static_cast<double>(cv::countNonZero(truth));
   std::printf("subject mask: IoU %.3f, %.1f %% of the subject missed, %.1f %% extra\n", inter / uni,
               100 * missed, 100 * extra);
-  // Measured: IoU 0.955, 4.4 % missed (the ear, half of it beyond GrabCut's band), 0.1 % extra.
+  // Measured: IoU 0.956, 4.0 % missed (the ear, half of it beyond GrabCut's band), 0.4 % extra.
   EXPECT_GT(inter / uni, 0.94);
   EXPECT_LT(missed, 0.06);
   EXPECT_LT(extra, 0.02);
+}
+
+// A side seen at a grazing angle carries fewer features: the Buddha's neck above its board had
+// a quarter of the density of its face (0.24 of the 95th percentile) and fell out of masks cut at
+// 0.25, a sixth of each mask left unmeasured. Here a lobe with a quarter of the points.
+TEST(SubjectMask, KeepsASparselyFeaturedSide) {
+  const int w = 1024, h = 768;
+  cv::Mat truth(h, w, CV_8U, cv::Scalar(0)), lobe(h, w, CV_8U, cv::Scalar(0));
+  cv::ellipse(truth, cv::Point(450, 384), cv::Size(250, 200), 0, 0, 360, cv::Scalar(255),
+              cv::FILLED);
+  cv::rectangle(lobe, cv::Rect(650, 250, 180, 270), cv::Scalar(255), cv::FILLED);
+  lobe &= ~truth;
+  truth |= lobe;
+  std::mt19937 rng(5);
+  std::normal_distribution<float> noise(0, 0.04f);
+  cv::Mat image(h, w, CV_8UC3);
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      const float base = truth.at<uint8_t>(y, x) ? 0.72f : 0.45f + 0.1f * std::sin(x * 0.03f);
+      const float v = std::clamp(base + noise(rng), 0.0f, 1.0f) * 255;
+      image.at<cv::Vec3b>(y, x) = cv::Vec3b(v, v, v);
+    }
+  }
+  std::vector<Eigen::Vector2d> points;
+  std::uniform_real_distribution<double> ux(0, w), uy(0, h), unit(0, 1);
+  while (points.size() < 4000) {
+    const int x = static_cast<int>(ux(rng)), y = static_cast<int>(uy(rng));
+    if (!truth.at<uint8_t>(y, x) || (lobe.at<uint8_t>(y, x) && unit(rng) > 0.25)) continue;
+    points.emplace_back(x + 0.5, y + 0.5);
+  }
+  for (int i = 0; i < 60; ++i) points.emplace_back(ux(rng), uy(rng));
+  const auto lobe_kept = [&](const SubjectMaskOptions& o) {
+    const cv::Mat mask = SubjectMask(image, points, o);
+    return cv::countNonZero(mask & lobe) / static_cast<double>(cv::countNonZero(lobe));
+  };
+  SubjectMaskOptions strict;
+  strict.density_fraction = 0.25;
+  const double kept = lobe_kept(SubjectMaskOptions()), kept_strict = lobe_kept(strict);
+  std::printf("sparse side: %.1f %% of it in the mask (%.1f %% with the density cut at 0.25)\n",
+              100 * kept, 100 * kept_strict);
+  EXPECT_GT(kept, 0.9);
 }
 
 TEST(SubjectMask, TooFewPointsGiveNoMask) {

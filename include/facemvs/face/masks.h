@@ -50,7 +50,9 @@ struct SubjectMaskOptions {
   int max_size = 1024;            // GrabCut runs on a copy with at most this longer side
   int iterations = 5;
   double density_cell = 1.0 / 170;  // density grid cell, as a fraction of the longer side
-  double density_fraction = 0.25;   // dense: above this fraction of the 95th percentile
+  // Dense: above this fraction of the 95th percentile. A side seen at a grazing angle holds a
+  // quarter of the points of a frontal one (the Buddha's neck: 0.24); at 0.25 it fell out.
+  double density_fraction = 0.1;
   double splat_spacings = 2.5;      // each point grows to a disc of this many point spacings
   double band = 0.04;             // the outline is free within this fraction of the region's size
   void Check() const;
