@@ -3,6 +3,9 @@ facemvs_add_test(cli cli SOURCES cli_test.cc DEPS facemvs_core LABELS robustness
 facemvs_add_test(cli bad_input SOURCES bad_input_test.cc DEPS facemvs_core ${HDF5_C_LIBRARIES}
                  LABELS robustness TIMEOUT 900)
 target_include_directories(cli_bad_input_test PRIVATE ${HDF5_C_INCLUDE_DIRS})
+# The longest tests start first (seconds in CI), so that two at a time end together.
+set_tests_properties(cli/bad_input PROPERTIES COST 400)
+set_tests_properties(cli/cli PROPERTIES COST 215)
 add_test(NAME cli/install
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${PROJECT_BINARY_DIR}
                  ${PROJECT_BINARY_DIR}/test_tmp/cli_install)

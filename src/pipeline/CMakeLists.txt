@@ -14,4 +14,8 @@ target_include_directories(pipeline_batch_test PRIVATE ${CMAKE_CURRENT_SOURCE_DI
 facemvs_add_test(pipeline slurm_batch SOURCES slurm_batch_test.cc DEPS facemvs_pipeline facemvs_synth
                  LABELS slow slurm TIMEOUT 1200)
 facemvs_add_test(pipeline rig_run SOURCES rig_run_test.cc DEPS facemvs_pipeline facemvs_synth
-                 LABELS slow TIMEOUT 1200)
+                 LABELS slow regression TIMEOUT 1200)
+# The longest tests of the default run start first, so that two at a time end together
+# (seconds in CI; cli/bad_input's and cli/cli's are set in tests/).
+set_tests_properties(pipeline/run PROPERTIES COST 270)
+set_tests_properties(pipeline/slurm_batch PROPERTIES COST 105)

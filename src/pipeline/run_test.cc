@@ -46,14 +46,17 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
               "median %.3f mm, recall %.3f\n",
               psnr, r["images_osmesa"]["psnr_mean"].get<double>(), accuracy, recall);
   EXPECT_EQ(r["images"]["views"].get<int>(), 6);
-  // Textured renders of the views no stage saw, over their face masks. The 1-8 % of a mask
-  // the mesh misses (its trimmed rim) count as black and dominate the figure (measured: 25.6
-  // dB; 41-44 dB on the covered pixels alone).
+  // Textured renders of the views no stage saw, over their face masks (3 views) and, where the
+  // egg-shaped head shows no face, GrabCut masks from the sparse points (3). The 1-8 % of a mask
+  // the mesh misses (its trimmed rim) count as black and dominate the figure (measured: 24.3
+  // dB; 41-44 dB on the covered pixels alone). Since the GrabCut masks keep the sparsely
+  // featured sides (about 20 % larger, still within 0.2 % of the true silhouette) coverage is
+  // 0.944 and SSIM 0.915 (0.95 and 0.93 before, on smaller masks).
   EXPECT_GE(psnr, 23.0);
   EXPECT_GE(r["images_osmesa"]["psnr_mean"].get<double>(), 23.0);
   EXPECT_GE(r["images"]["psnr_covered_mean"].get<double>(), 40.0);
-  EXPECT_GE(r["images"]["ssim_mean"].get<double>(), 0.93);
-  EXPECT_GE(r["images"]["coverage_mean"].get<double>(), 0.95);
+  EXPECT_GE(r["images"]["ssim_mean"].get<double>(), 0.9);
+  EXPECT_GE(r["images"]["coverage_mean"].get<double>(), 0.92);
   EXPECT_LE(accuracy, 0.1);
   EXPECT_GE(recall, 0.9);
   // Held-out views stay out of the reconstruction.
