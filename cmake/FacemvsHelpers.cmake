@@ -20,10 +20,11 @@ function(facemvs_test_properties module name timeout)
     SKIP_RETURN_CODE 77 ENVIRONMENT "TMPDIR=${scratch}")
 endfunction()
 
-# facemvs_add_test(MODULE NAME SOURCES ... DEPS ... [LABELS ...] [FILTER gtest-filter]):
-# registers MODULE/NAME, so that `ctest -R core/` runs one module's tests.
+# facemvs_add_test(MODULE NAME SOURCES ... DEPS ... [LABELS ...] [FILTER gtest-filter]
+# [COST seconds]): registers MODULE/NAME, so that `ctest -R core/` runs one module's tests.
+# COST, a long test's measured seconds, makes `ctest -j` start it first instead of last.
 function(facemvs_add_test module name)
-  cmake_parse_arguments(ARG "" "TIMEOUT;FILTER" "SOURCES;DEPS;LABELS" ${ARGN})
+  cmake_parse_arguments(ARG "" "TIMEOUT;FILTER;COST" "SOURCES;DEPS;LABELS" ${ARGN})
   if(NOT FACEMVS_BUILD_TESTS)
     return()
   endif()
@@ -41,6 +42,9 @@ function(facemvs_add_test module name)
   endif()
   add_test(NAME ${module}/${name} COMMAND ${target} --gtest_filter=${ARG_FILTER})
   facemvs_test_properties(${module} ${name} "${ARG_TIMEOUT}" ${ARG_LABELS})
+  if(ARG_COST)
+    set_tests_properties(${module}/${name} PROPERTIES COST ${ARG_COST})
+  endif()
 endfunction()
 
 # facemvs_add_test_cases(MODULE NAME OF OTHER FILTER gtest-filter [LABELS ...]): registers

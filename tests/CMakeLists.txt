@@ -1,11 +1,9 @@
 # Integration tests of the facemvs binary.
-facemvs_add_test(cli cli SOURCES cli_test.cc DEPS facemvs_core LABELS robustness)
+# COST: seconds measured in CI, so that the longest tests start first.
+facemvs_add_test(cli cli SOURCES cli_test.cc DEPS facemvs_core LABELS robustness COST 215)
 facemvs_add_test(cli bad_input SOURCES bad_input_test.cc DEPS facemvs_core ${HDF5_C_LIBRARIES}
-                 LABELS robustness TIMEOUT 900)
+                 LABELS robustness TIMEOUT 900 COST 110)
 target_include_directories(cli_bad_input_test PRIVATE ${HDF5_C_INCLUDE_DIRS})
-# The longest tests start first (seconds in CI), so that two at a time end together.
-set_tests_properties(cli/bad_input PROPERTIES COST 400)
-set_tests_properties(cli/cli PROPERTIES COST 215)
 add_test(NAME cli/install
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${PROJECT_BINARY_DIR}
                  ${PROJECT_BINARY_DIR}/test_tmp/cli_install)

@@ -170,16 +170,35 @@ TEST_F(BadInput, GrayAndSixteenBitAreHandled) {
 }
 
 // Without a face the run goes on as for any object; noise photos then share no surface.
+// Four photos of noise for views of the imported model (the other eight views, without a
+// photo, are left out): depth runs, and fusion finds no common surface.
 TEST_F(BadInput, NoFaceInAnyImage) {
   const fs::path dir = Photos("noface");
   cv::RNG rng(1);
+  int k = 0;
   for (const auto& name : ListDirectory(dir.string())) {
+    if (k++ >= 4) {
+      fs::remove(dir / name);
+      continue;
+    }
     cv::Mat noise(300, 400, CV_8UC3);
     rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
     WritePng(dir / name, noise);
   }
   const fs::path ws = root_ / "ws_noface";
   ExpectOneSentence(Facemvs(Run(dir, ws, Import())), "show no common surface");
+  ExpectClean(ws, false);
+}
+
+// An imported model whose views mostly have no photo: refused before anything runs.
+TEST_F(BadInput, ImportWithTooFewPhotos) {
+  const fs::path dir = Photos("two_photos");
+  int k = 0;
+  for (const auto& name : ListDirectory(dir.string())) {
+    if (k++ >= 2) fs::remove(dir / name);
+  }
+  const fs::path ws = root_ / "ws_two_photos";
+  ExpectOneSentence(Facemvs(Run(dir, ws, Import())), "only 2 of the model's 12 views have a photo");
   ExpectClean(ws, false);
 }
 
@@ -221,12 +240,15 @@ TEST_F(BadInput, BatchWithoutACluster) {
 }
 
 TEST_F(BadInput, ColmapRegistersNothing) {
-  const fs::path dir = Photos("unmatchable");
+  // Five small photos of noise: SIFT finds many features, none of which match.
+  const fs::path dir = root_ / "unmatchable";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
   cv::RNG rng(2);
-  for (const auto& name : ListDirectory(dir.string())) {
-    cv::Mat noise(300, 400, CV_8UC3);
+  for (int k = 0; k < 5; ++k) {
+    cv::Mat noise(150, 200, CV_8UC3);
     rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
-    WritePng(dir / name, noise);
+    WritePng(dir / ("noise_" + std::to_string(k) + ".png"), noise);
   }
   const fs::path ws = root_ / "ws_unmatchable";
   ExpectOneSentence(Facemvs("-q sfm --images " + Quote(dir.string()) + " --workspace " + Quote(ws.string())),
@@ -346,12 +368,12 @@ TEST_F(BadInput, UnknownOptionAndBadValues) {
   ExpectOneSentence(Facemvs("-q texture --workspace " + Quote((root_ / "nothing").string())), "mesh.ply");
 }
 
+// The suite's capture: 24 depth maps of about half a second each, so the interrupt lands
+// inside depth.
 TEST_F(BadInput, CtrlCDuringDepth) {
-  const fs::path capture = root_ / "capture_big";
-  ASSERT_EQ(Facemvs("-q synth --builtin --views 24 --calibration-views 0 --out " + Quote(capture.string())).exit_code, 0);
   const fs::path ws = root_ / "ws_interrupted";
-  const std::string args = "run " + Quote((capture / "images").string()) + " --workspace " + Quote(ws.string()) +
-                           " --model none --cameras-from import --import " + Quote((capture / "sparse").string());
+  const std::string args = "run " + Quote((Capture() / "images").string()) + " --workspace " +
+                           Quote(ws.string()) + " --model none " + Import();
   const std::string err = (root_ / "interrupted.err").string(), pid = (root_ / "interrupted.pid").string();
   std::system(("(" + Quote(FACEMVS_BINARY) + " " + args + " > /dev/null 2> " + Quote(err) + " & echo $! > " +
                Quote(pid) + "; wait) &").c_str());

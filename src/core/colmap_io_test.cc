@@ -95,6 +95,32 @@ void ExpectErrorMentions(const std::string& text,
   ExpectErrorContaining([&] { reader(in, &model, "test.txt"); }, needle);
 }
 
+// A point seen by images 1 and 3 loses image 1's element; one seen only by image 1 goes, and
+// so does image 3's reference to it.
+TEST(SparseModelEdit, RemoveImagesKeepsTracksConsistent) {
+  SparseModel model = MakeModel();
+  Point3D shared = model.points3D.at(7);
+  shared.point3D_id = 8;
+  shared.track = {{1, 1}, {3, 0}};
+  model.points3D[8] = shared;
+  model.images.at(1).points2D[1].point3D_id = 8;
+  Point2D seen;
+  seen.xy = Eigen::Vector2d(5, 6);
+  seen.point3D_id = 8;
+  model.images.at(3).points2D = {seen, seen};
+  model.images.at(3).points2D[1].point3D_id = 7;  // a stale reference to a point image 1 holds
+  RemoveImages({1}, &model);
+  ASSERT_EQ(model.images.size(), 2u);
+  EXPECT_EQ(model.images.count(1), 0u);
+  EXPECT_EQ(model.points3D.count(7), 0u);
+  ASSERT_EQ(model.points3D.count(8), 1u);
+  ASSERT_EQ(model.points3D.at(8).track.size(), 1u);
+  EXPECT_EQ(model.points3D.at(8).track[0].image_id, 3);
+  EXPECT_EQ(model.images.at(3).points2D[0].point3D_id, 8);
+  EXPECT_EQ(model.images.at(3).points2D[1].point3D_id, -1);
+  model.Check();
+}
+
 TEST(ColmapText, MalformedInputNamesTheLine) {
   ExpectErrorMentions("# c\n1 PINHOLE 800 600 500 500 400\n", ReadCamerasText, "line 2");
   ExpectErrorMentions("1 FISHEYE 800 600 500 400 300\n", ReadCamerasText, "line 1");

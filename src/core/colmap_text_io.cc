@@ -1,4 +1,5 @@
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <istream>
 #include <limits>
@@ -24,6 +25,28 @@ const Camera& SparseModel::CameraOf(const Image& image) const {
 void SparseModel::Check() const {
   for (const auto& [id, camera] : cameras) camera.Check();
   for (const auto& [id, image] : images) CameraOf(image);
+}
+
+void RemoveImages(const std::set<int>& image_ids, SparseModel* model) {
+  if (image_ids.empty()) return;
+  for (const int id : image_ids) model->images.erase(id);
+  for (auto it = model->points3D.begin(); it != model->points3D.end();) {
+    auto& track = it->second.track;
+    track.erase(
+        std::remove_if(track.begin(), track.end(),
+                       [&](const TrackElement& t) { return image_ids.count(t.image_id) > 0; }),
+        track.end());
+    if (track.empty()) {
+      it = model->points3D.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  for (auto& [id, image] : model->images) {
+    for (auto& p : image.points2D) {
+      if (p.point3D_id >= 0 && !model->points3D.count(p.point3D_id)) p.point3D_id = -1;
+    }
+  }
 }
 
 bool EstimateCaptureFrame(const SparseModel& cameras, Eigen::Vector3d* head_center,

@@ -1,4 +1,6 @@
+#include <algorithm>
 #include <filesystem>
+#include <set>
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
@@ -15,6 +17,9 @@ void ImportOptions::Check() const {
   if (workspace.empty()) ThrowError("import needs --workspace.");
   if (colmap_dir.empty() == transforms_path.empty()) {
     ThrowError("import needs exactly one of --colmap DIR or --transforms FILE.");
+  }
+  if (drop_views_without_photos && images_dir.empty()) {
+    ThrowError("import: leaving out the views without photos needs the folder of photos.");
   }
   if (triangulate != "auto" && triangulate != "always" && triangulate != "never") {
     ThrowError("--triangulate must be auto, always or never, not '", triangulate, "'.");
@@ -42,6 +47,34 @@ int RunImport(const ImportOptions& o) {
     }
   }
   if (model.images.empty()) ThrowError("The imported model has no images.");
+  if (o.drop_views_without_photos) {
+    std::set<int> missing;
+    std::vector<std::string> kept_sources;
+    std::string example;
+    size_t k = 0;
+    for (const auto& [id, image] : model.images) {
+      const std::string& src = sources[k++];
+      if (FileExists(src)) {
+        kept_sources.push_back(src);
+      } else {
+        if (missing.empty()) example = image.name;
+        missing.insert(id);
+      }
+    }
+    if (kept_sources.size() < 3) {
+      ThrowError("import: only ", kept_sources.size(), " of the model's ", model.images.size(),
+                 " views have a photo in '", o.images_dir,
+                 "' (photos are matched by the model's image names, e.g. '",
+                 model.images.begin()->second.name, "'); at least 3 are needed.");
+    }
+    if (!missing.empty()) {
+      LogWarning("import: ", missing.size(), " of the model's ", model.images.size(),
+                 " views have no photo in '", o.images_dir, "' (e.g. ", example,
+                 "); they are left out");
+      RemoveImages(missing, &model);
+      sources = kept_sources;
+    }
+  }
   // Every photo found is decoded and checked against its camera before anything is written.
   {
     size_t k = 0;
@@ -92,14 +125,14 @@ int RunImport(const ImportOptions& o) {
                  t.inconsistent.size() == 1 ? "that photo" : "those photos", " out.");
     }
     // Views whose poses contradict their photos would put their depth in the wrong place.
-    for (const std::string& name : t.inconsistent) {
-      for (auto it = model.images.begin(); it != model.images.end(); ++it) {
-        if (it->second.name == name) {
-          model.images.erase(it);
-          break;
-        }
+    std::set<int> inconsistent_ids;
+    for (const auto& [id, image] : model.images) {
+      if (std::find(t.inconsistent.begin(), t.inconsistent.end(), image.name) !=
+          t.inconsistent.end()) {
+        inconsistent_ids.insert(id);
       }
     }
+    RemoveImages(inconsistent_ids, &model);
     if (!t.inconsistent.empty()) {
       std::string names;
       for (const auto& n : t.inconsistent) names += (names.empty() ? "" : ", ") + n;

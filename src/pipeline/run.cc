@@ -286,6 +286,7 @@ std::string RunCameras(RunContext& c) {
     ImportOptions im;
     im.workspace = o.workspace;
     im.images_dir = o.PhotosDir();
+    im.drop_views_without_photos = true;
     if (FileExtensionLower(o.import_path) == ".json") {
       im.transforms_path = o.import_path;
     } else {

@@ -4,7 +4,7 @@ facemvs_add_library(sfm
   PRIVATE_DEPS facemvs_morph Ceres::ceres)
 
 facemvs_add_test(sfm sfm SOURCES sfm_test.cc DEPS facemvs_sfm facemvs_synth facemvs_eval
-                 FILTER -CleanAndNoisy/SfmScan.*:Sfm.BuiltinHeadWithoutShared LABELS slow
+                 FILTER -CleanAndNoisy/SfmScan.*:Sfm.BuiltinHeadWithoutShared LABELS slow COST 101
                  TIMEOUT 1200)
 facemvs_add_test(sfm face_sfm SOURCES face_sfm_test.cc
                  DEPS facemvs_sfm facemvs_face facemvs_mvs facemvs_synth facemvs_eval

@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <iosfwd>
 #include <map>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -55,6 +56,10 @@ struct SparseModel {
   // Throws if an image refers to a missing camera or a camera is invalid.
   void Check() const;
 };
+
+// Drops these images, their elements of every track, and the points no remaining image sees;
+// the remaining images' 2D points that referenced a dropped point lose that reference.
+void RemoveImages(const std::set<int>& image_ids, SparseModel* model);
 
 // Head centre (least-squares point nearest to all optical axes) and face direction (towards
 // the mean camera) of a capture; false when the axes do not converge on a point.

@@ -56,6 +56,9 @@ struct ImportOptions {
   // Views whose poses contradict their photos: left out with a warning, or (fixed rig
   // cameras, where it means a camera moved) an error naming them.
   bool inconsistent_is_error = false;
+  // Views of the model with no photo in images_dir: kept (render and eval need only the
+  // cameras), or left out with a warning (a run reconstructs from the photos it was given).
+  bool drop_views_without_photos = false;
   void Check() const;
 };
 // Writes WORKSPACE/sparse (text); returns the number of images.
