@@ -2,8 +2,11 @@
 """Real photos, real cameras: ../shared/real/buddha through `facemvs run`.
 
 The AliceVision Buddha set (CC BY 4.0; third_party_notes/) with its reference cameras: every
-second view of 00007-00067 at half size (the publisher's cameras 00001-00006 sit in another
-frame; `import` finds and drops them, which test sfm/triangulate covers), imported, every 8th
+second view of 00007-00067 at half size (photos 00001-00006 are the same photos as 00013, 00022,
+00023, 00034, 00040 and 00063, but their publisher's cameras are about 104 degrees away from
+their twins': cameras of other photos; `sfm` recovers theirs within 0.22 degrees of their twins'
+reference cameras, and `import` finds and drops the wrong ones, which test sfm/triangulate
+covers), imported, every 8th
 held out, the dense stages at 480 px. The held-out photos are measured over their subject
 masks (GrabCut seeded by the projected sparse points, never by the mesh being measured), the
 pixels the mesh misses counted. Prints the figures and asserts floors measured on this set.
