@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PACKAGES=(
-  build-essential cmake pkg-config git
+  build-essential cmake ninja-build pkg-config git
   libopencv-dev libeigen3-dev libceres-dev
   colmap
   libdlib-dev libdlib-data
@@ -57,7 +57,14 @@ if [ ! -d "$TOOLS/node/node_modules/gltf-validator" ]; then
 fi
 
 BUILD_TYPE="${FACEMVS_BUILD_TYPE:-Release}"
-cmake -S . -B build -DCMAKE_BUILD_TYPE="$BUILD_TYPE" ${FACEMVS_CMAKE_ARGS:-} > build.log 2>&1 \
+# Ninja: a file compiles as soon as its own inputs are ready, not after every library its
+# target links (Make's order), which keeps both cores busy. A build/ made earlier keeps its
+# generator (CMake refuses to switch one).
+GENERATOR=(-G Ninja)
+if [ -f build/CMakeCache.txt ] && ! grep -q "^CMAKE_GENERATOR:INTERNAL=Ninja$" build/CMakeCache.txt; then
+  GENERATOR=()
+fi
+cmake -S . -B build "${GENERATOR[@]}" -DCMAKE_BUILD_TYPE="$BUILD_TYPE" ${FACEMVS_CMAKE_ARGS:-} > build.log 2>&1 \
   || { cat build.log; echo "setup: cmake configure failed (log above)"; exit 1; }
 cmake --build build -j"$(nproc)" >> build.log 2>&1 \
   || { tail -50 build.log; echo "setup: build failed (see build.log)"; exit 1; }
