@@ -169,9 +169,9 @@ TEST_F(BadInput, GrayAndSixteenBitAreHandled) {
   // EXIF-rotated photos and PNGs named .jpg: core/image_io (same label).
 }
 
-// Without a face the run goes on as for any object; noise photos then share no surface.
-// Four photos of noise for views of the imported model (the other eight views, without a
-// photo, are left out): depth runs, and fusion finds no common surface.
+// Without a face the run goes on as for any object. Four photos of noise for views of the
+// imported model (its other eight views, without a photo, are left out): depth runs, and
+// fusion finds no common surface.
 TEST_F(BadInput, NoFaceInAnyImage) {
   const fs::path dir = Photos("noface");
   cv::RNG rng(1);
