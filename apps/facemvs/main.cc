@@ -495,10 +495,18 @@ void AddImport(CLI::App& app) {
                   "Sparse points from the photos with the known cameras: auto (when the model "
                   "has none), always or never")
       ->capture_default_str();
+  cmd->add_option("--max-image-size", o->max_image_size,
+                  "Longer side of the copied photos, px (larger ones are resized with their "
+                  "cameras; 0 keeps them as they are)")
+      ->capture_default_str();
   cmd->callback([=]() {
     StageTimer timer("import");
     const int n = RunImport(*o);
-    Record(o->workspace, {{"colmap", o->colmap_dir}, {"transforms", o->transforms_path}}, timer);
+    Record(o->workspace,
+           {{"colmap", o->colmap_dir},
+            {"transforms", o->transforms_path},
+            {"max_image_size", o->max_image_size}},
+           timer);
     std::printf("import: %d images -> %s/sparse\n", n, o->workspace.c_str());
   });
 }

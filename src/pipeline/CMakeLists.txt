@@ -11,6 +11,7 @@ facemvs_add_test(pipeline run SOURCES run_test.cc DEPS facemvs_pipeline facemvs_
 facemvs_add_test(pipeline eval SOURCES eval_command_test.cc DEPS facemvs_pipeline facemvs_synth LABELS eval TIMEOUT 300)
 facemvs_add_test(pipeline video_run SOURCES video_run_test.cc DEPS facemvs_pipeline facemvs_synth
                  LABELS regression TIMEOUT 1200)
+facemvs_add_test(pipeline import SOURCES import_test.cc DEPS facemvs_pipeline facemvs_synth)
 facemvs_add_test(pipeline batch SOURCES batch_test.cc DEPS facemvs_pipeline LABELS robustness)
 target_include_directories(pipeline_batch_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 facemvs_add_test(pipeline slurm_batch SOURCES slurm_batch_test.cc DEPS facemvs_pipeline facemvs_synth

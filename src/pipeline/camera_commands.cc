@@ -1,7 +1,11 @@
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <map>
+#include <opencv2/imgproc.hpp>
 #include <set>
 
+#include "facemvs/core/camera_json.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
@@ -12,6 +16,34 @@
 
 namespace facemvs {
 namespace fs = std::filesystem;
+namespace {
+
+// Shrinks the cameras whose longer side exceeds max_image_size (sfm's rounding) and scales
+// the 2D points of their images alike; returns the ids of the cameras it changed.
+std::set<int> ResizeCameras(int max_image_size, SparseModel* model) {
+  std::set<int> changed;
+  if (max_image_size <= 0) return changed;
+  std::map<int, Eigen::Vector2d> factor;
+  for (auto& [id, camera] : model->cameras) {
+    const int long_side = std::max(camera.width, camera.height);
+    if (long_side <= max_image_size) continue;
+    const double s = static_cast<double>(max_image_size) / long_side;
+    const Camera small = ResizeCamera(camera, static_cast<int>(std::lround(camera.width * s)),
+                                      static_cast<int>(std::lround(camera.height * s)));
+    factor[id] = {static_cast<double>(small.width) / camera.width,
+                  static_cast<double>(small.height) / camera.height};
+    camera = small;
+    changed.insert(id);
+  }
+  for (auto& [id, image] : model->images) {
+    const auto f = factor.find(image.camera_id);
+    if (f == factor.end()) continue;
+    for (Point2D& p : image.points2D) p.xy = p.xy.cwiseProduct(f->second);
+  }
+  return changed;
+}
+
+}  // namespace
 
 void ImportOptions::Check() const {
   if (workspace.empty()) ThrowError("import needs --workspace.");
@@ -20,6 +52,9 @@ void ImportOptions::Check() const {
   }
   if (drop_views_without_photos && images_dir.empty()) {
     ThrowError("import: leaving out the views without photos needs the folder of photos.");
+  }
+  if (max_image_size != 0 && max_image_size < 64) {
+    ThrowError("import: --max-image-size must be 0 (keep the photos' size) or at least 64.");
   }
   if (triangulate != "auto" && triangulate != "always" && triangulate != "never") {
     ThrowError("--triangulate must be auto, always or never, not '", triangulate, "'.");
@@ -90,6 +125,7 @@ int RunImport(const ImportOptions& o) {
       }
     }
   }
+  const std::set<int> resized = ResizeCameras(o.max_image_size, &model);
   EnsureWritableDir(o.workspace);
   // Photos are copied when found; a model without photos is still useful (render, eval).
   int copied = 0;
@@ -100,7 +136,18 @@ int RunImport(const ImportOptions& o) {
     if (src.empty() || !FileExists(src)) continue;
     CreateDirs(images);
     const std::string dst = JoinPath(images, image.name);
-    if (fs::absolute(src) != fs::absolute(dst)) {
+    const bool same_file = fs::absolute(src) == fs::absolute(dst);
+    if (resized.count(image.camera_id) > 0) {
+      if (same_file) {
+        ThrowError("import: photo '", src, "' would be resized in place to --max-image-size ",
+                   o.max_image_size, "; pass --images with a folder outside the workspace.");
+      }
+      const Camera& camera = model.CameraOf(image);
+      cv::Mat small;
+      cv::resize(ReadImage(src), small, cv::Size(camera.width, camera.height), 0, 0,
+                 cv::INTER_AREA);
+      WriteImage(dst, small);
+    } else if (!same_file) {
       WriteFileAtomic(dst, ReadFileToString(src));
     }
     ++copied;

@@ -287,6 +287,7 @@ std::string RunCameras(RunContext& c) {
     im.workspace = o.workspace;
     im.images_dir = o.PhotosDir();
     im.drop_views_without_photos = true;
+    im.max_image_size = o.max_image_size;  // the sizes sfm would give
     if (FileExtensionLower(o.import_path) == ".json") {
       im.transforms_path = o.import_path;
     } else {

@@ -2,14 +2,15 @@
 """Real photos, real cameras: ../shared/real/buddha through `facemvs run`.
 
 The AliceVision Buddha set (CC BY 4.0; third_party_notes/) with its reference cameras: every
-second view of 00007-00067 at half size (photos 00001-00006 are the same photos as 00013, 00022,
-00023, 00034, 00040 and 00063, but their publisher's cameras are about 104 degrees away from
-their twins': cameras of other photos; `sfm` recovers theirs within 0.22 degrees of their twins'
-reference cameras, and `import` finds and drops the wrong ones, which test sfm/triangulate
-covers), imported, every 8th
-held out, the dense stages at 480 px. The held-out photos are measured over their subject
-masks (GrabCut seeded by the projected sparse points, never by the mesh being measured), the
-pixels the mesh misses counted. Prints the figures and asserts floors measured on this set.
+second photo of 00007-00067, linked in place, and the whole reference model given to `run
+--cameras-from import`, which leaves out the views without a photo and resizes photos and
+cameras to --max-image-size 800, as sfm would. Photos 00001-00006 are the same photos as
+00013, 00022, 00023, 00034, 00040 and 00063, but their publisher's cameras are about 104
+degrees away from their twins': cameras of other photos (`sfm` recovers theirs within 0.22
+degrees of their twins' reference cameras). Every 8th view is held out and measured over its
+subject mask (GrabCut seeded by the projected sparse points, never by the mesh being
+measured), the pixels the mesh misses counted. Prints the figures and asserts floors measured
+on this set.
 
 usage: buddha_test.py FACEMVS SHARED_DIR WORK_DIR
 """
@@ -21,56 +22,17 @@ import sys
 import time
 
 SKIP = 77
-# Floors from this set at these settings (measured 2026-12-17: coverage 0.967-0.988 per view,
-# PSNR mean 20.5 dB over the subject masks with misses counted, 25.3 dB on the covered pixels;
-# 2026-12-16, before colour levelling with vignetting and the splat-outline masks: 0.93-0.97
-# and 17.7 dB); the issue's own floor (26 dB at full size with every view) is not met yet and
-# is reported, not asserted.
-MIN_COVERAGE = 0.94
-MIN_PSNR_MEAN = 19.0
+# Floors from this set at these settings. Measured 2026-12-17 with the photos and cameras
+# resized by `run` to 800x450 and scored at that size: coverage 0.954, 0.987 and 0.938 per
+# view, PSNR mean 19.43 dB over the subject masks with misses counted, 26.3 dB on the covered
+# pixels, 373,985 fused points. Most of the 13,383 pixels of 00053's mask (of 217,231) that
+# the mesh misses are the grey wall above the crown, which its GrabCut mask takes in. Earlier
+# the photos were halved by this script to 1368x770, stereo ran at 480 px and the views were
+# scored at 1368 px: coverage 0.967-0.988, 20.5 dB. The issue's own floor (26 dB with every
+# view) is not met yet and is reported, not asserted.
+MIN_COVERAGE = 0.92
+MIN_PSNR_MEAN = 18.5
 MIN_FUSED_POINTS = 20000
-
-
-def subset_model(src_sparse, src_images, out, names, scale):
-    """A COLMAP text model of `names` with photos and pinhole cameras scaled by `scale`."""
-    from PIL import Image
-
-    os.makedirs(os.path.join(out, "sparse"))
-    os.makedirs(os.path.join(out, "images"))
-    cameras = {}
-    with open(os.path.join(src_sparse, "cameras.txt")) as f:
-        for line in f:
-            if line.startswith("#") or not line.strip():
-                continue
-            p = line.split()
-            if p[1] != "PINHOLE":
-                raise SystemExit(f"unexpected camera model {p[1]} in {src_sparse}")
-            cameras[p[0]] = p
-    kept_cameras = set()
-    lines = []
-    with open(os.path.join(src_sparse, "images.txt")) as f:
-        rows = [l for l in f if not l.startswith("#")]
-    for i in range(0, len(rows) - 1, 2):
-        p = rows[i].split()
-        if len(p) < 10 or p[9] not in names:
-            continue
-        kept_cameras.add(p[8])
-        lines.append(" ".join(p[:10]) + "\n\n")
-    with open(os.path.join(out, "sparse", "images.txt"), "w") as f:
-        f.writelines(lines)
-    with open(os.path.join(out, "sparse", "cameras.txt"), "w") as f:
-        for cid in sorted(kept_cameras, key=int):
-            p = cameras[cid]
-            w, h = round(int(p[2]) * scale), round(int(p[3]) * scale)
-            fx, fy, cx, cy = (float(v) for v in p[4:8])
-            sx, sy = w / int(p[2]), h / int(p[3])
-            f.write(f"{cid} PINHOLE {w} {h} {fx * sx!r} {fy * sy!r} {cx * sx!r} {cy * sy!r}\n")
-    open(os.path.join(out, "sparse", "points3D.txt"), "w").close()
-    for name in names:
-        im = Image.open(os.path.join(src_images, name))
-        w, h = round(im.width * scale), round(im.height * scale)
-        im.resize((w, h), Image.LANCZOS).save(os.path.join(out, "images", name), quality=95)
-    return len(lines)
 
 
 def main():
@@ -81,24 +43,20 @@ def main():
     if not os.path.isdir(os.path.join(root, "images")):
         print(f"skipped: the real Buddha capture is not at {root}")
         return SKIP
-    try:
-        import PIL  # noqa: F401
-    except ImportError:
-        print("skipped: Pillow (python3-pil) is not installed")
-        return SKIP
     shutil.rmtree(work, ignore_errors=True)
-    capture = os.path.join(work, "capture")
+    # The photos of the subset, linked in place; `run` leaves out the reference model's other
+    # views and resizes the photos with their cameras to --max-image-size.
+    photos = os.path.join(work, "photos")
+    os.makedirs(photos)
     names = sorted(n for n in os.listdir(os.path.join(root, "images")) if n.endswith(".jpg"))
     names = [n for n in names if int(os.path.splitext(n)[0]) >= 7][::2]
-    views = subset_model(os.path.join(root, "reference_sparse"), os.path.join(root, "images"),
-                         capture, set(names), 0.5)
-    if views != len(names):
-        raise SystemExit(f"the reference model holds {views} of the {len(names)} photos")
+    for n in names:
+        os.symlink(os.path.join(root, "images", n), os.path.join(photos, n))
     ws = os.path.join(work, "ws")
     start = time.time()
-    cmd = [facemvs, "run", os.path.join(capture, "images"), "--workspace", ws,
-           "--cameras-from", "import", "--import", os.path.join(capture, "sparse"),
-           "--holdout", "8", "--max-image-size", "480"]
+    cmd = [facemvs, "run", photos, "--workspace", ws,
+           "--cameras-from", "import", "--import", os.path.join(root, "reference_sparse"),
+           "--holdout", "8", "--max-image-size", "800"]
     print(" ".join(cmd), flush=True)
     r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     print(r.stdout[-4000:])
@@ -114,7 +72,9 @@ def main():
         header = f.read(2000).split(b"end_header")[0].decode("ascii", "replace")
     points = int(next(l.split()[2] for l in header.splitlines() if l.startswith("element vertex")))
     failures = []
-    print(f"buddha: {len(names)} views at 1368x770, {len(images['per_view'])} held out, "
+    with open(os.path.join(ws, "sparse", "cameras.txt")) as f:
+        size = next("x".join(l.split()[2:4]) for l in f if l.strip() and not l.startswith("#"))
+    print(f"buddha: {len(names)} views at {size}, {len(images['per_view'])} held out, "
           f"{points} fused points, {seconds:.0f} s "
           f"(depth {stages.get('depth', 0):.0f} s, fuse {stages.get('fuse', 0):.0f} s, "
           f"mesh {stages.get('mesh', 0):.0f} s, texture {stages.get('texture', 0):.0f} s)")

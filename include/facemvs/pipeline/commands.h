@@ -59,6 +59,10 @@ struct ImportOptions {
   // Views of the model with no photo in images_dir: kept (render and eval need only the
   // cameras), or left out with a warning (a run reconstructs from the photos it was given).
   bool drop_views_without_photos = false;
+  // Photos with a longer side above this are copied resized, their cameras and 2D points
+  // scaled alike, as sfm does (0 keeps them as they are): a run scores and remembers the
+  // same sizes whichever way its cameras come.
+  int max_image_size = 0;
   void Check() const;
 };
 // Writes WORKSPACE/sparse (text); returns the number of images.

@@ -1,0 +1,112 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "expect_error.h"
+#include "facemvs/core/image_io.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/pipeline/commands.h"
+#include "facemvs/synth/synth.h"
+
+namespace facemvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A 400x300 capture with a distorted lens, and its true model with sparse points observed by
+// every view (synth writes none).
+fs::path Capture() {
+  const fs::path dir = fs::temp_directory_path() / "import_capture";
+  fs::remove_all(dir);
+  SynthOptions s;
+  s.out_dir = dir.string();
+  s.views = 4;
+  s.width = 400;
+  s.height = 300;
+  s.k1 = -0.08;
+  s.calibration_views = 0;
+  RunSynth(s, MakeBuiltinSubject());
+  SparseModel model = ReadSparseModelText((dir / "sparse").string());
+  for (int k = 0; k < 27; ++k) {
+    Point3D point;
+    point.point3D_id = k + 1;
+    point.xyz = 0.03 * Eigen::Vector3d(k % 3 - 1, (k / 3) % 3 - 1, k / 9 - 1);
+    for (auto& [id, image] : model.images) {
+      Point2D p;
+      p.xy = model.CameraOf(image).Project(image.cam_from_world * point.xyz);
+      p.point3D_id = point.point3D_id;
+      point.track.push_back({id, static_cast<int>(image.points2D.size())});
+      image.points2D.push_back(p);
+    }
+    model.points3D[point.point3D_id] = point;
+  }
+  WriteSparseModelText(model, (dir / "model").string());
+  return dir;
+}
+
+// Imports the capture's model and photos into a new workspace WS.
+ImportOptions OptionsFor(const fs::path& capture, const fs::path& ws) {
+  fs::remove_all(ws);
+  ImportOptions o;
+  o.workspace = ws.string();
+  o.colmap_dir = (capture / "model").string();
+  o.images_dir = (capture / "images").string();
+  return o;
+}
+
+// Photos larger than --max-image-size are copied resized; each camera and its 2D points are
+// scaled so that the true 3D points still project onto their observations.
+TEST(Import, ResizesPhotosWithTheirCameras) {
+  const fs::path capture = Capture();
+  const fs::path ws = fs::temp_directory_path() / "import_resized";
+  ImportOptions o = OptionsFor(capture, ws);
+  o.max_image_size = 200;
+  ASSERT_EQ(RunImport(o), 4);
+  const SparseModel full = ReadSparseModelText((capture / "model").string());
+  const SparseModel small = ReadSparseModelText((ws / "sparse").string());
+  ASSERT_FALSE(small.points3D.empty());
+  for (const auto& [id, image] : small.images) {
+    const Camera& camera = small.CameraOf(image);
+    EXPECT_EQ(camera.width, 200);
+    EXPECT_EQ(camera.height, 150);
+    EXPECT_NEAR(camera.GetIntrinsics().k1, -0.08, 1e-12);  // distortion is in normalized units
+    const cv::Mat photo = ReadImage((ws / "images" / image.name).string());
+    EXPECT_EQ(photo.cols, 200);
+    EXPECT_EQ(photo.rows, 150);
+    const Image& original = full.images.at(id);
+    ASSERT_EQ(image.points2D.size(), original.points2D.size());
+    int checked = 0;
+    for (size_t k = 0; k < image.points2D.size(); ++k) {
+      const Point2D& p = image.points2D[k];
+      EXPECT_NEAR((p.xy - 0.5 * original.points2D[k].xy).norm(), 0, 1e-9);
+      if (p.point3D_id < 0) continue;
+      const Eigen::Vector3d in_cam = image.cam_from_world * small.points3D.at(p.point3D_id).xyz;
+      EXPECT_LT((camera.Project(in_cam) - p.xy).norm(), 1e-6);
+      ++checked;
+    }
+    EXPECT_GT(checked, 0) << image.name;
+  }
+  // The sizes the photos have: nothing changes.
+  o.workspace = (ws / "kept").string();
+  o.max_image_size = 400;
+  RunImport(o);
+  const SparseModel kept = ReadSparseModelText((ws / "kept/sparse").string());
+  EXPECT_EQ(kept.cameras.begin()->second.params, full.cameras.begin()->second.params);
+  EXPECT_EQ(ReadImage((ws / "kept/images/view_000.png").string()).cols, 400);
+}
+
+TEST(Import, RefusesToResizeThePhotosInPlace) {
+  const fs::path capture = Capture();
+  const fs::path ws = fs::temp_directory_path() / "import_in_place";
+  ImportOptions o = OptionsFor(capture, ws);
+  RunImport(o);
+  o.images_dir = (ws / "images").string();
+  o.max_image_size = 200;
+  ExpectErrorContaining([&] { RunImport(o); }, "resized in place");
+  EXPECT_EQ(ReadImage((ws / "images/view_000.png").string()).cols, 400);
+  o.max_image_size = 10;
+  ExpectErrorContaining([&] { RunImport(o); }, "at least 64");
+}
+
+}  // namespace
+}  // namespace facemvs
