@@ -1,6 +1,7 @@
 #include "facemvs/face/face_stage.h"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <nlohmann/json.hpp>
@@ -163,10 +164,14 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
     // landmarks' bounding box.
     double dx = 0, dy = 0, ds = 0;
     int count = 0;
-    // Inner points only: the jaw line in 2D follows the silhouette, not the 3D contour.
-    const auto bounds = [](const Landmarks2D& p) {
+    // Inner points only: the jaw line in 2D follows the silhouette, not the 3D contour. Those
+    // triangulated, on the detected views as on the projections: at 20 degrees between
+    // photos, a brow's end or a lip corner may be seen in one view only.
+    const auto bounds = [&by_id](const Landmarks2D& p) {
       Eigen::AlignedBox2d b;
-      for (int id = 17; id < kNumLandmarks; ++id) b.extend(p[id]);
+      for (int id = 17; id < kNumLandmarks; ++id) {
+        if (by_id.count(id)) b.extend(p[id]);
+      }
       return b;
     };
     for (size_t i = 0; i < order.size(); ++i) {
@@ -186,12 +191,10 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
       const Image& image = *order[i];
       const Camera& camera = model.CameraOf(image);
       Landmarks2D projected;
-      bool complete = true;
-      for (int id = 0; id < kNumLandmarks && complete; ++id) {
-        auto it = by_id.find(id);
-        const Eigen::Vector3d pc = it == by_id.end() ? Eigen::Vector3d::Zero()
-                                                     : Eigen::Vector3d(image.cam_from_world * it->second);
-        complete = it != by_id.end() && pc.z() > 0;
+      bool complete = true;  // every triangulated landmark in front of the camera
+      for (const auto& [id, point] : by_id) {
+        const Eigen::Vector3d pc = image.cam_from_world * point;
+        complete = complete && pc.z() > 0;
         if (complete) projected[id] = camera.Project(pc);
       }
       // Facing: within 55 degrees of the face direction (a rough estimate from eyes and
@@ -201,6 +204,10 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
                                 ? (image.ProjectionCenter() - center).normalized().dot(forward)
                                 : -1;
       if (!complete || facing < std::cos(55 * M_PI / 180)) {
+        LogDebug("landmarks: ", image.name, " not refitted: ",
+                 complete ? StrCat("turned ", std::acos(std::clamp(facing, -1.0, 1.0)) * 180 / M_PI,
+                                   " degrees from the face")
+                          : std::string("landmarks behind the camera"));
         still_missing.push_back(image.name);
         continue;
       }
@@ -211,12 +218,15 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
                          static_cast<int>(side), static_cast<int>(side));
       if (box.x < 0 || box.y < 0 || box.x + box.width > camera.width ||
           box.y + box.height > camera.height) {
+        LogDebug("landmarks: ", image.name, " not refitted: the face's box leaves the photo");
         still_missing.push_back(image.name);
         continue;
       }
       const Landmarks2D fitted = detector.Fit(ReadImage(JoinPath(images, image.name)), box);
       std::vector<double> d;
-      for (int id = 27; id < kNumLandmarks; ++id) d.push_back((fitted[id] - projected[id]).norm());
+      for (int id = 27; id < kNumLandmarks; ++id) {
+        if (by_id.count(id)) d.push_back((fitted[id] - projected[id]).norm());
+      }
       std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
       LogDebug("landmarks: ", image.name, " fit median distance ", d[d.size() / 2], " px, face ",
                w, " px");
@@ -275,6 +285,7 @@ struct ModelRegion {
   TriangleMesh mesh;
   std::vector<uint8_t> in_region;  // per face
   double landmark_rms_mm = 0;
+  std::map<int, Eigen::Vector3d> landmarks;  // the fitted model's 68, world frame (if it has them)
 };
 
 ModelRegion FitModelRegion(const MaskStageOptions& o, const std::string& landmarks_path) {
@@ -311,10 +322,18 @@ ModelRegion FitModelRegion(const MaskStageOptions& o, const std::string& landmar
                        model.InRegion(region, t[2]);
   }
   out.landmark_rms_mm = 1000 * fit.landmark_rms * fit.world_from_model.scale;
+  if (model.landmarks_ibug68.size() == static_cast<size_t>(kNumLandmarks)) {
+    for (int id = 0; id < kNumLandmarks; ++id) {
+      out.landmarks[id] = out.mesh.vertices[model.landmarks_ibug68[id]].cast<double>();
+    }
+  }
   return out;
 }
 
 }  // namespace
+
+// Fewer triangulated landmarks leave the model's pose and the missing ones to guesswork.
+constexpr size_t kMinLandmarksForModel = 40;
 
 MaskSummary RunMaskStage(const MaskStageOptions& o) {
   o.Check();
@@ -330,13 +349,26 @@ MaskSummary RunMaskStage(const MaskStageOptions& o) {
     for (const Landmark3D& l : ReadLandmarks3D(lm3d)) landmarks3d[l.id] = l.point;
   }
   Eigen::Vector3d center, forward;
-  const bool framed = landmarks3d.size() == kNumLandmarks && FaceFrame(landmarks3d, &center, &forward);
+  const size_t triangulated = landmarks3d.size();
+  bool framed = triangulated == kNumLandmarks && FaceFrame(landmarks3d, &center, &forward);
   MaskSummary summary;
   std::optional<ModelRegion> region_model;
   std::unique_ptr<Renderer> renderer;
-  if (!o.model_path.empty() && framed) {
+  // Photos 20 degrees apart see some landmarks (a brow's end, the far jaw) in one view only:
+  // the model fitted to the others places them.
+  if (!o.model_path.empty() && triangulated >= kMinLandmarksForModel &&
+      FaceFrame(landmarks3d, &center, &forward)) {
     region_model = FitModelRegion(o, lm3d);
-    if (region_model->mesh.faces.empty()) region_model.reset();
+    if (region_model->mesh.faces.empty()) {
+      region_model.reset();
+    } else if (!framed && region_model->landmarks.size() == kNumLandmarks) {
+      for (const auto& [id, point] : region_model->landmarks) landmarks3d.emplace(id, point);
+      framed = FaceFrame(landmarks3d, &center, &forward);
+      summary.landmarks_placed = static_cast<int>(kNumLandmarks - triangulated);
+      LogInfo("mask: ", kNumLandmarks - triangulated,
+              " of the 68 landmarks were not "
+              "triangulated; the morphable model fitted to the others places them");
+    }
   }
   if (region_model) {
     renderer = CreateRenderer(RendererType::kEmbree, region_model->mesh);
@@ -345,9 +377,10 @@ MaskSummary RunMaskStage(const MaskStageOptions& o) {
     LogInfo("mask: morphable model fitted to the 3D landmarks (RMS ", region_model->landmark_rms_mm,
             " mm); its face region masks every view");
   } else if (!o.model_path.empty() && !framed) {
-    LogWarning(
-        "mask: not all 68 landmarks were triangulated; the model is not used and the "
-        "masks come from the landmark hull");
+    LogWarning("mask: only ", triangulated, " of the 68 landmarks were triangulated (",
+               kMinLandmarksForModel,
+               " are needed to place the others with the model); the "
+               "model is not used and the masks come from each view's detected landmarks");
   }
   Progress progress("masks", model.images.size());
   for (const auto& [id, image] : model.images) {

@@ -7,13 +7,14 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <set>
 
+#include "expect_error.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
 #include "facemvs/face/face_stage.h"
 #include "facemvs/synth/synth.h"
-#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -114,6 +115,50 @@ TEST(Landmarks, SynthModelSubjects) {
     EXPECT_GE(ious.front(), 0.9);
     fs::remove_all(w.dir);
   }
+}
+
+// Ten photos over 180 degrees leave some landmarks in one view only (a brow's end, the far
+// jaw): the model fitted to the others places them, and masks every view from its region.
+TEST(Landmarks, MissingLandmarksPlacedByTheModel) {
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
+  const Workspace w = MakeCapture(4);
+  LandmarksStageOptions o;
+  o.workspace = w.dir.string();
+  RunLandmarksStage(o);
+  const std::string path = (w.dir / "landmarks3d.txt").string();
+  std::vector<Landmark3D> kept;
+  const std::set<int> dropped = {0, 1, 2, 3, 4, 17, 18, 44};
+  for (const Landmark3D& l : ReadLandmarks3D(path)) {
+    if (!dropped.count(l.id)) kept.push_back(l);
+  }
+  ASSERT_EQ(kept.size(), 60u);
+  WriteLandmarks3D(kept, w.model, path);
+  MaskStageOptions m;
+  m.workspace = w.dir.string();
+  m.model_path = ModelPath();
+  const MaskSummary ms = RunMaskStage(m);
+  EXPECT_TRUE(ms.from_model);
+  EXPECT_EQ(ms.landmarks_placed, 8);
+  EXPECT_EQ(ms.written, static_cast<int>(w.model.images.size()));
+  double worst = 1;
+  for (const auto& [id, image] : w.model.images) {
+    if (std::abs(YawDeg(image)) > 45) continue;
+    const std::string name = FileStem(image.name) + ".png";
+    const cv::Mat ours = ReadGrayImage((w.dir / "masks" / name).string());
+    const cv::Mat truth = ReadGrayImage((w.dir / "truth/face_masks" / image.name).string());
+    worst = std::min(worst, static_cast<double>(cv::countNonZero(ours & truth)) /
+                                cv::countNonZero(ours | truth));
+  }
+  std::printf(
+      "8 of 68 landmarks placed by the model (landmark RMS %.2f mm): face mask IoU "
+      "within 45 degrees min %.3f\n",
+      ms.model_landmark_rms_mm, worst);
+  EXPECT_GE(worst, 0.9);
+  // Too few to place the rest: each view's detected landmarks.
+  kept.resize(30);
+  WriteLandmarks3D(kept, w.model, path);
+  EXPECT_FALSE(RunMaskStage(m).from_model);
+  fs::remove_all(w.dir);
 }
 
 // The real scan: the same detection range and reprojection RMS as the 3DMM subjects.

@@ -68,6 +68,7 @@ struct MaskSummary {
   int written = 0;                   // views with a face mask
   bool from_model = false;           // the model's face region, not the landmark hull
   double model_landmark_rms_mm = 0;  // the model fitted to the 3D landmarks
+  int landmarks_placed = 0;          // of the 68, not triangulated but placed by the model
 };
 
 MaskSummary RunMaskStage(const MaskStageOptions& options);
