@@ -640,6 +640,9 @@ void AddDepth(CLI::App& app) {
   cmd->add_option("--min-consistent", o->consistency.min_consistent,
                   "Source depth maps that must confirm a depth")
       ->capture_default_str();
+  cmd->add_option("--consistent-px", o->consistency.max_reprojection_px,
+                  "Forward-backward reprojection error a confirming source may leave, px")
+      ->capture_default_str();
   cmd->add_flag("!--no-masks", o->use_masks, "Ignore WS/masks");
   cmd->add_flag("!--no-align", o->align_views,
                 "patchmatch: keep the cameras' poses (no alignment of the views to each other)");
@@ -652,9 +655,14 @@ void AddDepth(CLI::App& app) {
     if (*max_cost >= 0) o->patch_match.max_cost = o->sweep.max_cost = *max_cost;
     StageTimer timer("depth");
     const DepthStageSummary s = RunDepthStage(*o);
-    Record(o->workspace, {{"method", o->method}, {"max_image_size", o->max_image_size},
-                          {"views", o->method == "sweep" ? o->sweep.num_sources : pm.num_sources},
-                          {"range", s.range_source}, {"skipped", s.skipped}},
+    Record(o->workspace,
+           {{"method", o->method},
+            {"max_image_size", o->max_image_size},
+            {"views", o->method == "sweep" ? o->sweep.num_sources : pm.num_sources},
+            {"min_consistent", o->consistency.min_consistent},
+            {"consistent_px", o->consistency.max_reprojection_px},
+            {"range", s.range_source},
+            {"skipped", s.skipped}},
            timer);
     std::printf("depth: %d depth maps (%zu views skipped), range from %s, %.1f s -> %s/dense/stereo\n",
                 s.views, s.skipped.size(), s.range_source.c_str(), s.seconds, o->workspace.c_str());
