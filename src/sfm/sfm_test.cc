@@ -130,7 +130,7 @@ TEST(Sfm, PhotosOfTwoSizes) {
   // and 384x288) varies from run to run (0.15 and 0.41 degrees); 16 views of 800x600 with every
   // third at 640x480 gave 0.011. A camera per photo was 8.9 degrees off.
   EXPECT_LE(e.rotation_median_deg, 1.0);
-  fs::remove_all(c.dir);
+  if (!HasFailure()) fs::remove_all(c.dir);  // kept for a look when it fails
 }
 
 TEST(Sfm, ClearErrors) {
