@@ -184,5 +184,20 @@ TEST(CropResize, ProjectionsFollowTheImageContent) {
   EXPECT_THROW(CropCamera(camera, 700, 0, 200, 100), Error);
 }
 
+// The longer side to at most max_size, rounded as sfm rounds its photos; nothing otherwise.
+TEST(CameraIo, ShrinkCamera) {
+  Intrinsics k;
+  k.fx = k.fy = 1854.5, k.cx = 1372.8, k.cy = 772.7, k.k1 = -0.05;
+  const Camera full = Camera::Create(CameraModel::kOpenCV, 2736, 1540, k);
+  const Camera small = ShrinkCamera(full, 800);
+  EXPECT_EQ(small.width, 800);
+  EXPECT_EQ(small.height, 450);  // 1540 * 800 / 2736 = 450.3
+  EXPECT_NEAR(small.GetIntrinsics().fx, 1854.5 * 800 / 2736, 1e-9);
+  EXPECT_NEAR(small.GetIntrinsics().cy, 772.7 * 450 / 1540, 1e-9);
+  EXPECT_EQ(small.GetIntrinsics().k1, -0.05);
+  EXPECT_EQ(ShrinkCamera(full, 2736).params, full.params);
+  EXPECT_EQ(ShrinkCamera(full, 0).width, 2736);
+}
+
 }  // namespace
 }  // namespace facemvs

@@ -1,5 +1,8 @@
 #include "facemvs/core/camera_json.h"
 
+#include <algorithm>
+#include <cmath>
+
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 
@@ -76,6 +79,14 @@ Camera ResizeCamera(const Camera& camera, int width, int height) {
   Camera out = Camera::Create(model, width, height, k);
   out.camera_id = camera.camera_id;
   return out;
+}
+
+Camera ShrinkCamera(const Camera& camera, int max_size) {
+  const int long_side = std::max(camera.width, camera.height);
+  if (max_size <= 0 || long_side <= max_size) return camera;
+  const double s = static_cast<double>(max_size) / long_side;
+  return ResizeCamera(camera, static_cast<int>(std::lround(camera.width * s)),
+                      static_cast<int>(std::lround(camera.height * s)));
 }
 
 }  // namespace facemvs

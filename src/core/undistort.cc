@@ -1,7 +1,5 @@
 #include "facemvs/core/undistort.h"
 
-#include <algorithm>
-#include <cmath>
 #include <opencv2/imgproc.hpp>
 
 #include "facemvs/core/camera_json.h"
@@ -10,13 +8,7 @@
 namespace facemvs {
 
 Camera UndistortedCamera(const Camera& camera, int max_size) {
-  Camera pinhole = camera.Undistorted();
-  const int long_side = std::max(camera.width, camera.height);
-  if (max_size > 0 && long_side > max_size) {
-    const double s = static_cast<double>(max_size) / long_side;
-    pinhole = ResizeCamera(pinhole, static_cast<int>(std::lround(camera.width * s)),
-                           static_cast<int>(std::lround(camera.height * s)));
-  }
+  Camera pinhole = ShrinkCamera(camera.Undistorted(), max_size);
   pinhole.camera_id = camera.camera_id;
   return pinhole;
 }

@@ -350,24 +350,23 @@ MaskSummary RunMaskStage(const MaskStageOptions& o) {
   }
   Eigen::Vector3d center, forward;
   const size_t triangulated = landmarks3d.size();
-  bool framed = triangulated == kNumLandmarks && FaceFrame(landmarks3d, &center, &forward);
+  const bool oriented = FaceFrame(landmarks3d, &center, &forward);
+  bool framed = oriented && triangulated == kNumLandmarks;
   MaskSummary summary;
   std::optional<ModelRegion> region_model;
   std::unique_ptr<Renderer> renderer;
   // Photos 20 degrees apart see some landmarks (a brow's end, the far jaw) in one view only:
-  // the model fitted to the others places them.
-  if (!o.model_path.empty() && triangulated >= kMinLandmarksForModel &&
-      FaceFrame(landmarks3d, &center, &forward)) {
+  // the model fitted to the others places them. The frame's landmarks are among the others.
+  if (!o.model_path.empty() && oriented && triangulated >= kMinLandmarksForModel) {
     region_model = FitModelRegion(o, lm3d);
     if (region_model->mesh.faces.empty()) {
       region_model.reset();
     } else if (!framed && region_model->landmarks.size() == kNumLandmarks) {
       for (const auto& [id, point] : region_model->landmarks) landmarks3d.emplace(id, point);
-      framed = FaceFrame(landmarks3d, &center, &forward);
+      framed = true;
       summary.landmarks_placed = static_cast<int>(kNumLandmarks - triangulated);
-      LogInfo("mask: ", kNumLandmarks - triangulated,
-              " of the 68 landmarks were not "
-              "triangulated; the morphable model fitted to the others places them");
+      LogInfo("mask: ", summary.landmarks_placed, " of the 68 landmarks were not triangulated; ",
+              "the morphable model fitted to the others places them");
     }
   }
   if (region_model) {
@@ -378,8 +377,7 @@ MaskSummary RunMaskStage(const MaskStageOptions& o) {
             " mm); its face region masks every view");
   } else if (!o.model_path.empty() && !framed) {
     LogWarning("mask: only ", triangulated, " of the 68 landmarks were triangulated (",
-               kMinLandmarksForModel,
-               " are needed to place the others with the model); the "
+               kMinLandmarksForModel, " are needed to place the others with the model); the ",
                "model is not used and the masks come from each view's detected landmarks");
   }
   Progress progress("masks", model.images.size());

@@ -1,5 +1,4 @@
 #include <algorithm>
-#include <cmath>
 #include <filesystem>
 #include <map>
 #include <opencv2/imgproc.hpp>
@@ -18,29 +17,23 @@ namespace facemvs {
 namespace fs = std::filesystem;
 namespace {
 
-// Shrinks the cameras whose longer side exceeds max_image_size (sfm's rounding) and scales
-// the 2D points of their images alike; returns the ids of the cameras it changed.
-std::set<int> ResizeCameras(int max_image_size, SparseModel* model) {
-  std::set<int> changed;
-  if (max_image_size <= 0) return changed;
+// Shrinks the cameras whose longer side exceeds max_image_size and scales the 2D points of
+// their images alike; returns the scale (x, y) of each camera it changed.
+std::map<int, Eigen::Vector2d> ResizeCameras(int max_image_size, SparseModel* model) {
   std::map<int, Eigen::Vector2d> factor;
   for (auto& [id, camera] : model->cameras) {
-    const int long_side = std::max(camera.width, camera.height);
-    if (long_side <= max_image_size) continue;
-    const double s = static_cast<double>(max_image_size) / long_side;
-    const Camera small = ResizeCamera(camera, static_cast<int>(std::lround(camera.width * s)),
-                                      static_cast<int>(std::lround(camera.height * s)));
+    const Camera small = ShrinkCamera(camera, max_image_size);
+    if (small.width == camera.width && small.height == camera.height) continue;
     factor[id] = {static_cast<double>(small.width) / camera.width,
                   static_cast<double>(small.height) / camera.height};
     camera = small;
-    changed.insert(id);
   }
   for (auto& [id, image] : model->images) {
     const auto f = factor.find(image.camera_id);
     if (f == factor.end()) continue;
     for (Point2D& p : image.points2D) p.xy = p.xy.cwiseProduct(f->second);
   }
-  return changed;
+  return factor;
 }
 
 }  // namespace
@@ -125,7 +118,7 @@ int RunImport(const ImportOptions& o) {
       }
     }
   }
-  const std::set<int> resized = ResizeCameras(o.max_image_size, &model);
+  const std::map<int, Eigen::Vector2d> resized = ResizeCameras(o.max_image_size, &model);
   EnsureWritableDir(o.workspace);
   // Photos are copied when found; a model without photos is still useful (render, eval).
   int copied = 0;

@@ -18,5 +18,8 @@ Camera ReadCameraJson(const std::string& path);
 // point is moved by the crop offset, never to the crop's centre.
 Camera CropCamera(const Camera& camera, int x0, int y0, int width, int height);
 Camera ResizeCamera(const Camera& camera, int width, int height);
+// The camera of its photo shrunk so that the longer side is at most max_size (sizes rounded
+// to the nearest pixel); unchanged when it is already, or when max_size <= 0.
+Camera ShrinkCamera(const Camera& camera, int max_size);
 
 }  // namespace facemvs
