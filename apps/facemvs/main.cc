@@ -341,7 +341,10 @@ void AddEval(CLI::App& app) {
   cmd->add_option("--target", o->target, "Reconstruction: mesh or point cloud");
   cmd->add_option("--region", *region, "face or all")->capture_default_str();
   cmd->add_option("--cameras", o->cameras_dir, "True cameras (COLMAP text) defining the face region");
-  cmd->add_option("--align", o->align, "none or cameras")->capture_default_str();
+  cmd->add_option("--align", o->align,
+                  "none, cameras (estimated camera centres onto true ones), or cameras+icp "
+                  "(then a similarity ICP of the target onto the reference's face region)")
+      ->capture_default_str();
   cmd->add_option("--estimated-cameras", o->estimated_cameras_dir,
                   "Estimated cameras: compared with --cameras, and the frame of --target for "
                   "--align cameras");
@@ -632,6 +635,9 @@ void AddDepth(CLI::App& app) {
   cmd->add_option("--geometric-iterations", pm.geometric_iterations,
                   "patchmatch: sweeps of the geometric-consistency pass (0: off)")
       ->capture_default_str();
+  cmd->add_flag("!--geometric-total-cost", pm.geometric_photometric_limit,
+                "patchmatch: the geometric pass rejects by the whole cost, geometric part "
+                "included (by default the photometric part alone)");
   cmd->add_option("--max-angle", pm.max_angle_deg, "patchmatch: largest triangulation angle, deg")
       ->capture_default_str();
   cmd->add_option("--planes", o->sweep.num_planes, "sweep: depth planes")->capture_default_str();
@@ -643,7 +649,13 @@ void AddDepth(CLI::App& app) {
   cmd->add_option("--consistent-px", o->consistency.max_reprojection_px,
                   "Forward-backward reprojection error a confirming source may leave, px")
       ->capture_default_str();
+  cmd->add_flag("!--strict-consistency", o->consistency.fewer_for_few_sources,
+                "Ask --min-consistent confirmations of every view, also of views with 3 or fewer "
+                "sources (by default they ask 1)");
   cmd->add_flag("!--no-masks", o->use_masks, "Ignore WS/masks");
+  cmd->add_flag("!--no-refine-poses", o->refine_poses,
+                "patchmatch: keep the aligned poses (no photometric refinement on the quick "
+                "pass's surface)");
   cmd->add_flag("!--no-align", o->align_views,
                 "patchmatch: keep the cameras' poses (no alignment of the views to each other)");
   cmd->add_flag("!--no-subject", o->use_subject,
@@ -661,6 +673,10 @@ void AddDepth(CLI::App& app) {
             {"views", o->method == "sweep" ? o->sweep.num_sources : pm.num_sources},
             {"min_consistent", o->consistency.min_consistent},
             {"consistent_px", o->consistency.max_reprojection_px},
+            {"strict_consistency", !o->consistency.fewer_for_few_sources},
+            {"refine_poses", o->refine_poses},
+            {"poses_refined", s.refinement.refined},
+            {"refinement_residual_px", s.refinement.residual_median_px},
             {"range", s.range_source},
             {"skipped", s.skipped}},
            timer);

@@ -306,4 +306,85 @@ void TransformMesh(const Sim3d& sim, TriangleMesh* mesh) {
   for (auto& n : mesh->normals) n = r * n;
 }
 
+Sim3d RefineAlignmentToReference(const TriangleMesh& reference, const TriangleMesh& target,
+                                 const SparseModel* cameras, const GeometryEvalOptions& options,
+                                 double max_distance_m, int iterations) {
+  options.Check();
+  if (reference.faces.empty()) ThrowError("The reference must be a mesh with faces.");
+  if (target.vertices.empty()) ThrowError("The reconstruction to evaluate is empty.");
+  const RegionTest region(reference, cameras, options);
+  std::vector<Eigen::Vector3d> points;
+  if (target.IsPointCloud()) {
+    // At most about 50,000 points, every k-th.
+    const size_t step = std::max<size_t>(1, target.vertices.size() / 50000);
+    for (size_t i = 0; i < target.vertices.size(); i += step) {
+      points.push_back(target.vertices[i].cast<double>());
+    }
+  } else {
+    points =
+        SampleSurface(target, std::max(options.sample_spacing_m, 0.001), options.seed + 2).points;
+  }
+  const SurfaceDistance to_reference(reference);
+  Sim3d total;
+  for (int it = 0; it < iterations; ++it) {
+    std::vector<Eigen::Vector3d> src(points.size()), dst(points.size()), nrm(points.size());
+    std::vector<uint8_t> use(points.size(), 0);
+#pragma omp parallel for schedule(dynamic, 1024)
+    for (int64_t i = 0; i < static_cast<int64_t>(points.size()); ++i) {
+      const Eigen::Vector3d p = total * points[i];
+      int face = -1;
+      const Eigen::Vector3d q = to_reference.Closest(p, &face);
+      if ((q - p).norm() > max_distance_m) continue;
+      const auto& f = reference.faces[face];
+      const Eigen::Vector3d n = (reference.vertices[f[1]] - reference.vertices[f[0]])
+                                    .cross(reference.vertices[f[2]] - reference.vertices[f[0]])
+                                    .cast<double>()
+                                    .normalized();
+      if (!region.Contains(q, n)) continue;
+      src[i] = p;
+      dst[i] = q;
+      nrm[i] = n;
+      use[i] = 1;
+    }
+    const int64_t n = std::count(use.begin(), use.end(), 1);
+    if (n < 100) {
+      ThrowError("ICP alignment: only ", n, " points lie within ", 1000 * max_distance_m,
+                 " mm of the reference's evaluation region; align by cameras first.");
+    }
+    // Point-to-plane, linearised about the points' centroid: p -> p + ds p + w x p + t.
+    Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+    for (size_t i = 0; i < points.size(); ++i) {
+      if (use[i]) centroid += src[i];
+    }
+    centroid /= static_cast<double>(n);
+    Eigen::Matrix<double, 7, 7> a = Eigen::Matrix<double, 7, 7>::Zero();
+    Eigen::Matrix<double, 7, 1> b = Eigen::Matrix<double, 7, 1>::Zero();
+    for (size_t i = 0; i < points.size(); ++i) {
+      if (!use[i]) continue;
+      const Eigen::Vector3d p = src[i] - centroid;
+      Eigen::Matrix<double, 7, 1> j;
+      j << nrm[i].dot(p), p.cross(nrm[i]), nrm[i];
+      const double r = nrm[i].dot(src[i] - dst[i]);
+      a += j * j.transpose();
+      b -= j * r;
+    }
+    const Eigen::Matrix<double, 7, 1> x = a.ldlt().solve(b);
+    if (!x.allFinite()) ThrowError("ICP alignment: the surface does not fix the alignment.");
+    Sim3d step;
+    step.scale = 1 + x(0);
+    const Eigen::Vector3d w = x.segment<3>(1);
+    if (w.norm() > 0)
+      step.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(w.norm(), w.normalized()));
+    // About the centroid: p -> c + s R (p - c) + t.
+    step.translation = centroid + x.tail<3>() - step.scale * (step.rotation * centroid);
+    Sim3d next;
+    next.scale = step.scale * total.scale;
+    next.rotation = step.rotation * total.rotation;
+    next.translation = step.scale * (step.rotation * total.translation) + step.translation;
+    total = next;
+    if (std::abs(x(0)) < 1e-7 && w.norm() < 1e-7 && x.tail<3>().norm() < 1e-8) break;
+  }
+  return total;
+}
+
 }  // namespace facemvs

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
@@ -126,6 +127,43 @@ TEST(GeometryMetrics, PointCloudTargetAndCameraAlignment) {
   // Points 0.5 mm apart: the completeness distances are those of a 0.5 mm sampling.
   EXPECT_LT(m.completeness_median_mm, 0.4);
   EXPECT_GT(m.recall, 0.99);
+}
+
+// A cloud left 1 mm and 0.2 degrees off by its cameras, with a third of it noise-free and the
+// rest 0.1 mm noisy: ICP takes out the offset, not the noise.
+TEST(GeometryMetrics, IcpRefinesACameraAlignment) {
+  Subject s = Load(false);
+  TriangleMesh cloud;
+  const SurfaceSamples samples = SampleSurface(s.mesh, 0.0005, 5);
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0, 0.0001);
+  for (size_t i = 0; i < samples.points.size(); ++i) {
+    const double e = i % 3 == 0 ? 0 : noise(rng);
+    cloud.vertices.push_back((samples.points[i] + e * samples.normals[i]).cast<float>());
+  }
+  GeometryEvalOptions options;
+  const GeometryMetrics exact = EvaluateGeometry(s.mesh, cloud, &s.cameras, options);
+  Sim3d off;
+  off.scale = 1.002;
+  off.rotation = Eigen::Quaterniond(
+      Eigen::AngleAxisd(0.2 * M_PI / 180, Eigen::Vector3d(0, 1, 0.3).normalized()));
+  off.translation = Eigen::Vector3d(0.0008, -0.0005, 0.0003);
+  TransformMesh(off, &cloud);
+  const GeometryMetrics before = EvaluateGeometry(s.mesh, cloud, &s.cameras, options);
+  const Sim3d icp = RefineAlignmentToReference(s.mesh, cloud, &s.cameras, options);
+  TransformMesh(icp, &cloud);
+  const GeometryMetrics after = EvaluateGeometry(s.mesh, cloud, &s.cameras, options);
+  std::printf("accuracy median: in place %.4f mm, moved %.4f mm, after ICP %.4f mm (scale %.5f)\n",
+              exact.accuracy_median_mm, before.accuracy_median_mm, after.accuracy_median_mm,
+              icp.scale);
+  EXPECT_GT(before.accuracy_median_mm, 0.4);
+  EXPECT_NEAR(after.accuracy_median_mm, exact.accuracy_median_mm, 0.005);
+  EXPECT_NEAR(icp.scale * off.scale, 1.0, 2e-4);
+  // Nothing near the reference: refused in one sentence.
+  Sim3d far;
+  far.translation = Eigen::Vector3d(0.5, 0, 0);
+  TransformMesh(far, &cloud);
+  EXPECT_THROW(RefineAlignmentToReference(s.mesh, cloud, &s.cameras, options), Error);
 }
 
 TEST(GeometryMetrics, FaceRegionNeedsCameras) {

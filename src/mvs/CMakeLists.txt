@@ -1,6 +1,7 @@
 facemvs_add_library(mvs
-  SOURCES plane_sweep.cc sweep_kernel.cc patch_match.cc patch_match_kernel.cc view_alignment.cc depth_stage.cc fusion.cc
-  DEPS facemvs_core)
+  SOURCES plane_sweep.cc sweep_kernel.cc patch_match.cc patch_match_kernel.cc view_alignment.cc photometric_refinement.cc depth_stage.cc fusion.cc
+  DEPS facemvs_core
+  PRIVATE_DEPS Ceres::ceres)
 # The sweep's inner loop is most of the run time: let the compiler vectorise it for the
 # machine it is built on (the build always happens where it runs: scripts/setup.sh). Only this
 # file: Eigen's fixed-size vectorisable types (Quaterniond) must have one alignment across
@@ -10,6 +11,8 @@ set_source_files_properties(sweep_kernel.cc patch_match_kernel.cc PROPERTIES COM
 
 facemvs_add_test(mvs plane_sweep SOURCES plane_sweep_test.cc DEPS facemvs_mvs facemvs_render facemvs_synth)
 facemvs_add_test(mvs patch_match SOURCES patch_match_test.cc DEPS facemvs_mvs facemvs_render)
+facemvs_add_test(mvs photometric_refinement SOURCES photometric_refinement_test.cc
+  DEPS facemvs_mvs facemvs_render)
 facemvs_add_test(mvs depth_stage SOURCES depth_stage_test.cc DEPS facemvs_mvs facemvs_synth facemvs_eval
                  LABELS slow)
 # Regression runs (label "regression"): outside the default test command, `ctest -L regression`.

@@ -1,11 +1,11 @@
 #include "facemvs/mvs/depth_stage.h"
 
+#include <Eigen/Dense>
 #include <algorithm>
 #include <chrono>
-#include <Eigen/Dense>
 #include <fstream>
-#include <sstream>
 #include <opencv2/imgproc.hpp>
+#include <sstream>
 
 #include "facemvs/core/camera_json.h"
 #include "facemvs/core/dense_io.h"
@@ -19,6 +19,7 @@
 #include "facemvs/core/subject.h"
 #include "facemvs/core/undistort.h"
 #include "facemvs/mvs/view_alignment.h"
+#include "view_selection.h"
 
 namespace facemvs {
 namespace {
@@ -235,7 +236,8 @@ struct PlanInput {
 // and small camera errors, taken out before the full-size matching.
 ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
                                          const std::map<int, cv::Mat>& images,
-                                         const std::map<int, PlanInput>& plans, SparseModel* model) {
+                                         const std::map<int, PlanInput>& plans, SparseModel* model,
+                                         PhotometricRefinementSummary* refinement) {
   SparseModel small = *model;
   std::map<int, cv::Mat> small_images;
   for (auto& [id, camera] : small.cameras) camera = UndistortedCamera(camera, o.align_max_size);
@@ -264,8 +266,10 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
   ConsistencyOptions consistency = o.consistency;
   consistency.min_consistent = 1;
   std::map<int, ViewCloud> clouds;
+  std::map<int, CoarseView> coarse;
   for (const auto& [id, plan] : plans) {
     const cv::Mat kept = FilterConsistent(small, depths, id, plan.sources, consistency);
+    coarse[id] = {kept, normals.at(id)};
     const Eigen::Matrix3d k_inv = small.CameraOf(small.images.at(id)).CalibrationMatrix().inverse();
     ViewCloud& cloud = clouds[id];
     for (int y = 0; y < kept.rows; ++y) {
@@ -286,6 +290,23 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
   LogInfo("depth: views aligned to each other (", summary.aligned, " of ", summary.views,
           "; corrections median ", summary.rotation_median_deg, " deg, ", summary.translation_median,
           "; residual ", summary.residual_before, " -> ", summary.residual_after, ")");
+  if (o.refine_poses) {
+    for (auto& [id, image] : small.images) {
+      image.cam_from_world = model->images.at(id).cam_from_world;
+    }
+    std::map<int, cv::Mat> gray;
+    for (const auto& [id, plan] : plans) gray[id] = mvs_internal::ToGrayFloat(images.at(id));
+    const std::map<int, Rigid3d> refined =
+        RefinePosesPhotometric(*model, gray, small, coarse, o.refinement, refinement);
+    for (const auto& [id, pose] : refined) model->images.at(id).cam_from_world = pose;
+    LogInfo("depth: poses refined photometrically (", refinement->refined, " of ",
+            refinement->views, "; ", refinement->points, " points, ", refinement->observations,
+            " matches, offsets median ", refinement->offset_median_px, " px -> residual ",
+            refinement->residual_median_px, " px; corrections median ",
+            refinement->rotation_median_deg, " deg, ", refinement->translation_median, "; ",
+            refinement->match_seconds, " s matching, ", refinement->adjust_seconds,
+            " s adjusting)");
+  }
   return summary;
 }
 
@@ -300,6 +321,7 @@ void DepthStageOptions::Check() const {
   patch_match.Check();
   sweep.Check();
   consistency.Check();
+  refinement.Check();
 }
 
 DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
@@ -375,7 +397,7 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
   if (patch_match && o.align_views) {
     std::map<int, PlanInput> inputs;
     for (const auto& [id, plan] : plans) inputs[id] = {plan.sources, plan.range, plan.mask};
-    summary.alignment = AlignBeforeMatching(o, images, inputs, &model);
+    summary.alignment = AlignBeforeMatching(o, images, inputs, &model, &summary.refinement);
   }
   std::map<int, cv::Mat> photometric, normals, confidence;
   std::map<int, std::vector<int>> sources;

@@ -36,6 +36,9 @@ TEST(DepthStage, BuiltinHeadDepthMapsAgainstTruth) {
   const fs::path dir = Capture("depth_builtin", 8, 70);
   DepthStageOptions o;
   o.workspace = dir.string();
+  // The maps are compared in the true cameras' frames, which the photometric refinement would
+  // move along what the photos cannot tell apart (mvs/photometric_refinement measures it).
+  o.refine_poses = false;
   const DepthStageSummary s = RunDepthStage(o);
   EXPECT_EQ(s.views, 8);
   EXPECT_EQ(s.range_source, "camera arrangement");

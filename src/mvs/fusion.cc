@@ -32,7 +32,7 @@ void FusionOptions::Check() const {
   if (depth_type != "geometric" && depth_type != "photometric") {
     ThrowError("--depth-type must be geometric or photometric.");
   }
-  if (min_views < 1 || !(max_reprojection_px > 0) || !(max_relative_depth > 0) ||
+  if (min_views < 1 || min_points < 1 || !(max_reprojection_px > 0) || !(max_relative_depth > 0) ||
       !(max_normal_deg > 0)) {
     ThrowError("Fusion tolerances must be positive.");
   }
@@ -157,8 +157,10 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
     progress.Tick();
   }
   progress.Finish();
-  if (cloud.vertices.empty()) {
-    ThrowError("fuse: no point is seen consistently in ", o.min_views,
+  // A few dozen chance agreements (noise, a wrong camera) are not a surface either.
+  if (static_cast<int64_t>(cloud.vertices.size()) < o.min_points) {
+    ThrowError("fuse: only ", cloud.vertices.size(), " points are seen consistently in ",
+               o.min_views,
                " views, so the photos show no common surface from these cameras; check that the "
                "photos and cameras belong together (WS/dense/stereo/depth_maps), or lower "
                "--min-views.");

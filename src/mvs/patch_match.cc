@@ -513,6 +513,14 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
     if (level == 0) {
       result.raw_depth = state.depth.clone();
       result.raw_normal = state.normal.clone();
+      if (geometric && o.geometric_photometric_limit) {
+        std::vector<LevelSource> photometric_sources = level_sources;
+        for (LevelSource& ls : photometric_sources) ls.depth = nullptr;
+        const LevelSolver photometric(ref_image, k_ref, photometric_sources, active, range, o,
+                                      seed);
+        state.cost = state.cost.clone();
+        photometric.Score(&state, &result.evaluations);
+      }
       result.cost = state.cost.clone();
       result.depth = state.depth.clone();
       result.normal = state.normal.clone();

@@ -166,6 +166,43 @@ TEST(PatchMatch, DeterministicAcrossThreads) {
   EXPECT_EQ(cv::norm(one.normal, two.normal, cv::NORM_INF), 0.0);
 }
 
+// The geometric pass judges max_cost on the photometric part: a pixel that matches well is
+// kept although a source has a hole there (its geometric term is then at its cap).
+TEST(PatchMatch, GeometricPassKeepsGoodMatchesWhereASourceHasAHole) {
+  const Scene s = Render(MakeSurface(false), {0.0, -20.0, 20.0});
+  PatchMatchOptions o;
+  o.max_cost = 0.45;  // below what a hole's capped geometric term adds to a perfect match
+  const std::vector<int> sources = SelectPatchMatchSources(s.model, 1, 0.6, o);
+  ASSERT_EQ(sources.size(), 2u);
+  const PatchMatchResult first =
+      ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o);
+  std::map<int, cv::Mat> source_depths = {
+      {sources[0], s.depths.at(sources[0])},
+      {sources[1], cv::Mat::zeros(s.depths.at(sources[1]).size(), CV_32F)}};
+  const PatchMatchResult kept = ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o,
+                                                       cv::Mat(), &source_depths, &first);
+  PatchMatchOptions total = o;
+  total.geometric_photometric_limit = false;
+  const PatchMatchResult lost = ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2},
+                                                       total, cv::Mat(), &source_depths, &first);
+  const DepthErrors e_first = Measure(s, first, 1), e_kept = Measure(s, kept, 1),
+                    e_lost = Measure(s, lost, 1);
+  std::printf(
+      "coverage: photometric pass %.3f, geometric pass %.3f (judged on the whole cost "
+      "%.3f); median relative error %.2e\n",
+      e_first.coverage, e_kept.coverage, e_lost.coverage, e_kept.median_relative);
+  EXPECT_GE(e_kept.coverage, 0.95 * e_first.coverage);
+  EXPECT_LE(e_kept.median_relative, 5e-4);
+  EXPECT_LT(e_lost.coverage, 0.5 * e_kept.coverage);
+  for (int y = 0; y < kept.depth.rows; ++y) {
+    for (int x = 0; x < kept.depth.cols; ++x) {
+      if (kept.depth.at<float>(y, x) > 0) {
+        ASSERT_LE(kept.cost.at<float>(y, x), o.max_cost);
+      }
+    }
+  }
+}
+
 TEST(PatchMatch, BadOptions) {
   PatchMatchOptions o;
   o.window_radius = 0;

@@ -200,6 +200,10 @@ cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>&
     srcs.push_back({ks, ks.inverse(), src_from_ref.rotation.toRotationMatrix(),
                     src_from_ref.translation, &it->second, s});
   }
+  const int min_consistent =
+      o.fewer_for_few_sources
+          ? std::min(o.min_consistent, std::max(1, static_cast<int>(srcs.size()) - 2))
+          : o.min_consistent;
   std::vector<ConsistencyGraph> rows(graph ? depth.rows : 0);
   cv::parallel_for_(cv::Range(0, depth.rows), [&](const cv::Range& range) {
     std::vector<int32_t> confirming;
@@ -227,7 +231,7 @@ cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>&
           ++consistent;
           confirming.push_back(s.image_id);
         }
-        if (consistent >= o.min_consistent) {
+        if (consistent >= min_consistent) {
           out.at<float>(y, x) = d;
           if (graph) rows[y].Add(x, y, confirming);
         }

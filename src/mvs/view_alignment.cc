@@ -7,15 +7,12 @@
 #include <opencv2/flann.hpp>
 
 #include "facemvs/core/error.h"
+#include "view_selection.h"
 
 namespace facemvs {
 namespace {
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
+using mvs_internal::Median;
 
 // The small motion p -> p + w x (p - c) + t as a rigid transform.
 Rigid3d SmallMotion(const Eigen::Vector3d& w, const Eigen::Vector3d& t, const Eigen::Vector3d& c) {

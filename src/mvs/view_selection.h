@@ -1,4 +1,5 @@
-// What the depth methods share (private header): source-view ranking, grey input images.
+// What the depth methods share (private header): source-view ranking, medians, grey input
+// images.
 #pragma once
 
 #include <algorithm>
@@ -17,6 +18,13 @@ inline std::vector<int> BestCandidates(std::vector<std::pair<double, int>> candi
     out.push_back(candidates[i].second);
   }
   return out;
+}
+
+// The median (0 for none); takes a copy to partially sort.
+inline double Median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
 }
 
 // Grey float image in [0, 1] from 8-bit or float, grey or BGR.

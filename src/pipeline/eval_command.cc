@@ -159,7 +159,7 @@ nlohmann::json EvaluateGeometryCommand(const EvalCommandOptions& o) {
     cameras_ptr = &cameras;
   }
   nlohmann::json alignment = {{"mode", o.align}};
-  if (o.align == "cameras") {
+  if (o.align == "cameras" || o.align == "cameras+icp") {
     std::string estimated = o.estimated_cameras_dir;
     if (estimated.empty() && !o.workspace.empty()) estimated = JoinPath(o.workspace, "sparse");
     if (estimated.empty() || cameras_dir.empty()) {
@@ -169,6 +169,20 @@ nlohmann::json EvaluateGeometryCommand(const EvalCommandOptions& o) {
     const Sim3d sim = AlignCameraCenters(ReadSparseModelText(estimated), cameras);
     TransformMesh(sim, &target);
     alignment["scale"] = sim.scale;
+  }
+  if (o.align == "cameras+icp") {
+    // A reconstruction too far off for ICP is still scored, in the cameras' alignment.
+    try {
+      const Sim3d icp = RefineAlignmentToReference(reference, target, cameras_ptr, o.geometry);
+      TransformMesh(icp, &target);
+      alignment["icp_scale"] = icp.scale;
+      alignment["icp_rotation_deg"] =
+          icp.rotation.angularDistance(Eigen::Quaterniond::Identity()) * 180 / M_PI;
+      alignment["icp_translation_mm"] = 1000 * icp.translation.norm();
+    } catch (const Error& e) {
+      LogWarning("eval: ", e.what(), " Scored in the cameras' alignment.");
+      alignment["icp"] = std::string("not applied: ") + e.what();
+    }
   }
   const GeometryMetrics m = EvaluateGeometry(reference, target, cameras_ptr, o.geometry);
   nlohmann::json g = m.ToJson(o.geometry);
@@ -190,7 +204,9 @@ void EvalCommandOptions::Check() const {
   if (wants_geometry && (reference_mesh.empty() || target.empty())) {
     ThrowError("Geometry evaluation needs both --reference and --target.");
   }
-  if (align != "none" && align != "cameras") ThrowError("--align must be none or cameras.");
+  if (align != "none" && align != "cameras" && align != "cameras+icp") {
+    ThrowError("--align must be none, cameras or cameras+icp.");
+  }
   if (out_json.empty() && workspace.empty()) ThrowError("eval needs --out (or --workspace).");
   geometry.Check();
 }

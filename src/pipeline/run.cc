@@ -547,7 +547,9 @@ std::string RunEvalStage(RunContext& c) {
     e.cameras_dir = c.at("eval/cameras_all");
     if (!o.reference_cameras.empty()) {
       e.cameras_dir = o.reference_cameras;
-      e.align = "cameras";
+      // Camera centres fix the frame to about their own error (a millimetre for cameras
+      // recovered from the photos); the surface then fixes it to the reference's.
+      e.align = "cameras+icp";
       e.estimated_cameras_dir = c.at("eval/cameras_all");
     }
     e.out_json = c.at("eval/geometry.json");

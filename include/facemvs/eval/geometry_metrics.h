@@ -60,4 +60,13 @@ std::vector<double> DistancesToMesh(const TriangleMesh& reference, const Triangl
 Sim3d AlignCameraCenters(const SparseModel& estimated, const SparseModel& truth);
 void TransformMesh(const Sim3d& sim, TriangleMesh* mesh);
 
+// Refines an alignment of `target` (already roughly aligned, within a few millimetres) to the
+// reference surface by trimmed point-to-plane similarity ICP (Chen & Medioni 1992), over target
+// points whose closest reference point lies in the evaluation region. Camera centres fix a
+// frame only as well as the cameras are known; the surface itself fixes it to a fraction of
+// the accuracy being measured. Returns the correction (reference frame to reference frame).
+Sim3d RefineAlignmentToReference(const TriangleMesh& reference, const TriangleMesh& target,
+                                 const SparseModel* cameras, const GeometryEvalOptions& options,
+                                 double max_distance_m = 0.002, int iterations = 30);
+
 }  // namespace facemvs

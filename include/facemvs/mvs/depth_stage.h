@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "facemvs/mvs/patch_match.h"
+#include "facemvs/mvs/photometric_refinement.h"
 #include "facemvs/mvs/plane_sweep.h"
 #include "facemvs/mvs/view_alignment.h"
 
@@ -35,6 +36,9 @@ struct DepthStageOptions {
   bool align_views = true;
   int align_max_size = 480;
   ViewAlignmentOptions alignment;
+  // ... then the poses refined photometrically on the quick pass's surface (needs align_views).
+  bool refine_poses = true;
+  PhotometricRefinementOptions refinement;
   void Check() const;
 };
 
@@ -46,6 +50,7 @@ struct DepthStageSummary {
   // "subject sphere from ...", "sparse points", "3D landmarks" or "camera arrangement"
   std::string range_source;
   ViewAlignmentSummary alignment;
+  PhotometricRefinementSummary refinement;
 };
 
 DepthStageSummary RunDepthStage(const DepthStageOptions& options);

@@ -14,6 +14,7 @@ struct FusionOptions {
   std::string workspace;
   std::string depth_type = "geometric";  // which depth maps: geometric | photometric
   int min_views = 3;
+  int min_points = 100;  // fewer: the photos show no common surface (the mesh needs 100)
   double max_reprojection_px = 2.0;
   double max_relative_depth = 0.01;
   double max_normal_deg = 20;

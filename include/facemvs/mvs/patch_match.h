@@ -36,7 +36,15 @@ struct PatchMatchOptions {
   int geometric_iterations = 1;
   double geometric_weight = 0.3;
   double geometric_max_px = 3;
-  double max_cost = 0.55;    // aggregated 1 - NCC above this: no depth
+  // Aggregated 1 - NCC above this: no depth. Smooth skin under sensor noise and JPEG matches
+  // at NCC 0.3-0.45; what is wrong there the consistency filter and fusion remove (0.55 -> 0.75:
+  // fused recall at 1 mm 0.735 -> 0.763 on 10 realistic views of the scan, accuracy unchanged).
+  double max_cost = 0.75;
+  // The geometric pass judges max_cost on the photometric part of the cost alone: the
+  // geometric part chooses among hypotheses, and the consistency filter judges agreement.
+  // Judged on the sum, a pixel whose sources have a hole there (2-3 sources on a sparse
+  // capture) is lost however well it matches.
+  bool geometric_photometric_limit = true;
   uint32_t seed = 1;         // the random hypotheses (results are deterministic per seed)
   void Check() const;
 };

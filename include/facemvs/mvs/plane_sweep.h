@@ -52,12 +52,16 @@ struct ConsistencyOptions {
   double max_reprojection_px = 1.0;
   double max_relative_depth = 0.01;
   int min_consistent = 2;
+  // A view with k sources asks min(min_consistent, max(1, k - 2)) of them: on a sparse capture
+  // (2-3 sources, 20-40 degrees apart) the farthest often does not see the pixel, and fusion
+  // asks for 3 agreeing views in any case.
+  bool fewer_for_few_sources = true;
   void Check() const;
 };
 
 // Keeps depths that at least min_consistent source depth maps confirm by forward-backward
-// reprojection. With `graph`, also records which sources (by image id) confirmed each kept
-// pixel.
+// reprojection (fewer where the view has few sources, see fewer_for_few_sources). With `graph`,
+// also records which sources (by image id) confirmed each kept pixel.
 cv::Mat FilterConsistent(const SparseModel& model, const std::map<int, cv::Mat>& depths,
                          int ref_image_id, const std::vector<int>& sources,
                          const ConsistencyOptions& options, ConsistencyGraph* graph = nullptr);

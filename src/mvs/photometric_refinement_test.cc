@@ -1,0 +1,110 @@
+#include "facemvs/mvs/photometric_refinement.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <opencv2/core.hpp>
+
+#include "facemvs/core/error.h"
+#include "facemvs/mvs/plane_sweep.h"
+#include "test_scenes.h"
+#include "view_selection.h"
+
+namespace facemvs {
+namespace {
+
+using test::MakeSurface;
+using test::Render;
+using test::Scene;
+
+// How well the poses triangulate the true surface: points of view 1's true depth map, seen
+// exactly by every pair of views, triangulated with `poses` and aligned to the truth by a
+// similarity (without `align`, as they are). RMS distance in millimetres.
+double TriangulationRmsMm(const Scene& s, const std::map<int, Rigid3d>& poses, bool align = true) {
+  const Camera& camera = s.model.cameras.at(1);
+  const Eigen::Matrix3d k_inv = camera.CalibrationMatrix().inverse();
+  const cv::Mat& depth = s.depths.at(1);
+  std::vector<Eigen::Vector3d> truth, estimated;
+  const Rigid3d world_from_1 = s.model.images.at(1).cam_from_world.Inverse();
+  for (int y = 0; y < depth.rows; y += 12) {
+    for (int x = 0; x < depth.cols; x += 12) {
+      const float d = depth.at<float>(y, x);
+      if (d <= 0) continue;
+      const Eigen::Vector3d point =
+          world_from_1 * (d * (k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1)));
+      for (const auto& [i, pi] : poses) {
+        for (const auto& [j, pj] : poses) {
+          if (j <= i) continue;
+          const Eigen::Vector3d a = s.model.images.at(i).cam_from_world * point;
+          const Eigen::Vector3d b = s.model.images.at(j).cam_from_world * point;
+          Eigen::Vector3d p;
+          if (!TriangulatePoint(pi, a.head<2>() / a.z(), pj, b.head<2>() / b.z(), &p)) continue;
+          truth.push_back(point);
+          estimated.push_back(p);
+        }
+      }
+    }
+  }
+  Eigen::Matrix3Xd from(3, estimated.size()), to(3, truth.size());
+  for (size_t i = 0; i < truth.size(); ++i) from.col(i) = estimated[i], to.col(i) = truth[i];
+  const Sim3d sim = align ? Sim3d::Estimate(from, to) : Sim3d();
+  double sum = 0;
+  for (size_t i = 0; i < truth.size(); ++i) sum += (sim * estimated[i] - truth[i]).squaredNorm();
+  return 1000 * std::sqrt(sum / truth.size());
+}
+
+// Five views of a textured sphere, one turned by 0.2 degrees and shifted by 1 mm (about 3 px): the
+// 2D matches through the true surface put it back.
+TEST(PhotometricRefinement, TurnedViewIsPutBack) {
+  const Scene s = Render(MakeSurface(false), {0.0, -15.0, 15.0, -30.0, 30.0});
+  std::map<int, cv::Mat> gray;
+  std::map<int, CoarseView> coarse;
+  for (const auto& [id, image] : s.images) {
+    gray[id] = mvs_internal::ToGrayFloat(image);
+    const Camera& camera = s.model.CameraOf(s.model.images.at(id));
+    coarse[id] = {s.depths.at(id), NormalsFromDepth(camera, s.depths.at(id))};
+  }
+  SparseModel perturbed = s.model;
+  Rigid3d turn;
+  turn.rotation = Eigen::AngleAxisd(0.2 * M_PI / 180, Eigen::Vector3d(0.3, 1, 0.2).normalized());
+  turn.translation = Eigen::Vector3d(0.001, -0.0005, 0);
+  perturbed.images.at(3).cam_from_world = turn * perturbed.images.at(3).cam_from_world;
+  std::map<int, Rigid3d> before;
+  for (const auto& [id, image] : perturbed.images) before[id] = image.cam_from_world;
+  PhotometricRefinementOptions o;
+  PhotometricRefinementSummary summary;
+  const std::map<int, Rigid3d> after =
+      RefinePosesPhotometric(perturbed, gray, perturbed, coarse, o, &summary);
+  const double rms_truth = TriangulationRmsMm(s, [&] {
+    std::map<int, Rigid3d> t;
+    for (const auto& [id, image] : s.model.images) t[id] = image.cam_from_world;
+    return t;
+  }());
+  const double rms_before = TriangulationRmsMm(s, before), rms_after = TriangulationRmsMm(s, after);
+  std::printf(
+      "%d of %d views refined, %d points, %d matches, offsets median %.2f px, residual "
+      "%.3f px; true surface triangulated by every pair: RMS %.3f mm (true poses %.3f) "
+      "-> %.3f mm\n",
+      summary.refined, summary.views, summary.points, summary.observations,
+      summary.offset_median_px, summary.residual_median_px, rms_before, rms_truth, rms_after);
+  ASSERT_EQ(after.size(), 5u);
+  EXPECT_GT(rms_before, 0.5);
+  EXPECT_LT(rms_after, 0.1 * rms_before);
+  EXPECT_LT(summary.residual_median_px, 0.2);
+  // The frame is kept: the surface stays where it was, though one view was wrong.
+  const double unaligned = TriangulationRmsMm(s, after, false);
+  std::printf("without the similarity: %.3f mm\n", unaligned);
+  EXPECT_LT(unaligned, 0.3);
+}
+
+TEST(PhotometricRefinement, BadOptions) {
+  PhotometricRefinementOptions o;
+  o.min_ncc = 1.5;
+  EXPECT_THROW(o.Check(), Error);
+  o = PhotometricRefinementOptions();
+  o.search_radius = 0;
+  EXPECT_THROW(o.Check(), Error);
+}
+
+}  // namespace
+}  // namespace facemvs
