@@ -464,7 +464,7 @@ std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
     ceres::Solver::Options solver;
     solver.linear_solver_type = ceres::DENSE_SCHUR;
     solver.max_num_iterations = 30;
-    solver.num_threads = 2;
+    solver.num_threads = 1;  // threaded Schur sums differ in the last bits from run to run
     solver.logging_type = ceres::SILENT;
     ceres::Solver::Summary result;
     if (problem.NumResidualBlocks() > 0) ceres::Solve(solver, &problem, &result);
