@@ -77,6 +77,15 @@ class SurfaceDistance {
 };
 
 // The evaluation region on the reference surface.
+// Unit normal of a face of the mesh.
+Eigen::Vector3d FaceNormal(const TriangleMesh& mesh, int face) {
+  const auto& f = mesh.faces[face];
+  return (mesh.vertices[f[1]] - mesh.vertices[f[0]])
+      .cross(mesh.vertices[f[2]] - mesh.vertices[f[0]])
+      .cast<double>()
+      .normalized();
+}
+
 class RegionTest {
  public:
   RegionTest(const TriangleMesh& reference, const SparseModel* cameras,
@@ -242,11 +251,7 @@ GeometryMetrics EvaluateGeometry(const TriangleMesh& reference, const TriangleMe
   for (int64_t i = 0; i < static_cast<int64_t>(target_points.size()); ++i) {
     int face = -1;
     const Eigen::Vector3d q = to_reference.Closest(target_points[i], &face);
-    const auto& f = reference.faces[face];
-    const Eigen::Vector3d n = (reference.vertices[f[1]] - reference.vertices[f[0]])
-                                  .cross(reference.vertices[f[2]] - reference.vertices[f[0]])
-                                  .cast<double>()
-                                  .normalized();
+    const Eigen::Vector3d n = FaceNormal(reference, face);
     if (region.Contains(q, n)) accuracy[i] = (q - target_points[i]).norm();
   }
   accuracy.erase(std::remove(accuracy.begin(), accuracy.end(), -1.0), accuracy.end());
@@ -335,11 +340,7 @@ Sim3d RefineAlignmentToReference(const TriangleMesh& reference, const TriangleMe
       int face = -1;
       const Eigen::Vector3d q = to_reference.Closest(p, &face);
       if ((q - p).norm() > max_distance_m) continue;
-      const auto& f = reference.faces[face];
-      const Eigen::Vector3d n = (reference.vertices[f[1]] - reference.vertices[f[0]])
-                                    .cross(reference.vertices[f[2]] - reference.vertices[f[0]])
-                                    .cast<double>()
-                                    .normalized();
+      const Eigen::Vector3d n = FaceNormal(reference, face);
       if (!region.Contains(q, n)) continue;
       src[i] = p;
       dst[i] = q;
