@@ -351,6 +351,9 @@ void AddEval(CLI::App& app) {
   cmd->add_option("--spacing", o->geometry.sample_spacing_m, "Surface sampling, metres")
       ->capture_default_str();
   cmd->add_option("--out", o->out_json, "report.json path (an .html is written beside it)");
+  cmd->add_option("--missed", o->missed_ply,
+                  "Write the reference samples farther than 1 mm from the target (the holes "
+                  "the recall counts) to this PLY");
   cmd->callback([=]() {
     StageTimer timer("eval");
     if (*region == "face") {
@@ -581,6 +584,10 @@ void AddMask(CLI::App& app) {
                   "3DMM (HDF5) fitted to the 3D landmarks; its face region is the mask "
                   "(--no-model: the landmark hull)");
   cmd->add_option("--region", o->model_region, "Face region of the model")->capture_default_str();
+  cmd->add_option("--model-forehead", o->model_forehead,
+                  "The model's forehead above the region, up to this fraction of the "
+                  "nasion-to-chin distance (0: the region alone)")
+      ->capture_default_str();
   cmd->callback([=]() {
     o->model_path = ResolveModelPath(o->model_path);
     StageTimer timer("mask");
@@ -736,6 +743,17 @@ void AddFit(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--max-distance", o->regularize.max_distance,
                   "Fused points farther from the fitted face are dropped, m")
+      ->capture_default_str();
+  cmd->add_option("--max-fill-distance", o->regularize.max_fill_distance,
+                  "Holes are filled from the fitted face only this close to fused points, m")
+      ->capture_default_str();
+  cmd->add_option("--max-rim-residual", o->regularize.max_rim_residual,
+                  "... and only where the fused point nearest the hole lies this close to the "
+                  "fitted face, m")
+      ->capture_default_str();
+  cmd->add_option("--fill-forehead", o->regularize.fill_forehead,
+                  "Holes are filled on the forehead above the fitted region up to this fraction "
+                  "of the nasion-to-chin distance (0: the fitted region only)")
       ->capture_default_str();
   cmd->add_flag("!--no-nonrigid", o->fit.nonrigid, "Skip the per-vertex refinement");
   cmd->add_flag("!--no-regularize", o->regularize_cloud, "Do not write fused_regularized.ply");

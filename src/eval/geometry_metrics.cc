@@ -76,7 +76,6 @@ class SurfaceDistance {
   std::unique_ptr<NeighborSearch::Tree> kd_tree_;
 };
 
-// The evaluation region on the reference surface.
 // Unit normal of a face of the mesh.
 Eigen::Vector3d FaceNormal(const TriangleMesh& mesh, int face) {
   const auto& f = mesh.faces[face];
@@ -86,6 +85,7 @@ Eigen::Vector3d FaceNormal(const TriangleMesh& mesh, int face) {
       .normalized();
 }
 
+// The evaluation region on the reference surface.
 class RegionTest {
  public:
   RegionTest(const TriangleMesh& reference, const SparseModel* cameras,
@@ -272,6 +272,11 @@ GeometryMetrics EvaluateGeometry(const TriangleMesh& reference, const TriangleMe
   Summarize(completeness, options, &m.completeness_mean_mm, &m.completeness_median_mm, &m.recall);
   m.overall_mm = 0.5 * (m.accuracy_mean_mm + m.completeness_mean_mm);
   m.fscore = m.precision + m.recall > 0 ? 2 * m.precision * m.recall / (m.precision + m.recall) : 0;
+  if (options.keep_missed) {
+    for (size_t i = 0; i < ref_points.size(); ++i) {
+      if (completeness[i] > options.threshold_m) m.missed.push_back(ref_points[i]);
+    }
+  }
   return m;
 }
 

@@ -89,12 +89,21 @@ TEST_P(GeometryMetricsTest, SelfIsZeroDisplacedIsHalfMillimetreHalfRemovedHalves
   EXPECT_NEAR(shifted.completeness_median_mm, 0.50, 0.02);
   EXPECT_DOUBLE_EQ(shifted.recall, 1.0);
 
+  GeometryEvalOptions keep = options;
+  keep.keep_missed = true;
   const GeometryMetrics half = EvaluateGeometry(
-      subject_.mesh, LeftHalfRemoved(subject_.mesh, subject_.center), &subject_.cameras, options);
-  std::printf("left half removed: recall %.4f, precision %.4f, F %.4f\n", half.recall,
-              half.precision, half.fscore);
+      subject_.mesh, LeftHalfRemoved(subject_.mesh, subject_.center), &subject_.cameras, keep);
+  std::printf("left half removed: recall %.4f, precision %.4f, F %.4f, %zu missed samples\n",
+              half.recall, half.precision, half.fscore, half.missed.size());
   EXPECT_NEAR(half.recall, 0.5, 0.08);
   EXPECT_GT(half.precision, 0.99);  // what remains is exact
+  // The missed samples lie on the removed half (x above the centre's), none well off it.
+  EXPECT_NEAR(static_cast<double>(half.missed.size()) / half.reference_samples, 1 - half.recall,
+              1e-9);
+  int64_t off = 0;
+  for (const auto& p : half.missed) off += p.x() < subject_.center.x() - 0.002;
+  EXPECT_EQ(off, 0);
+  EXPECT_TRUE(self.missed.empty());  // only kept when asked
 }
 
 INSTANTIATE_TEST_SUITE_P(BuiltinAndScan, GeometryMetricsTest, ::testing::Values(false, true),

@@ -268,6 +268,7 @@ LandmarksSummary RunLandmarksStage(const LandmarksStageOptions& o) {
 void MaskStageOptions::Check() const {
   if (workspace.empty()) ThrowError("mask needs --workspace.");
   if (!(cheek_depth >= 0 && cheek_depth <= 1)) ThrowError("--cheek-depth must be 0 to 1.");
+  if (!(model_forehead >= 0 && model_forehead <= 1)) ThrowError("--model-forehead must be 0 to 1.");
   if (!(max_yaw_deg > 0 && max_yaw_deg <= 90)) {
     ThrowError("The mask's maximum yaw must be 0 to 90 degrees.");
   }
@@ -315,11 +316,14 @@ ModelRegion FitModelRegion(const MaskStageOptions& o, const std::string& landmar
   }
   ModelRegion out;
   out.mesh = FittedWorldMesh(model, fit, /*refined=*/false);
+  // Narrow face regions stop at mid-forehead; the skin test finds the hairline above it.
+  const std::vector<uint8_t> forehead =
+      ForeheadVertices(model, fit.refined_shape, o.model_forehead);
+  const auto in = [&](int v) { return model.InRegion(region, v) || forehead[v]; };
   out.in_region.resize(model.faces.size());
   for (size_t f = 0; f < model.faces.size(); ++f) {
     const auto& t = model.faces[f];
-    out.in_region[f] = model.InRegion(region, t[0]) && model.InRegion(region, t[1]) &&
-                       model.InRegion(region, t[2]);
+    out.in_region[f] = in(t[0]) && in(t[1]) && in(t[2]);
   }
   out.landmark_rms_mm = 1000 * fit.landmark_rms * fit.world_from_model.scale;
   if (model.landmarks_ibug68.size() == static_cast<size_t>(kNumLandmarks)) {

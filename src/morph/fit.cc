@@ -69,15 +69,21 @@ struct Region {
   std::vector<std::vector<int>> neighbours;  // per vertex of `vertices`, indices into it
 };
 
-Region MakeRegion(const MorphableModel& m, const std::string& name) {
+// The model's region `name` (else "face", else the whole model) as per-vertex flags.
+std::vector<uint8_t> RegionVertices(const MorphableModel& m, const std::string& name) {
   std::string use = name;
   if (!m.regions.count(use)) use = m.regions.count("face") ? "face" : "";
-  const auto in = [&](int v) { return use.empty() || m.InRegion(use, v); };
+  std::vector<uint8_t> in(m.NumVertices());
+  for (int v = 0; v < m.NumVertices(); ++v) in[v] = use.empty() || m.InRegion(use, v);
+  return in;
+}
+
+Region MakeRegion(const MorphableModel& m, const std::vector<uint8_t>& in) {
   Region r;
   std::map<std::pair<int, int>, int> edge_count;
   for (size_t f = 0; f < m.faces.size(); ++f) {
     const auto& t = m.faces[f];
-    if (!in(t[0]) || !in(t[1]) || !in(t[2])) continue;
+    if (!in[t[0]] || !in[t[1]] || !in[t[2]]) continue;
     r.faces.push_back(static_cast<int>(f));
     for (int k = 0; k < 3; ++k) {
       const int a = t[k], b = t[(k + 1) % 3];
@@ -326,6 +332,10 @@ void RegularizeOptions::Check() const {
     ThrowError("Regularization distances must be positive, the fill distance above the support "
                "radius and the outlier distance above the drop distance.");
   }
+  if (!(fill_forehead >= 0 && fill_forehead <= 1)) {
+    ThrowError("The forehead fill height must be 0 to 1 (a fraction of the nasion-to-chin ",
+               "distance).");
+  }
 }
 
 FitResult FitMorphableModel(const MorphableModel& m, const FitInput& input, const FitOptions& o) {
@@ -346,7 +356,7 @@ FitResult FitMorphableModel(const MorphableModel& m, const FitInput& input, cons
                "are needed. Run 'facemvs landmarks' on more views.");
   }
   const LinearModel lm = MakeLinearModel(m, o);
-  const Region region = MakeRegion(m, o.region);
+  const Region region = MakeRegion(m, RegionVertices(m, o.region));
   FitResult result;
   result.region_vertices = region.vertices;
   result.region = o.region;
@@ -632,20 +642,30 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
                              RegularizeSummary* summary) {
   o.Check();
   const Sim3d model_from_world = fit.world_from_model.Inverse();
-  const Region region = MakeRegion(m, fit.region);
+  const std::vector<uint8_t> fitted = RegionVertices(m, fit.region);
+  const Region region = MakeRegion(m, fitted);
   const Eigen::VectorXd shape = fit.refined_shape.cast<double>();
   const SurfaceIndex index(m, region, shape);
+  // Holes are filled on the fitted region and the forehead above it, where the region's
+  // surface agrees with the data around the hole.
+  std::vector<uint8_t> fill = fitted;
+  if (o.fill_forehead > 0) {
+    const std::vector<uint8_t> forehead = ForeheadVertices(m, fit.refined_shape, o.fill_forehead);
+    for (size_t v = 0; v < fill.size(); ++v) fill[v] |= forehead[v];
+  }
+  const Region fill_region = MakeRegion(m, fill);
+  const SurfaceIndex fill_index(m, fill_region, shape);
   RegularizeSummary s;
   s.input_points = static_cast<int64_t>(cloud.vertices.size());
   TriangleMesh out;
   const bool colors = cloud.HasColors(), normals = cloud.HasNormals();
   std::vector<Eigen::Vector3d> kept_model;
-  std::vector<double> kept_residual;  // distance to the fitted surface (inf: off the region)
+  std::vector<double> kept_residual;  // to the fill region's surface (inf: off it)
   for (size_t i = 0; i < cloud.vertices.size(); ++i) {
     const Eigen::Vector3d y = model_from_world * cloud.vertices[i].cast<double>();
     Match match;
     bool border = false;
-    const bool on_region = index.Closest(y, &match, &border) && !border;
+    const bool on_region = fill_index.Closest(y, &match, &border) && !border;
     if (on_region && match.distance > o.max_distance && match.distance < o.max_outlier_distance) {
       // Near the fitted face but off its surface: an outlier the prior rules out. Points
       // farther away belong to hair, ears or shoulders, which the model does not describe.
@@ -664,12 +684,17 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
   // Samples of the fitted region without fused support within the radius but near enough to
   // the data to be a hole; a prior point takes the colour of the nearest fused point.
   const PointGrid grid(kept_model, o.support_radius);
+  // The distance to the hole's rim on cells a sixth of the fill distance: a few thousand
+  // cells per query however wide the fill.
+  const double far_cell = std::max(o.support_radius, o.max_fill_distance / 6);
+  const PointGrid far_grid(kept_model, far_cell);
+  const int far_rings = static_cast<int>(std::ceil(o.max_fill_distance / far_cell));
   const TriangleMesh world = FittedWorldMesh(m, fit, true);
   std::mt19937 rng(1);
   std::uniform_real_distribution<double> u(0, 1);
-  for (size_t k = 0; k < region.faces.size(); ++k) {
-    if (region.border_face[k]) continue;
-    const auto& t = m.faces[region.faces[k]];
+  for (size_t k = 0; k < fill_region.faces.size(); ++k) {
+    if (fill_region.border_face[k]) continue;
+    const auto& t = m.faces[fill_region.faces[k]];
     const Eigen::Vector3d a = Vertex(shape, t[0]), b = Vertex(shape, t[1]), c = Vertex(shape, t[2]);
     const double area = 0.5 * (b - a).cross(c - a).norm();
     const double expected = area / (o.sample_spacing * o.sample_spacing);
@@ -680,9 +705,9 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
       if (r1 + r2 > 1) r1 = 1 - r1, r2 = 1 - r2;
       const Eigen::Vector3d p = a + r1 * (b - a) + r2 * (c - a);
       double distance = 0;
-      const int rings = static_cast<int>(std::ceil(o.max_fill_distance / o.support_radius));
-      const int nearest = grid.Nearest(p, rings, &distance);
-      if (nearest < 0 || distance < o.support_radius || distance > o.max_fill_distance ||
+      if (grid.Nearest(p, 1, &distance) >= 0 && distance < o.support_radius) continue;
+      const int nearest = far_grid.Nearest(p, far_rings, &distance);
+      if (nearest < 0 || distance > o.max_fill_distance ||
           kept_residual[nearest] > o.max_rim_residual) {
         continue;
       }

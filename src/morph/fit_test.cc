@@ -6,6 +6,7 @@
 #include <CGAL/Simple_cartesian.h>
 #include <gtest/gtest.h>
 
+#include <memory>
 #include <random>
 
 #include "expect_error.h"
@@ -85,32 +86,45 @@ struct VertexErrors {
   double region_rms_mm = 0, hole_rms_mm = 0, hole_p95_mm = 0;
 };
 
+// The scene's true surface in the world frame, for distances to it (metres).
+class TrueSurface {
+ public:
+  TrueSurface(const MorphableModel& m, const Scene& s) {
+    for (const auto& t : m.faces) {
+      const auto p = [&](int v) {
+        const Eigen::Vector3d x =
+            s.world_from_model * s.true_shape.segment<3>(3 * v).cast<double>();
+        return CgalPoint(x.x(), x.y(), x.z());
+      };
+      triangles_.emplace_back(p(t[0]), p(t[1]), p(t[2]));
+    }
+    tree_ = std::make_unique<AabbTree>(triangles_.begin(), triangles_.end());
+  }
+  double Distance(const Eigen::Vector3d& x) const {
+    return std::sqrt(tree_->squared_distance(CgalPoint(x.x(), x.y(), x.z())));
+  }
+
+ private:
+  std::vector<CgalTriangle> triangles_;
+  std::unique_ptr<AabbTree> tree_;
+};
+
 // Distance of each fitted vertex of the face region to the true surface, in the world frame
 // (mm of the metric subject). Vertex-to-vertex errors would also count sliding along the
 // surface, which no measurement of the surface can see: a 3DMM trades global scale against
 // face size, so the same surface comes with slightly different vertex positions.
 VertexErrors Compare(const MorphableModel& m, const Scene& s, const FitResult& fit, bool refined) {
   const Eigen::VectorXf& shape = refined ? fit.refined_shape : fit.shape;
-  std::vector<CgalTriangle> triangles;
-  for (const auto& t : m.faces) {
-    const auto p = [&](int v) {
-      const Eigen::Vector3d x = s.world_from_model * s.true_shape.segment<3>(3 * v).cast<double>();
-      return CgalPoint(x.x(), x.y(), x.z());
-    };
-    triangles.emplace_back(p(t[0]), p(t[1]), p(t[2]));
-  }
-  const AabbTree tree(triangles.begin(), triangles.end());
+  const TrueSurface truth(m, s);
   double sq = 0, hole_sq = 0;
   int n = 0, hole_n = 0;
   std::vector<double> hole;
   for (int v : fit.region_vertices) {
     const Eigen::Vector3d fitted = fit.world_from_model * shape.segment<3>(3 * v).cast<double>();
-    const double e = std::sqrt(tree.squared_distance(CgalPoint(fitted.x(), fitted.y(), fitted.z()))) /
-                     s.world_from_model.scale * 1000;
+    const double e = truth.Distance(fitted) / s.world_from_model.scale * 1000;
     sq += e * e, ++n;
     if (s.removed_vertex[v]) hole_sq += e * e, ++hole_n, hole.push_back(e);
   }
-  (void)m;
   std::sort(hole.begin(), hole.end());
   VertexErrors out;
   out.region_rms_mm = std::sqrt(sq / n);
@@ -233,20 +247,12 @@ TEST_F(ModelFit, RegularizationDropsOutliersAndFillsHoles) {
   const int64_t inliers_dropped = std::count(summary.kept.begin(), summary.kept.begin() + n, false);
   const int64_t outliers_dropped = std::count(summary.kept.begin() + n, summary.kept.end(), false);
   // Added points against the true surface.
-  std::vector<CgalTriangle> triangles;
-  for (const auto& t : model_.faces) {
-    const auto p = [&](int v) {
-      const Eigen::Vector3d x = s.world_from_model * s.true_shape.segment<3>(3 * v).cast<double>();
-      return CgalPoint(x.x(), x.y(), x.z());
-    };
-    triangles.emplace_back(p(t[0]), p(t[1]), p(t[2]));
-  }
-  const AabbTree tree(triangles.begin(), triangles.end());
+  const TrueSurface truth(model_, s);
   std::vector<double> added_error;
   for (size_t i = 0; i < out.vertices.size(); ++i) {
     if (!out.prior[i]) continue;
     const Eigen::Vector3f& v = out.vertices[i];
-    added_error.push_back(1000 * std::sqrt(tree.squared_distance(CgalPoint(v.x(), v.y(), v.z()))));
+    added_error.push_back(1000 * truth.Distance(v.cast<double>()));
   }
   std::sort(added_error.begin(), added_error.end());
   ASSERT_FALSE(added_error.empty());
@@ -260,6 +266,56 @@ TEST_F(ModelFit, RegularizationDropsOutliersAndFillsHoles) {
   EXPECT_GE(summary.added, 1000);  // the hole
   EXPECT_LE(p95, 1.5);
   EXPECT_EQ(std::count(out.prior.begin(), out.prior.end(), 1), summary.added);
+}
+
+// Data on the narrow face region only, which stops at mid-forehead: the fill reaches up the
+// forehead (the model's surface above the region, where it agrees with the data below), and
+// what it adds lies on the true surface.
+TEST_F(ModelFit, RegularizationFillsTheForeheadAboveTheRegion) {
+  const Scene s = MakeScene(model_, 1.0, 12);
+  const FitResult fit = FitMorphableModel(model_, s.input, FitOptions());
+  const std::vector<uint8_t> forehead = ForeheadVertices(model_, fit.refined_shape, 0.5);
+  int above = 0;
+  for (int v = 0; v < model_.NumVertices(); ++v)
+    above += forehead[v] && !model_.InRegion(fit.region, v);
+  ASSERT_GT(above, 50) << "the forehead band above " << fit.region;
+  const TrueSurface truth(model_, s);
+  // Added points above the brows' line (model frame), and their distance to the truth.
+  const auto forehead_fill = [&](const RegularizeOptions& o, std::vector<double>* error) {
+    const TriangleMesh out = RegularizeCloud(model_, fit, s.input.points, o, nullptr);
+    const Sim3d model_from_world = fit.world_from_model.Inverse();
+    double brow_y = 0;
+    for (int l = 17; l < 27; ++l)
+      brow_y += fit.refined_shape[3 * model_.landmarks_ibug68[l] + 1] / 10;
+    int n = 0;
+    for (size_t i = 0; i < out.vertices.size(); ++i) {
+      if (!out.prior[i]) continue;
+      const Eigen::Vector3d v = out.vertices[i].cast<double>();
+      if ((model_from_world * v).y() < brow_y + 0.02) continue;  // 2 cm above the brows
+      ++n;
+      error->push_back(1000 * truth.Distance(v));
+    }
+    return n;
+  };
+  RegularizeOptions narrow;
+  narrow.fill_forehead = 0;
+  std::vector<double> narrow_error, error;
+  const int without = forehead_fill(narrow, &narrow_error);
+  RegularizeOptions o;
+  o.max_fill_distance = 0.01;
+  const int with = forehead_fill(o, &error);
+  ASSERT_FALSE(error.empty());
+  std::sort(error.begin(), error.end());
+  std::printf(
+      "forehead fill: %d vertices above the %s region; points added 2 cm above the brows: "
+      "%d without the forehead, %d with it, their distance to the truth median %.3f mm, "
+      "p95 %.3f mm\n",
+      above, fit.region.c_str(), without, with, error[error.size() / 2],
+      error[error.size() * 95 / 100]);
+  EXPECT_EQ(without, 0);
+  EXPECT_GE(with, 500);
+  EXPECT_LE(error[error.size() / 2], 1.0);
+  EXPECT_LE(error[error.size() * 95 / 100], 2.5);
 }
 
 TEST_F(ModelFit, BadInput) {

@@ -2,6 +2,8 @@
 
 #include <hdf5.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -247,6 +249,40 @@ TriangleMesh MorphableModel::ToMesh(const Eigen::VectorXf& shape) const {
 bool MorphableModel::InRegion(const std::string& name, int v) const {
   auto it = regions.find(name);
   return it != regions.end() && v >= it->second.first && v < it->second.second;
+}
+
+std::vector<uint8_t> ForeheadVertices(const MorphableModel& m, const Eigen::VectorXf& shape,
+                                      double height_fraction) {
+  const int n = m.NumVertices();
+  std::vector<uint8_t> out(n, 0);
+  if (m.landmarks_ibug68.size() != 68 || shape.size() != 3 * n || height_fraction <= 0) return out;
+  const auto at = [&](int l) -> Eigen::Vector3f {
+    return shape.segment<3>(3 * m.landmarks_ibug68[l]);
+  };
+  const Eigen::Vector3f chin = at(8), nasion = at(27), nose_tip = at(30);
+  Eigen::Vector3f brows = Eigen::Vector3f::Zero();
+  for (int l = 17; l < 27; ++l) brows += at(l) / 10;
+  const float height = (nasion - chin).norm();
+  const Eigen::Vector3f up = (nasion - chin).normalized();
+  Eigen::Vector3f right = at(26) - at(17);
+  right = (right - right.dot(up) * up).normalized();
+  Eigen::Vector3f forward = right.cross(up);
+  if (forward.dot(nose_tip - nasion) < 0) forward = -forward;
+  const float half_width = 0.5f * (at(26) - at(17)).dot(right);
+  // The brows' outer ends sit on the temples, a face depth behind the nose: the forehead is
+  // the part of the head in front of the plane through them.
+  const float back = std::min(at(17).dot(forward), at(26).dot(forward));
+  const bool has_face = m.regions.count("face") > 0;
+  for (int v = 0; v < n; ++v) {
+    if (has_face && !m.InRegion("face", v)) continue;
+    const Eigen::Vector3f p = shape.segment<3>(3 * v);
+    const float h = (p - brows).dot(up);
+    if (h < 0 || h > height_fraction * height) continue;
+    if (std::abs((p - brows).dot(right)) > half_width) continue;
+    if (p.dot(forward) < back) continue;
+    out[v] = 1;
+  }
+  return out;
 }
 
 std::string ShippedModelPath() {

@@ -184,8 +184,16 @@ nlohmann::json EvaluateGeometryCommand(const EvalCommandOptions& o) {
       alignment["icp"] = std::string("not applied: ") + e.what();
     }
   }
-  const GeometryMetrics m = EvaluateGeometry(reference, target, cameras_ptr, o.geometry);
+  GeometryEvalOptions geometry = o.geometry;
+  geometry.keep_missed = !o.missed_ply.empty();
+  const GeometryMetrics m = EvaluateGeometry(reference, target, cameras_ptr, geometry);
   nlohmann::json g = m.ToJson(o.geometry);
+  if (!o.missed_ply.empty()) {
+    TriangleMesh missed;
+    for (const auto& p : m.missed) missed.vertices.push_back(p.cast<float>());
+    WritePlyFile(missed, o.missed_ply);
+    g["missed_points"] = o.missed_ply;
+  }
   g["reference"] = o.reference_mesh;
   g["target"] = o.target;
   g["alignment"] = alignment;

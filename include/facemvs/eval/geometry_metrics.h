@@ -27,6 +27,8 @@ struct GeometryEvalOptions {
   // Face cone: half-angle around the direction from the head centre to the mean camera.
   double face_cone_deg = 55;
   uint32_t seed = 1;
+  // Keep the reference samples farther than threshold_m from the target (GeometryMetrics::missed).
+  bool keep_missed = false;
   void Check() const;
 };
 
@@ -36,6 +38,8 @@ struct GeometryMetrics {
   double overall_mm = 0;
   double precision = 0, recall = 0, fscore = 0;  // at threshold_m
   int64_t reference_samples = 0, target_samples = 0;
+  // With keep_missed: where the reconstruction is missing (reference frame).
+  std::vector<Eigen::Vector3d> missed;
   nlohmann::json ToJson(const GeometryEvalOptions& options) const;
 };
 

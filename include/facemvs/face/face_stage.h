@@ -61,6 +61,9 @@ struct MaskStageOptions {
   // the hull.
   std::string model_path;
   std::string model_region = "face_narrow";  // falls back to "face"
+  // ... and the forehead above it up to this fraction of the nasion-to-chin distance
+  // (ForeheadVertices; 0: the region alone).
+  double model_forehead = 0.5;
   void Check() const;
 };
 

@@ -90,11 +90,16 @@ struct RegularizeOptions {
   double support_radius = 0.0012;  // fitted-face samples with no fused point this near are added
   double sample_spacing = 0.0006;  // of the fitted surface samples
   // Holes are filled only this close to fused points: far from any observation the model's
-  // guess is not trusted enough to be called a measurement.
-  double max_fill_distance = 0.003;
+  // guess is not trusted enough to be called a measurement. 3 -> 10 mm: the forehead of 10
+  // realistic photos, where skin sheen leaves holes of a few centimetres, mesh recall at 1 mm
+  // 0.840 -> 0.855 (median accuracy 0.094 -> 0.096 mm).
+  double max_fill_distance = 0.01;
   // ... and only where the fused point nearest to the hole lies this close to the fitted
   // surface: where the model agrees with the data around a hole, it is trusted inside.
   double max_rim_residual = 0.0002;
+  // Holes are filled on the fitted region and on the forehead above it up to this fraction
+  // of the nasion-to-chin distance (ForeheadVertices; 0: the fitted region only).
+  double fill_forehead = 0.5;
   void Check() const;
 };
 

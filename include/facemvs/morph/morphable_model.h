@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cstdint>
 #include <map>
 #include <string>
 #include <utility>
@@ -48,6 +49,14 @@ struct MorphableModel {
   // True if vertex v lies in region `name` (false for unknown regions).
   bool InRegion(const std::string& name, int v) const;
 };
+
+// The forehead: vertices of the model's "face" region (all of them when it has none) above
+// the brows by up to `height_fraction` of the nasion-to-chin distance, between the brows'
+// outer ends and in front of the head, for `shape` (3N). Narrow face regions stop at
+// mid-forehead, where the skin goes on to the hairline. Per vertex; all zero when the model
+// has no ibug68 landmarks.
+std::vector<uint8_t> ForeheadVertices(const MorphableModel& model, const Eigen::VectorXf& shape,
+                                      double height_fraction);
 
 // Throws facemvs::Error naming the file and the missing or malformed dataset.
 MorphableModel LoadMorphableModel(const std::string& path,

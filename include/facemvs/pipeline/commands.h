@@ -35,10 +35,12 @@ struct EvalCommandOptions {
   // Geometry measures.
   std::string reference_mesh, target;
   std::string cameras_dir;           // the cameras defining the face region
-  std::string align = "none";        // none | cameras
+  std::string align = "none";        // none | cameras | cameras+icp
   std::string estimated_cameras_dir;  // with --align cameras: the model the target lives in
   GeometryEvalOptions geometry;
   std::string out_json, out_html;
+  // Reference samples the target misses (farther than the recall threshold), as a PLY cloud.
+  std::string missed_ply;
   void Check() const;
 };
 // Returns the report (also written to out_json / out_html).
