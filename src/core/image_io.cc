@@ -61,8 +61,27 @@ bool PeekImage(const std::string& b, uint32_t* width, uint32_t* height, bool* co
   return false;
 }
 
+// The formats photos come in, by their first bytes. OpenCV hands anything else to GDAL's
+// decoders (DICOM and dozens more), some of which abort on malformed input instead of failing.
+bool PhotoFormat(const std::string& b) {
+  const auto starts = [&](const char* magic, size_t n, size_t at = 0) {
+    return b.size() >= at + n && b.compare(at, n, magic, n) == 0;
+  };
+  return starts("\xFF\xD8\xFF", 3) ||                                              // JPEG
+         starts("\x89PNG\r\n\x1a\n", 8) ||                                         // PNG
+         starts("II*\0", 4) || starts("MM\0*", 4) ||                               // TIFF
+         starts("BM", 2) ||                                                        // BMP
+         (starts("RIFF", 4) && starts("WEBP", 4, 8)) ||                            // WebP
+         (b.size() >= 2 && b[0] == 'P' && b[1] >= '1' && b[1] <= '6') ||           // PNM
+         starts("\0\0\0\x0CjP  \r\n\x87\n", 12) || starts("\xFF\x4F\xFF\x51", 4);  // JPEG 2000
+}
+
 cv::Mat DecodeBytes(const std::string& bytes, const std::string& path, int flags) {
   if (bytes.empty()) ThrowError("Image '", path, "' is empty (0 bytes); replace the file.");
+  if (!PhotoFormat(bytes)) {
+    ThrowError("Image '", path, "' is not a JPEG, PNG, TIFF, BMP, WebP, PNM or JPEG 2000 file ",
+               "(corrupt, or another format); convert it to JPEG or PNG.");
+  }
   uint32_t width = 0, height = 0;
   bool complete = true;
   if (PeekImage(bytes, &width, &height, &complete)) {

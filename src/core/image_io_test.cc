@@ -58,7 +58,13 @@ TEST_F(ImageFiles, TruncatedJpegAndPngAreRefused) {
   ExpectErrorContaining([&] { ReadImage(Write("cut.jpg", jpg.substr(0, jpg.size() / 2))); }, "truncated");
   ExpectErrorContaining([&] { ReadImage(Write("cut.png", png.substr(0, png.size() - 20))); }, "truncated");
   ExpectErrorContaining([&] { ReadImage(Write("empty.jpg", "")); }, "empty");
-  ExpectErrorContaining([&] { ReadImage(Write("text.jpg", "not an image at all")); }, "cannot be decoded");
+  ExpectErrorContaining([&] { ReadImage(Write("text.jpg", "not an image at all")); },
+                        "not a JPEG, PNG");
+  ExpectErrorContaining([&] { ReadImage(Write("bad.bmp", "BM" + std::string(100, 'x'))); },
+                        "cannot be decoded");
+  // DICOM (its magic at byte 128) reached GDAL's decoder, which aborted on this fuzzer input.
+  ExpectErrorContaining([&] { ReadImage(Write("dicom.jpg", std::string(128, 'I') + "DICM")); },
+                        "not a JPEG, PNG");
   // Data appended after the end marker (phones' motion photos) is not truncation.
   EXPECT_EQ(ReadImage(Write("motion.jpg", jpg + std::string(300, '\0') + "ftypmp42 video")).size(),
             image_.size());
