@@ -424,6 +424,9 @@ void AddSfm(CLI::App& app) {
   cmd->add_option("--mask-dir", o->mask_dir, "Masks NAME.png: features only where non-zero");
   cmd->add_option("--max-image-size", o->max_image_size, "Longer image side, pixels")
       ->capture_default_str();
+  cmd->add_option("--max-features", o->max_features,
+                  "COLMAP features kept per photo (largest scales first)")
+      ->capture_default_str();
   cmd->add_option("--sift-peak-threshold", o->sift_peak_threshold,
                   "SIFT detection threshold (COLMAP's default 0.0067 is too high for skin)")
       ->capture_default_str();
@@ -466,6 +469,7 @@ void AddSfm(CLI::App& app) {
             {"mask_dir", o->mask_dir},
             {"max_image_size", o->max_image_size},
             {"sift_peak_threshold", o->sift_peak_threshold},
+            {"max_features", o->max_features},
             {"init_min_inliers", o->init_min_num_inliers},
             {"init_min_tri_angle", o->init_min_tri_angle_deg},
             {"init", o->init},
@@ -750,6 +754,10 @@ void AddFit(CLI::App& app) {
   cmd->add_option("--max-rim-residual", o->regularize.max_rim_residual,
                   "... and only where the fused point nearest the hole lies this close to the "
                   "fitted face, m")
+      ->capture_default_str();
+  cmd->add_option("--rim-radius", o->regularize.rim_radius,
+                  "> 0: the median residual of the fused points within this radius of the one "
+                  "nearest to a hole decides, m")
       ->capture_default_str();
   cmd->add_option("--fill-forehead", o->regularize.fill_forehead,
                   "Holes are filled on the forehead above the fitted region up to this fraction "

@@ -281,26 +281,38 @@ class PointGrid {
   }
   // Nearest point within `rings` cells of p's cell, or -1.
   int Nearest(const Eigen::Vector3d& p, int rings, double* distance) const {
-    const Eigen::Vector3i c = Cell(p);
     int best = -1;
     double best_sq = 1e300;
+    ForPointsNear(p, rings, [&](int i) {
+      const double sq = (points_[i] - p).squaredNorm();
+      if (sq < best_sq) best_sq = sq, best = i;
+    });
+    *distance = std::sqrt(best_sq);
+    return best;
+  }
+  // Calls f(i) for every point within `radius` of p.
+  template <typename F>
+  void Within(const Eigen::Vector3d& p, double radius, F f) const {
+    ForPointsNear(p, static_cast<int>(std::ceil(radius / cell_)), [&](int i) {
+      if ((points_[i] - p).squaredNorm() <= radius * radius) f(i);
+    });
+  }
+
+ private:
+  // Calls f(i) for the points of the cells within `rings` of p's cell.
+  template <typename F>
+  void ForPointsNear(const Eigen::Vector3d& p, int rings, F f) const {
+    const Eigen::Vector3i c = Cell(p);
     for (int dz = -rings; dz <= rings; ++dz) {
       for (int dy = -rings; dy <= rings; ++dy) {
         for (int dx = -rings; dx <= rings; ++dx) {
           const auto it = cells_.find(Key(c + Eigen::Vector3i(dx, dy, dz)));
           if (it == cells_.end()) continue;
-          for (int i : it->second) {
-            const double sq = (points_[i] - p).squaredNorm();
-            if (sq < best_sq) best_sq = sq, best = i;
-          }
+          for (int i : it->second) f(i);
         }
       }
     }
-    *distance = std::sqrt(best_sq);
-    return best;
   }
-
- private:
   Eigen::Vector3i Cell(const Eigen::Vector3d& p) const {
     return (p / cell_).array().floor().cast<int>();
   }
@@ -328,7 +340,8 @@ void FitOptions::Check() const {
 
 void RegularizeOptions::Check() const {
   if (!(max_distance > 0 && support_radius > 0 && sample_spacing > 0 &&
-        max_fill_distance > support_radius && max_outlier_distance > max_distance)) {
+        max_fill_distance > support_radius && rim_radius >= 0 &&
+        max_outlier_distance > max_distance)) {
     ThrowError("Regularization distances must be positive, the fill distance above the support "
                "radius and the outlier distance above the drop distance.");
   }
@@ -689,6 +702,19 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
   const double far_cell = std::max(o.support_radius, o.max_fill_distance / 6);
   const PointGrid far_grid(kept_model, far_cell);
   const int far_rings = static_cast<int>(std::ceil(o.max_fill_distance / far_cell));
+  // The rim's agreement with the model: the nearest fused point's residual, or the median
+  // over the points within rim_radius of it.
+  std::vector<double> rim_residual(kept_model.size(), -1);
+  const auto RimResidual = [&](int i) {
+    if (o.rim_radius == 0) return kept_residual[i];
+    if (rim_residual[i] < 0) {
+      std::vector<double> around;
+      grid.Within(kept_model[i], o.rim_radius, [&](int j) { around.push_back(kept_residual[j]); });
+      std::nth_element(around.begin(), around.begin() + around.size() / 2, around.end());
+      rim_residual[i] = around[around.size() / 2];  // holds i itself
+    }
+    return rim_residual[i];
+  };
   const TriangleMesh world = FittedWorldMesh(m, fit, true);
   std::mt19937 rng(1);
   std::uniform_real_distribution<double> u(0, 1);
@@ -708,7 +734,7 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
       if (grid.Nearest(p, 1, &distance) >= 0 && distance < o.support_radius) continue;
       const int nearest = far_grid.Nearest(p, far_rings, &distance);
       if (nearest < 0 || distance > o.max_fill_distance ||
-          kept_residual[nearest] > o.max_rim_residual) {
+          RimResidual(nearest) > o.max_rim_residual) {
         continue;
       }
       out.vertices.push_back((fit.world_from_model * p).cast<float>());

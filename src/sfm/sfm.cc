@@ -175,6 +175,7 @@ void SfmOptions::Check() const {
     ThrowError("--matcher must be exhaustive or sequential (got '", matcher, "').");
   }
   if (max_image_size < 64) ThrowError("--max-image-size must be at least 64 pixels.");
+  if (max_features < 100) ThrowError("--max-features must be at least 100.");
   if (!(sift_peak_threshold > 0) || !(affine_peak_threshold > 0)) {
     ThrowError("The SIFT peak thresholds must be positive.");
   }
@@ -300,25 +301,27 @@ SfmSummary RunSfm(const SfmOptions& o) {
       return log;
     };
     const std::string threads = std::to_string(o.num_threads);
-    std::vector<std::string> extract = {"--database_path",
-                                        database,
-                                        "--image_path",
-                                        feature_images,
-                                        "--ImageReader.single_camera",
-                                        "1",
-                                        "--SiftExtraction.use_gpu",
-                                        "0",
-                                        "--SiftExtraction.num_threads",
-                                        threads,
-                                        "--SiftExtraction.max_image_size",
-                                        std::to_string(o.max_image_size),
-                                        "--SiftExtraction.peak_threshold",
-                                        std::to_string(affine ? o.affine_peak_threshold
-                                                              : o.sift_peak_threshold),
-                                        "--SiftExtraction.estimate_affine_shape",
-                                        affine ? "1" : "0",
-                                        "--SiftExtraction.domain_size_pooling",
-                                        affine ? "1" : "0"};
+    std::vector<std::string> extract = {
+        "--database_path",
+        database,
+        "--image_path",
+        feature_images,
+        "--ImageReader.single_camera",
+        "1",
+        "--SiftExtraction.use_gpu",
+        "0",
+        "--SiftExtraction.num_threads",
+        threads,
+        "--SiftExtraction.max_image_size",
+        std::to_string(o.max_image_size),
+        "--SiftExtraction.max_num_features",
+        std::to_string(o.max_features),
+        "--SiftExtraction.peak_threshold",
+        std::to_string(affine ? o.affine_peak_threshold : o.sift_peak_threshold),
+        "--SiftExtraction.estimate_affine_shape",
+        affine ? "1" : "0",
+        "--SiftExtraction.domain_size_pooling",
+        affine ? "1" : "0"};
     if (calibrated) {
       extract.insert(extract.end(), {"--ImageReader.camera_model", CameraModelName(camera.model),
                                      "--ImageReader.camera_params", Join(camera.params)});

@@ -90,13 +90,20 @@ struct RegularizeOptions {
   double support_radius = 0.0012;  // fitted-face samples with no fused point this near are added
   double sample_spacing = 0.0006;  // of the fitted surface samples
   // Holes are filled only this close to fused points: far from any observation the model's
-  // guess is not trusted enough to be called a measurement. 3 -> 10 mm: the forehead of 10
-  // realistic photos, where skin sheen leaves holes of a few centimetres, mesh recall at 1 mm
-  // 0.840 -> 0.855 (median accuracy 0.094 -> 0.096 mm).
-  double max_fill_distance = 0.01;
+  // guess is not trusted enough to be called a measurement. (10 mm: on 10 realistic photos,
+  // where skin sheen leaves holes of a few centimetres in the forehead, mesh recall at 1 mm
+  // 0.840 -> 0.855; on 24 plain views of the scan the mean accuracy of the regularized cloud
+  // 0.148 -> 0.163 mm, its recall unchanged.)
+  double max_fill_distance = 0.003;
   // ... and only where the fused point nearest to the hole lies this close to the fitted
   // surface: where the model agrees with the data around a hole, it is trusted inside.
   double max_rim_residual = 0.0002;
+  // > 0: the median residual of the fused points within this radius of that point decides
+  // instead. Steadier on wide holes (10 realistic photos, 10 mm fill: mesh recall 0.851 /
+  // 0.850 for two runs whose cameras differed by 1e-6 degrees, against 0.869 / 0.846 by the
+  // nearest point), but it fills less of a clean capture's small holes (24 plain views of the
+  // scan: recall 0.9977 -> 0.9979 at 2 mm, -> 0.9985 by the nearest point).
+  double rim_radius = 0;
   // Holes are filled on the fitted region and on the forehead above it up to this fraction
   // of the nasion-to-chin distance (ForeheadVertices; 0: the fitted region only).
   double fill_forehead = 0.5;
