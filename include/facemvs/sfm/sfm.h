@@ -30,9 +30,11 @@ struct SfmOptions {
   // COLMAP's default SIFT peak threshold (0.0067) finds 60-100 features on smooth skin at
   // 800x600; 0.001 finds about 1,000.
   double sift_peak_threshold = 0.001;
-  // Features kept per photo (the largest scales first). COLMAP matches them all against all on
-  // the CPU: 10 photos of 1600 px with a cluttered room made 9,500 each and took 30 s.
-  int max_features = 4096;
+  // Features kept per photo (the largest scales first; COLMAP's default). It matches them all
+  // against all on the CPU: 10 photos of 1600 px in a cluttered room made 9,500 each and took
+  // 30 s; 4,096 took 17 s with the same cameras, but sfm/sfm PhotosOfTwoSizes then registered
+  // its photos 143 degrees off once in CI (an intermittent failure it has shown before).
+  int max_features = 8192;
   // Mapper initialization: COLMAP's defaults (100 inliers, 16 degrees) reject the sparse
   // matches faces give.
   int init_min_num_inliers = 50;
