@@ -655,13 +655,10 @@ TriangleMesh RegularizeCloud(const MorphableModel& m, const FitResult& fit,
                              RegularizeSummary* summary) {
   o.Check();
   const Sim3d model_from_world = fit.world_from_model.Inverse();
-  const std::vector<uint8_t> fitted = RegionVertices(m, fit.region);
-  const Region region = MakeRegion(m, fitted);
   const Eigen::VectorXd shape = fit.refined_shape.cast<double>();
-  const SurfaceIndex index(m, region, shape);
   // Holes are filled on the fitted region and the forehead above it, where the region's
-  // surface agrees with the data around the hole.
-  std::vector<uint8_t> fill = fitted;
+  // surface agrees with the data around the hole; outliers are judged against the same.
+  std::vector<uint8_t> fill = RegionVertices(m, fit.region);
   if (o.fill_forehead > 0) {
     const std::vector<uint8_t> forehead = ForeheadVertices(m, fit.refined_shape, o.fill_forehead);
     for (size_t v = 0; v < fill.size(); ++v) fill[v] |= forehead[v];
