@@ -318,6 +318,7 @@ std::string RunCameras(RunContext& c) {
     const nlohmann::json sources = {{"method", r.method},
                                     {"colmap_registered", r.colmap_registered},
                                     {"colmap_failure", r.colmap_failure},
+                                    {"face_rejected", r.face_rejected},
                                     {"views", r.source},
                                     {"unregistered", r.unregistered},
                                     {"left_out", r.left_out},

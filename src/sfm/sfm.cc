@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
+#include <limits>
 #include <map>
 #include <memory>
 #include <opencv2/imgcodecs.hpp>
@@ -176,6 +178,9 @@ void SfmOptions::Check() const {
   }
   if (max_image_size < 64) ThrowError("--max-image-size must be at least 64 pixels.");
   if (max_features < 100) ThrowError("--max-features must be at least 100.");
+  if (!(max_view_disagreement_deg > 0)) {
+    ThrowError("The largest pose disagreement kept must be positive, in degrees.");
+  }
   if (!(sift_peak_threshold > 0) || !(affine_peak_threshold > 0)) {
     ThrowError("The SIFT peak thresholds must be positive.");
   }
@@ -184,16 +189,24 @@ void SfmOptions::Check() const {
   }
 }
 
+// The orientations of each model's views by name, and the names both hold.
+static std::vector<std::string> CommonOrientations(const SparseModel& a, const SparseModel& b,
+                                                   std::map<std::string, Eigen::Quaterniond>* ra,
+                                                   std::map<std::string, Eigen::Quaterniond>* rb) {
+  for (const auto& [id, image] : a.images) (*ra)[image.name] = image.cam_from_world.rotation;
+  for (const auto& [id, image] : b.images) (*rb)[image.name] = image.cam_from_world.rotation;
+  std::vector<std::string> common;
+  for (const auto& [name, q] : *ra) {
+    if (rb->count(name)) common.push_back(name);
+  }
+  return common;
+}
+
 // Median over the pairs of views both models hold of the angle between their relative
 // rotations (0 when they share fewer than two views): whether two reconstructions agree.
 double RelativeRotationDisagreementDeg(const SparseModel& a, const SparseModel& b) {
   std::map<std::string, Eigen::Quaterniond> ra, rb;
-  for (const auto& [id, image] : a.images) ra[image.name] = image.cam_from_world.rotation;
-  for (const auto& [id, image] : b.images) rb[image.name] = image.cam_from_world.rotation;
-  std::vector<std::string> common;
-  for (const auto& [name, q] : ra) {
-    if (rb.count(name)) common.push_back(name);
-  }
+  const std::vector<std::string> common = CommonOrientations(a, b, &ra, &rb);
   std::vector<double> angles;
   for (size_t i = 0; i < common.size(); ++i) {
     for (size_t j = i + 1; j < common.size(); ++j) {
@@ -205,6 +218,33 @@ double RelativeRotationDisagreementDeg(const SparseModel& a, const SparseModel& 
   if (angles.empty()) return 0;
   std::nth_element(angles.begin(), angles.begin() + angles.size() / 2, angles.end());
   return angles[angles.size() / 2];
+}
+
+ViewDisagreement WorstViewRotationDisagreement(const SparseModel& a, const SparseModel& b) {
+  std::map<std::string, Eigen::Quaterniond> ra, rb;
+  const std::vector<std::string> common = CommonOrientations(a, b, &ra, &rb);
+  ViewDisagreement worst;
+  worst.common = static_cast<int>(common.size());
+  if (common.size() < 2) return worst;
+  // The frames differ by a rotation: each common view proposes one (its two orientations'
+  // difference); the proposal most views agree with (lowest median) aligns the models.
+  double best_median = std::numeric_limits<double>::infinity();
+  for (const std::string& ref : common) {
+    const Eigen::Quaterniond b_from_a = rb[ref].inverse() * ra[ref];
+    std::vector<double> angles;
+    for (const std::string& n : common) {
+      angles.push_back(ra[n].angularDistance(rb[n] * b_from_a) * 180 / M_PI);
+    }
+    std::vector<double> sorted = angles;
+    std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+    const double median = sorted[sorted.size() / 2];
+    if (median >= best_median) continue;
+    best_median = median;
+    const auto max = std::max_element(angles.begin(), angles.end());
+    worst.deg = *max;
+    worst.view = common[max - angles.begin()];
+  }
+  return worst;
 }
 
 SfmSummary RunSfm(const SfmOptions& o) {
@@ -482,7 +522,15 @@ SfmSummary RunSfm(const SfmOptions& o) {
       while (!first.empty() && (first.back() == '.' || first.back() == ' ')) first.pop_back();
       ThrowError(first, "; nor could the face-aware recovery: ", e.what());
     }
-    if (recovered.images.size() > best.images.size()) keep_faces(recovered);
+    const ViewDisagreement d = WorstViewRotationDisagreement(best, recovered);
+    if (recovered.images.size() > best.images.size() && d.deg <= o.max_view_disagreement_deg) {
+      keep_faces(recovered);
+    } else if (recovered.images.size() > best.images.size()) {
+      summary.face_rejected =
+          StrCat("the face-aware recovery registered ", recovered.images.size(), " photos, but ",
+                 d.view, " is ", std::round(d.deg * 10) / 10, " degrees off COLMAP's pose of it");
+      LogWarning("sfm: ", summary.face_rejected, "; kept COLMAP's ", best.images.size(), " photos");
+    }
   }
   if (colmap_ran && o.features == "auto" && summary.features != "affine" &&
       best.images.size() < photos.size()) {
@@ -491,7 +539,9 @@ SfmSummary RunSfm(const SfmOptions& o) {
     summary.models = 0;
     try {
       SparseModel second = run_colmap(true);
-      const double disagreement = RelativeRotationDisagreementDeg(second, recovered);
+      // Checked against the face's poses, or COLMAP's own when those were not kept.
+      const double disagreement =
+          RelativeRotationDisagreementDeg(second, summary.face_rejected.empty() ? recovered : best);
       if (second.images.size() > best.images.size() && disagreement <= 2.0) {
         best = std::move(second);
         summary.features = "affine";

@@ -133,6 +133,40 @@ TEST(Sfm, PhotosOfTwoSizes) {
   if (!HasFailure()) fs::remove_all(c.dir);  // kept for a look when it fails
 }
 
+// The check that keeps COLMAP's poses when the face-aware recovery registers more photos but
+// gets some wrong: the frames differ by a rotation, one view is off by 10 degrees.
+TEST(Sfm, WorstViewRotationDisagreement) {
+  SparseModel a, b;
+  const Eigen::Quaterniond b_from_a(Eigen::AngleAxisd(0.5, Eigen::Vector3d(1, 2, 3).normalized()));
+  for (int i = 0; i < 12; ++i) {
+    Image image;
+    image.image_id = i + 1;
+    image.name = "view_" + std::to_string(i) + ".jpg";
+    image.cam_from_world.rotation =
+        Eigen::AngleAxisd(M_PI * (i / 11.0 - 0.5), Eigen::Vector3d::UnitY()) *
+        Eigen::AngleAxisd(0.1 * std::sin(i), Eigen::Vector3d::UnitX());
+    a.images[image.image_id] = image;
+    // A little noise on every view (0.03 degrees), and view 9 turned 10 degrees.
+    const double off = i == 9 ? 10.0 : 0.03;
+    image.cam_from_world.rotation =
+        Eigen::AngleAxisd(off * M_PI / 180, Eigen::Vector3d(std::cos(i), 1, 0).normalized()) *
+        image.cam_from_world.rotation * b_from_a.inverse();
+    b.images[image.image_id] = image;
+  }
+  const ViewDisagreement d = WorstViewRotationDisagreement(a, b);
+  EXPECT_EQ(d.common, 12);
+  EXPECT_EQ(d.view, "view_9.jpg");
+  EXPECT_NEAR(d.deg, 10.0, 0.1);
+  b.images.erase(10);  // view 9 gone: the rest agree to the noise
+  const ViewDisagreement rest = WorstViewRotationDisagreement(a, b);
+  EXPECT_EQ(rest.common, 11);
+  EXPECT_LT(rest.deg, 0.1);
+  SparseModel one;
+  one.images[1] = a.images.at(1);
+  EXPECT_EQ(WorstViewRotationDisagreement(one, b).common, 1);
+  EXPECT_EQ(WorstViewRotationDisagreement(one, b).deg, 0);
+}
+
 TEST(Sfm, ClearErrors) {
   const fs::path dir = fs::temp_directory_path() / "facemvs_sfm_errors";
   fs::remove_all(dir);

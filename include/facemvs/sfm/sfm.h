@@ -63,6 +63,11 @@ struct SfmOptions {
   // Duplicates, blurred photos and photos stored turned (the turn is looked for with a face
   // model only: it needs a face).
   PhotoScreenOptions screen;
+  // The face-aware recovery's poses replace a partial COLMAP model only when every view both
+  // hold agrees to this many degrees: landmark poses of strongly turned views can be 10-60
+  // degrees off while still registering (24 realistic views, the last seven), and COLMAP's
+  // poses of the others are then lost for more views of worse ones.
+  double max_view_disagreement_deg = 2;
   void Check() const;
 };
 
@@ -84,6 +89,9 @@ struct SfmSummary {
   std::string method = "colmap";
   int colmap_registered = 0;
   std::string colmap_failure;  // COLMAP's error when it registered nothing
+  // Why the face-aware recovery's poses were not kept although they registered more photos
+  // ("" when they were, or were not needed).
+  std::string face_rejected;
   std::map<std::string, std::string> source;
   FaceSfmSummary face;
   double seconds = 0;
@@ -94,6 +102,16 @@ struct SfmSummary {
 double EstimateImageNoise(const cv::Mat& image);
 
 SfmSummary RunSfm(const SfmOptions& options);
+
+// How far two reconstructions of the same photos disagree: the largest angle between a view's
+// orientations in the two, once the frames are rotated onto each other (by the rotation that
+// the most views agree with), and that view.
+struct ViewDisagreement {
+  double deg = 0;
+  std::string view;
+  int common = 0;  // views both hold; fewer than 2: nothing to compare, deg 0
+};
+ViewDisagreement WorstViewRotationDisagreement(const SparseModel& a, const SparseModel& b);
 
 // Lists the photos of a folder (sorted by name): .jpg .jpeg .png .tif .tiff .bmp.
 std::vector<std::string> ListImages(const std::string& dir);
