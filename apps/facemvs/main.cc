@@ -458,6 +458,10 @@ void AddSfm(CLI::App& app) {
   cmd->add_option("--focal-guess", o->face.focal_guess,
                   "Face-aware recovery without --camera: focal length / longer image side")
       ->capture_default_str();
+  cmd->add_option("--landmark-init-max-yaw", o->face.landmark_init_max_yaw_deg,
+                  "Face-aware recovery: views turned further (by their landmarks) start from "
+                  "their features, from their landmarks only if those cannot place them, degrees")
+      ->capture_default_str();
   cmd->callback([=]() {
     o->face.model_path = ResolveModelPath(o->face.model_path);
     StageTimer timer("sfm");

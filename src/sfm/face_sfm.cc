@@ -41,6 +41,9 @@ void FaceSfmOptions::Check() const {
   if (!(epipolar_px > 0 && max_reprojection_px > 0))
     ThrowError("Pixel thresholds must be positive.");
   if (max_features < 100) ThrowError("At least 100 SIFT features per view are needed.");
+  if (!(landmark_init_max_yaw_deg >= 0 && landmark_init_max_yaw_deg <= 180)) {
+    ThrowError("The largest yaw a view starts from its landmarks at must be 0 to 180 degrees.");
+  }
 }
 
 namespace {
@@ -61,6 +64,9 @@ struct View {
   bool registered = false;
   double pose[6] = {0, 0, 0, 0, 0, 0};  // angle-axis, translation: cam_from_world
   std::string source;
+  // A turned view's pose from its landmarks, used only if its features cannot place it.
+  bool landmark_pose_deferred = false;
+  double landmark_pose[6] = {0, 0, 0, 0, 0, 0};
 
   Rigid3d CamFromWorld() const {
     const Eigen::Vector3d aa(pose[0], pose[1], pose[2]);
@@ -284,9 +290,13 @@ class FaceSfm {
         std::count_if(views_.begin(), views_.end(), [](const View& v) { return v.has_landmarks; }));
   }
 
-  // Each view with landmarks: PnP against the mean model's landmarks.
+  // Each view with landmarks: PnP against the mean model's landmarks. Views turned further
+  // than landmark_init_max_yaw_deg are deferred (kept unregistered with that pose), except
+  // that the two least turned views always register.
   void InitializeFromLandmarks() {
-    for (View& v : views_) {
+    std::vector<std::pair<double, int>> by_yaw;
+    for (size_t i = 0; i < views_.size(); ++i) {
+      View& v = views_[i];
       if (!v.has_landmarks) continue;
       std::vector<cv::Point3d> object;
       std::vector<cv::Point2d> image;
@@ -300,9 +310,36 @@ class FaceSfm {
         continue;
       }
       if (v.ToCamera(model_.mean[30]).z() <= 0) continue;
+      // The model looks along +Z: the yaw is the angle between that and the view's ray.
+      const Eigen::Vector3d ray = (v.Center() - model_.mean[30]).normalized();
+      by_yaw.emplace_back(std::acos(std::clamp(ray.z(), -1.0, 1.0)) * 180 / M_PI,
+                          static_cast<int>(i));
+    }
+    std::sort(by_yaw.begin(), by_yaw.end());
+    for (size_t k = 0; k < by_yaw.size(); ++k) {
+      View& v = views_[by_yaw[k].second];
+      if (by_yaw[k].first <= o_.landmark_init_max_yaw_deg || k < 2) {
+        v.registered = true;
+        v.source = "landmarks";
+      } else {
+        v.landmark_pose_deferred = true;
+        std::copy(v.pose, v.pose + 6, v.landmark_pose);
+      }
+    }
+  }
+
+  // Deferred views that their features could not place: registered from their landmarks.
+  int RegisterDeferredByLandmarks() {
+    int added = 0;
+    for (View& v : views_) {
+      if (v.registered || !v.landmark_pose_deferred) continue;
+      std::copy(v.landmark_pose, v.landmark_pose + 6, v.pose);
       v.registered = true;
       v.source = "landmarks";
+      ++added;
+      LogInfo("face sfm: ", v.name, " registered by its landmarks (its features could not)");
     }
+    return added;
   }
 
   // Verified SIFT matches between all pairs of views, merged into tracks.
@@ -743,7 +780,7 @@ SparseModel RecoverCamerasFromFace(const std::string& images_dir,
     sfm.Adjust(/*with_features=*/true, refine_focal);
     sfm.TriangulateTracks();
     sfm.FilterTracks();
-    if (sfm.RegisterByFeatures() == 0) break;
+    if (sfm.RegisterByFeatures() == 0 && sfm.RegisterDeferredByLandmarks() == 0) break;
   }
   // Once every view has a pose, matches found again under the epipolar geometry make longer
   // tracks than the first, RANSAC-verified ones.

@@ -7,7 +7,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
+#include <map>
 #include <opencv2/core.hpp>
 #include <random>
 
@@ -142,6 +144,66 @@ TEST(FaceSfm, SharedScanWhereColmapFails) {
   ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   if (!FileExists(ScanPath())) GTEST_SKIP() << "shared scan not found at " << ScanPath();
   RecoversWhereColmapFails("scan", LoadMeshSubject(ScanPath()));
+}
+
+// Per-view rotation errors (degrees) once the estimated frame is rotated onto the true one by
+// the rotation most views agree with: one misplaced view does not move the others' figures.
+std::vector<double> ViewRotationErrorsDeg(const SparseModel& estimated, const SparseModel& truth) {
+  std::map<std::string, Eigen::Quaterniond> e, t;
+  for (const auto& [id, image] : estimated.images) e[image.name] = image.cam_from_world.rotation;
+  for (const auto& [id, image] : truth.images) t[image.name] = image.cam_from_world.rotation;
+  std::vector<double> best;
+  double best_median = 1e9;
+  for (const auto& [ref, q] : e) {
+    if (!t.count(ref)) continue;
+    const Eigen::Quaterniond t_from_e = t[ref].inverse() * q;
+    std::vector<double> errors;
+    for (const auto& [name, r] : e) {
+      if (t.count(name)) errors.push_back(r.angularDistance(t[name] * t_from_e) * 180 / M_PI);
+    }
+    std::vector<double> sorted = errors;
+    std::sort(sorted.begin(), sorted.end());
+    if (sorted[sorted.size() / 2] < best_median)
+      best_median = sorted[sorted.size() / 2], best = errors;
+  }
+  return best;
+}
+
+// 24 realistic photos of the scan (1600x1200: a room, sheen, motion, JPEG), cameras from the
+// face alone. Landmark poses of turned views were up to 49 degrees off, and starting from them
+// left seven views 10-63 degrees off (median 10.6). Starting from the near-frontal ones: all
+// within 0.5 degrees in one run; in another, one profile view (no landmarks) 27 degrees off by
+// a wrong feature PnP of 50 points, the others within 1.1. COLMAP registers all 24 here (0.023
+// degrees), and in sfm's auto mode a face model that disagrees with COLMAP's is not kept.
+TEST(FaceSfm, RealisticTwentyFourViews) {
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
+  if (!FileExists(ScanPath())) GTEST_SKIP() << "shared scan not found at " << ScanPath();
+  const fs::path dir = fs::temp_directory_path() / "facemvs_face_sfm_realistic24";
+  SynthOptions o;
+  o.out_dir = dir.string();
+  o.views = 24;
+  o.width = 1600, o.height = 1200;
+  o.calibration_views = 0;
+  o.seed = 3;
+  o.MakeRealistic();
+  RunSynth(o, LoadMeshSubject(ScanPath()));
+  SfmOptions so;
+  so.images_dir = (dir / "images").string();
+  so.workspace = (dir / "ws").string();
+  so.init = "landmarks";
+  so.face.model_path = ModelPath();
+  const SfmSummary s = RunSfm(so);
+  EXPECT_EQ(s.registered, 24);
+  std::vector<double> errors =
+      ViewRotationErrorsDeg(ReadSparseModelText((dir / "ws/sparse").string()),
+                            ReadSparseModelText((dir / "sparse").string()));
+  ASSERT_EQ(errors.size(), 24u);
+  std::sort(errors.begin(), errors.end());
+  std::printf("realistic 24: rotation median %.3f deg, 22nd %.3f, max %.3f\n", errors[12],
+              errors[21], errors[23]);
+  EXPECT_LE(errors[12], 0.3);
+  EXPECT_LE(errors[21], 1.5);  // at most two views beyond
+  if (!HasFailure()) fs::remove_all(dir);
 }
 
 // Bad detections: 5 % of all detected landmarks moved by 20 px in a random direction.

@@ -50,6 +50,13 @@ struct FaceSfmOptions {
   double max_reprojection_px = 3;  // feature observations beyond are dropped
   int min_pnp_inliers = 25;        // to register a view without landmarks
   int min_pnp_landmarks = 20;      // landmark inliers to initialize a view
+  // Views whose landmarks put them turned further than this from frontal (and all but the two
+  // least turned) start from their features, from their landmarks only when features cannot
+  // place them. Landmark poses of turned views were up to 49 degrees off on 24 realistic
+  // views, some while looking frontal, and the points triangulated from them then held them
+  // there (all views registered, median 10.6 degrees off); with 20: all within 0.47 degrees,
+  // median 0.13 (35: three views 11-29 degrees off). 10 realistic views: 0.17 -> 0.18.
+  double landmark_init_max_yaw_deg = 20;
   int threads = -1;
   void Check() const;
 };
