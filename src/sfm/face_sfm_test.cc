@@ -9,7 +9,6 @@
 
 #include <algorithm>
 #include <filesystem>
-#include <map>
 #include <opencv2/core.hpp>
 #include <random>
 
@@ -146,29 +145,6 @@ TEST(FaceSfm, SharedScanWhereColmapFails) {
   RecoversWhereColmapFails("scan", LoadMeshSubject(ScanPath()));
 }
 
-// Per-view rotation errors (degrees) once the estimated frame is rotated onto the true one by
-// the rotation most views agree with: one misplaced view does not move the others' figures.
-std::vector<double> ViewRotationErrorsDeg(const SparseModel& estimated, const SparseModel& truth) {
-  std::map<std::string, Eigen::Quaterniond> e, t;
-  for (const auto& [id, image] : estimated.images) e[image.name] = image.cam_from_world.rotation;
-  for (const auto& [id, image] : truth.images) t[image.name] = image.cam_from_world.rotation;
-  std::vector<double> best;
-  double best_median = 1e9;
-  for (const auto& [ref, q] : e) {
-    if (!t.count(ref)) continue;
-    const Eigen::Quaterniond t_from_e = t[ref].inverse() * q;
-    std::vector<double> errors;
-    for (const auto& [name, r] : e) {
-      if (t.count(name)) errors.push_back(r.angularDistance(t[name] * t_from_e) * 180 / M_PI);
-    }
-    std::vector<double> sorted = errors;
-    std::sort(sorted.begin(), sorted.end());
-    if (sorted[sorted.size() / 2] < best_median)
-      best_median = sorted[sorted.size() / 2], best = errors;
-  }
-  return best;
-}
-
 // 24 realistic photos of the scan (1600x1200: a room, sheen, motion, JPEG), cameras from the
 // face alone. Landmark poses of turned views were up to 49 degrees off, and starting from them
 // left seven views 10-63 degrees off (median 10.6). Starting from the near-frontal ones: all
@@ -194,9 +170,14 @@ TEST(FaceSfm, RealisticTwentyFourViews) {
   so.face.model_path = ModelPath();
   const SfmSummary s = RunSfm(so);
   EXPECT_EQ(s.registered, 24);
-  std::vector<double> errors =
-      ViewRotationErrorsDeg(ReadSparseModelText((dir / "ws/sparse").string()),
-                            ReadSparseModelText((dir / "sparse").string()));
+  // Per view, under the frame rotation most views agree with: one misplaced view does not move
+  // the others' figures.
+  std::vector<double> errors;
+  for (const auto& [name, deg] :
+       ViewRotationDisagreementsDeg(ReadSparseModelText((dir / "ws/sparse").string()),
+                                    ReadSparseModelText((dir / "sparse").string()))) {
+    errors.push_back(deg);
+  }
   ASSERT_EQ(errors.size(), 24u);
   std::sort(errors.begin(), errors.end());
   std::printf("realistic 24: rotation median %.3f deg, 22nd %.3f, max %.3f\n", errors[12],

@@ -220,29 +220,39 @@ double RelativeRotationDisagreementDeg(const SparseModel& a, const SparseModel& 
   return angles[angles.size() / 2];
 }
 
-ViewDisagreement WorstViewRotationDisagreement(const SparseModel& a, const SparseModel& b) {
+std::map<std::string, double> ViewRotationDisagreementsDeg(const SparseModel& a,
+                                                           const SparseModel& b) {
   std::map<std::string, Eigen::Quaterniond> ra, rb;
   const std::vector<std::string> common = CommonOrientations(a, b, &ra, &rb);
-  ViewDisagreement worst;
-  worst.common = static_cast<int>(common.size());
-  if (common.size() < 2) return worst;
+  std::map<std::string, double> best;
+  if (common.size() < 2) return best;
   // The frames differ by a rotation: each common view proposes one (its two orientations'
   // difference); the proposal most views agree with (lowest median) aligns the models.
   double best_median = std::numeric_limits<double>::infinity();
   for (const std::string& ref : common) {
     const Eigen::Quaterniond b_from_a = rb[ref].inverse() * ra[ref];
-    std::vector<double> angles;
+    std::map<std::string, double> angles;
+    std::vector<double> sorted;
     for (const std::string& n : common) {
-      angles.push_back(ra[n].angularDistance(rb[n] * b_from_a) * 180 / M_PI);
+      sorted.push_back(angles[n] = ra[n].angularDistance(rb[n] * b_from_a) * 180 / M_PI);
     }
-    std::vector<double> sorted = angles;
     std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
     const double median = sorted[sorted.size() / 2];
-    if (median >= best_median) continue;
-    best_median = median;
-    const auto max = std::max_element(angles.begin(), angles.end());
-    worst.deg = *max;
-    worst.view = common[max - angles.begin()];
+    if (median < best_median) best_median = median, best = std::move(angles);
+  }
+  return best;
+}
+
+ViewDisagreement WorstViewRotationDisagreement(const SparseModel& a, const SparseModel& b) {
+  const std::map<std::string, double> angles = ViewRotationDisagreementsDeg(a, b);
+  ViewDisagreement worst;
+  for (const auto& [name, deg] : angles) {
+    if (worst.view.empty() || deg > worst.deg) worst.deg = deg, worst.view = name;
+  }
+  worst.common = static_cast<int>(angles.size());
+  if (worst.common == 0) {
+    std::map<std::string, Eigen::Quaterniond> ra, rb;
+    worst.common = static_cast<int>(CommonOrientations(a, b, &ra, &rb).size());
   }
   return worst;
 }
@@ -522,14 +532,17 @@ SfmSummary RunSfm(const SfmOptions& o) {
       while (!first.empty() && (first.back() == '.' || first.back() == ' ')) first.pop_back();
       ThrowError(first, "; nor could the face-aware recovery: ", e.what());
     }
-    const ViewDisagreement d = WorstViewRotationDisagreement(best, recovered);
-    if (recovered.images.size() > best.images.size() && d.deg <= o.max_view_disagreement_deg) {
-      keep_faces(recovered);
-    } else if (recovered.images.size() > best.images.size()) {
-      summary.face_rejected =
-          StrCat("the face-aware recovery registered ", recovered.images.size(), " photos, but ",
-                 d.view, " is ", std::round(d.deg * 10) / 10, " degrees off COLMAP's pose of it");
-      LogWarning("sfm: ", summary.face_rejected, "; kept COLMAP's ", best.images.size(), " photos");
+    if (recovered.images.size() > best.images.size()) {
+      const ViewDisagreement d = WorstViewRotationDisagreement(best, recovered);
+      if (d.deg <= o.max_view_disagreement_deg) {
+        keep_faces(recovered);
+      } else {
+        summary.face_rejected =
+            StrCat("the face-aware recovery registered ", recovered.images.size(), " photos, but ",
+                   d.view, " is ", std::round(d.deg * 10) / 10, " degrees off COLMAP's pose of it");
+        LogWarning("sfm: ", summary.face_rejected, "; kept COLMAP's ", best.images.size(),
+                   " photos");
+      }
     }
   }
   if (colmap_ran && o.features == "auto" && summary.features != "affine" &&

@@ -112,6 +112,10 @@ struct ViewDisagreement {
   int common = 0;  // views both hold; fewer than 2: nothing to compare, deg 0
 };
 ViewDisagreement WorstViewRotationDisagreement(const SparseModel& a, const SparseModel& b);
+// Each shared view's angle (degrees, by name) under that same alignment; empty when the models
+// share fewer than two views.
+std::map<std::string, double> ViewRotationDisagreementsDeg(const SparseModel& a,
+                                                           const SparseModel& b);
 
 // Lists the photos of a folder (sorted by name): .jpg .jpeg .png .tif .tiff .bmp.
 std::vector<std::string> ListImages(const std::string& dir);
