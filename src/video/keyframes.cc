@@ -383,6 +383,70 @@ KeyframeSelection SelectKeyframes(const std::string& video_path, const KeyframeO
   }
   const int gap_frames = 2 * std::max(1, face_every);
   const int window = std::max(1, static_cast<int>(std::lround(1.0 * fps)));
+  // Landmarks read the yaw well near frontal; turned past ~45 degrees they snap to the face's
+  // outline and read 10-25 degrees short and erratic, and at the end of a run such a reading
+  // has the most leverage on the rate fitted there. So each run of detections is accepted
+  // outwards from its near-frontal ones: a detection joins when it lies on the line through
+  // the accepted ones within +- 1 s on its inner side; the first that does not ends its side.
+  std::vector<int64_t> dropped;
+  {
+    constexpr double kFrontalDeg = 20, kOffLineDeg = 6;  // degrees
+    std::vector<char> keep(face_at.size(), 1);
+    for (size_t r0 = 0; r0 < face_at.size();) {
+      size_t r1 = r0;  // [r0, r1]: one unbroken run
+      while (r1 + 1 < face_at.size() && face_at[r1 + 1] - face_at[r1] <= gap_frames) ++r1;
+      // [lo, hi]: the near-frontal detections around the least turned one.
+      auto turn = [&](long q) { return std::abs(sel.frames[face_at[q]].yaw_deg); };
+      long lo = static_cast<long>(r0);
+      for (long q = lo; q <= static_cast<long>(r1); ++q) {
+        if (turn(q) < turn(lo)) lo = q;
+      }
+      long hi = lo;
+      while (lo > static_cast<long>(r0) && turn(lo - 1) <= kFrontalDeg) --lo;
+      while (hi < static_cast<long>(r1) && turn(hi + 1) <= kFrontalDeg) ++hi;
+      if (turn(lo) <= kFrontalDeg && hi > lo) {
+        std::vector<char> in(face_at.size(), 0);
+        for (long q = lo; q <= hi; ++q) in[q] = 1;
+        for (int dir : {-1, 1}) {
+          bool open = true;
+          for (long q = dir < 0 ? lo - 1 : hi + 1;
+               open && q >= static_cast<long>(r0) && q <= static_cast<long>(r1); q += dir) {
+            double sx = 0, sy = 0, sxx = 0, sxy = 0, m = 0;
+            for (long r = q - dir; std::abs(face_at[r] - face_at[q]) <= window; r -= dir) {
+              const double x = flow_sum[face_at[r]], y = sel.frames[face_at[r]].yaw_deg;
+              sx += x, sy += y, sxx += x * x, sxy += x * y, m += 1;
+              if (r == static_cast<long>(dir > 0 ? r0 : r1)) break;
+            }
+            const double den = m * sxx - sx * sx;
+            if (m < 2 || den <= 1e-9) break;
+            const double slope = (m * sxy - sx * sy) / den, icept = (sy - slope * sx) / m;
+            const double off =
+                sel.frames[face_at[q]].yaw_deg - icept - slope * flow_sum[face_at[q]];
+            open = std::abs(off) <= kOffLineDeg;
+            in[q] = open;
+          }
+        }
+        for (size_t q = r0; q <= r1; ++q) keep[q] = in[q];
+      }
+      r0 = r1 + 1;
+    }
+    std::vector<int> kept;
+    for (size_t q = 0; q < face_at.size(); ++q) {
+      if (keep[q]) {
+        kept.push_back(face_at[q]);
+      } else {
+        dropped.push_back(sel.frames[face_at[q]].index);
+      }
+    }
+    face_at = kept;
+  }
+  if (!dropped.empty()) {
+    std::string list;
+    for (int64_t f : dropped) list += StrCat(list.empty() ? "" : ", ", f);
+    LogInfo("frames: the face's yaw at ", dropped.size(), " of ", dropped.size() + face_at.size(),
+            " detections (frames ", list,
+            ") is off the line of the less turned ones; not used to calibrate the viewpoint.");
+  }
   std::vector<std::pair<int, double>> rates;  // frame, degrees per parallax px
   for (size_t q = 0; q < face_at.size(); ++q) {
     size_t a = q, b = q;

@@ -98,7 +98,22 @@ TEST(Keyframes, SpreadOverTheWalkAndSharp) {
   std::printf(
       "clean walk: keyframes from %.1f to %.1f deg, mean spacing %.2f, largest gap %.2f (%.2fx)\n",
       az.front(), az.back(), mean, worst, worst / mean);
-  EXPECT_LE(worst, 1.5 * mean);
+  // The selection keeps each keyframe within a quarter of the spacing of its target in the
+  // estimated viewpoint (1.5x at most); the estimate may be 25 % off over one gap.
+  EXPECT_LE(worst, 1.5 * 1.25 * mean);
+  std::vector<int> chosen = sel.chosen;
+  std::sort(chosen.begin(), chosen.end());
+  double worst_rate = 1;
+  for (size_t k = 1; k < chosen.size(); ++k) {
+    const FrameRecord &a = sel.frames[chosen[k - 1]], &b = sel.frames[chosen[k]];
+    const double truth = t.frames[b.index]["azimuth_deg"].get<double>() -
+                         t.frames[a.index]["azimuth_deg"].get<double>();
+    const double r = truth / (b.viewpoint - a.viewpoint);
+    if (std::abs(std::log(r)) > std::abs(std::log(worst_rate))) worst_rate = r;
+  }
+  std::printf("clean walk: the viewpoint's worst gap is %.2fx the truth's\n", 1 / worst_rate);
+  // A yaw read short at the end of the faces' run once bent the estimate 38 % over a gap.
+  EXPECT_LT(std::abs(std::log(worst_rate)), std::log(1.25));
   EXPECT_LT(az.front(), -90 + 1.5 * mean);
   EXPECT_GT(az.back(), 90 - 1.5 * mean);
 }
