@@ -12,7 +12,7 @@ if ! command -v clang++-14 > /dev/null; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends \
     clang-14 libclang-rt-14-dev libomp-14-dev
 fi
-targets=(colmap_text colmap_binary transforms ply obj image dense)
+targets=(colmap_text colmap_binary transforms ply obj image dense exif)
 cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang-14 \
   -DCMAKE_CXX_COMPILER=clang++-14 -DFACEMVS_FUZZ=ON -DFACEMVS_NATIVE=OFF > build-fuzz.log 2>&1 \
   || { tail -30 build-fuzz.log; exit 1; }

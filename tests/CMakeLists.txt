@@ -35,7 +35,7 @@ set_tests_properties(texture/clients PROPERTIES LABELS "texture" TIMEOUT 300)
 
 # Fuzz targets (tests/fuzz/fuzz_targets.cc). With FACEMVS_FUZZ (clang, scripts/fuzz.sh) they
 # are libFuzzer binaries; otherwise each replays its seed corpus and past crashes as a test.
-set(FACEMVS_FUZZ_TARGETS colmap_text colmap_binary transforms ply obj image dense)
+set(FACEMVS_FUZZ_TARGETS colmap_text colmap_binary transforms ply obj image dense exif)
 foreach(target ${FACEMVS_FUZZ_TARGETS})
   if(FACEMVS_FUZZ)
     add_executable(fuzz_${target} fuzz/fuzz_targets.cc)

@@ -172,6 +172,9 @@ void AddSynth(CLI::App& app) {
                   "Blinks and breathing between shots: blendshape weight, or mm for meshes "
                   "(--realistic 0.25)")
       ->capture_default_str();
+  cmd->add_flag("--exif-focal,!--no-exif-focal", pr.exif_focal,
+                "JPEGs record the focal length in Exif as a phone does: 35 mm equivalent in "
+                "whole mm (--realistic: on)");
   // A walk-around video instead of photos.
   auto video = std::make_shared<VideoSynthOptions>();
   auto shaken = std::make_shared<std::vector<std::string>>();
@@ -236,6 +239,7 @@ void AddSynth(CLI::App& app) {
       take_realism("--jpeg", &PhotoRealism::jpeg_quality_max);
       take_realism("--motion", &PhotoRealism::motion_px);
       take_realism("--expression-jitter", &PhotoRealism::expression_jitter);
+      take_realism("--exif-focal", &PhotoRealism::exif_focal);
     }
     if (!jpeg->empty()) {
       const auto dash = jpeg->find('-');
@@ -458,6 +462,10 @@ void AddSfm(CLI::App& app) {
   cmd->add_option("--focal-guess", o->face.focal_guess,
                   "Face-aware recovery without --camera: focal length / longer image side")
       ->capture_default_str();
+  cmd->add_flag_callback(
+      "--no-exif-focal", [o]() { o->use_exif_focal = false; },
+      "Ignore the focal length the photos' Exif records (COLMAP guesses; the face-aware "
+      "recovery starts from --focal-guess)");
   cmd->add_option("--landmark-init-max-yaw", o->face.landmark_init_max_yaw_deg,
                   "Face-aware recovery: views turned further (by their landmarks) start from "
                   "their features, from their landmarks only if those cannot place them, degrees")
@@ -480,6 +488,8 @@ void AddSfm(CLI::App& app) {
             {"model", o->face.model_path},
             {"method", s.method},
             {"colmap_registered", s.colmap_registered},
+            {"exif_focal_35mm", s.exif_focal_35mm},
+            {"exif_focal", s.exif_note},
             {"pose_source", s.source},
             {"registered", s.registered},
             {"images_total", s.images}},

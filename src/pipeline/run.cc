@@ -319,6 +319,8 @@ std::string RunCameras(RunContext& c) {
                                     {"colmap_registered", r.colmap_registered},
                                     {"colmap_failure", r.colmap_failure},
                                     {"face_rejected", r.face_rejected},
+                                    {"exif_focal_35mm", r.exif_focal_35mm},
+                                    {"exif_focal", r.exif_note},
                                     {"views", r.source},
                                     {"unregistered", r.unregistered},
                                     {"left_out", r.left_out},

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
+#include <set>
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/image_io.h"
@@ -57,6 +58,32 @@ void PhotoScreenOptions::Check() const {
   if (!(duplicate_max_difference >= 0)) ThrowError("The duplicate threshold must be >= 0.");
   if (!(blur_min_ratio >= 0 && blur_min_ratio < 1)) ThrowError("The blur ratio must be in [0, 1).");
   if (detector_size < 160) ThrowError("The face detector needs photos of at least 160 px.");
+}
+
+ExifFocal CommonExifFocal(const std::vector<std::string>& photos, std::string* note) {
+  size_t with = 0;
+  std::set<long> tenths;  // distinct 35 mm equivalents, 0.1 mm
+  ExifFocal common;
+  for (const std::string& photo : photos) {
+    const ExifFocal f = ReadExifFocal(photo);
+    if (!f.Known()) continue;
+    ++with;
+    tenths.insert(std::lround(f.focal_35mm * 10));
+    common = f;
+  }
+  if (with == 0) {
+    *note = "the photos record no focal length";
+  } else if (with < photos.size()) {
+    *note = StrCat(photos.size() - with, " of ", photos.size(),
+                   " photos record no focal length; none used");
+  } else if (tenths.size() > 1) {
+    *note =
+        StrCat("the photos record ", tenths.size(), " different focal lengths (a zoom); none used");
+  } else {
+    *note = StrCat("Exif: ", common.focal_35mm, " mm (35 mm equivalent)");
+    return common;
+  }
+  return {};
 }
 
 PhotoScreen ScreenPhotos(const std::vector<std::string>& photos, const PhotoScreenOptions& o,

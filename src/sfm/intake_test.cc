@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "expect_error.h"
@@ -72,6 +73,38 @@ TEST(PhotoScreen, DuplicateBlurredAndSidewaysPhotos) {
   off.blur_min_ratio = 1.5;
   ExpectErrorContaining([&] { ScreenPhotos({}, off, nullptr); }, "blur");
   fs::remove_all(photos.parent_path());
+}
+
+// Phone photos record their lens; a shared start is taken only when every photo records the
+// same one.
+TEST(Intake, CommonExifFocal) {
+  const fs::path dir = fs::temp_directory_path() / "intake_exif";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::vector<uchar> plain;
+  cv::imencode(".jpg", cv::Mat(48, 64, CV_8UC3, cv::Scalar(90, 120, 200)), plain);
+  const auto write = [&](const std::string& name, double focal_35mm) {
+    std::vector<uint8_t> bytes(plain.begin(), plain.end());
+    if (focal_35mm > 0) {
+      ExifFocal f;
+      f.focal_35mm = focal_35mm;
+      bytes = AddExifFocal(bytes, f);
+    }
+    const std::string path = (dir / name).string();
+    WriteFileAtomic(path, std::string(bytes.begin(), bytes.end()));
+    return path;
+  };
+  const std::string a = write("a.jpg", 26), b = write("b.jpg", 26), zoom = write("c.jpg", 52),
+                    none = write("d.jpg", 0);
+  std::string note;
+  EXPECT_DOUBLE_EQ(CommonExifFocal({a, b}, &note).focal_35mm, 26);
+  EXPECT_NE(note.find("26 mm"), std::string::npos) << note;
+  EXPECT_FALSE(CommonExifFocal({a, b, zoom}, &note).Known());
+  EXPECT_NE(note.find("2 different focal lengths"), std::string::npos) << note;
+  EXPECT_FALSE(CommonExifFocal({a, none, b}, &note).Known());
+  EXPECT_NE(note.find("1 of 3 photos record no focal length"), std::string::npos) << note;
+  EXPECT_FALSE(CommonExifFocal({none}, &note).Known());
+  fs::remove_all(dir);
 }
 
 }  // namespace

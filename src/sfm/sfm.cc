@@ -13,6 +13,7 @@
 
 #include "facemvs/core/camera_json.h"
 #include "facemvs/core/error.h"
+#include "facemvs/core/exif.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
 #include "facemvs/core/logging.h"
@@ -322,6 +323,16 @@ SfmSummary RunSfm(const SfmOptions& o) {
 
   SfmSummary summary;
   summary.images = static_cast<int>(photos.size());
+  // The lens's focal length from the originals' Exif (the copies carry none).
+  ExifFocal exif;
+  if (!calibrated && o.use_exif_focal) {
+    exif = CommonExifFocal(photos, &summary.exif_note);
+    summary.exif_focal_35mm = exif.focal_35mm;
+    if (exif.Known()) {
+      LogInfo("sfm: the photos' Exif records a ", exif.focal_35mm,
+              " mm lens (35 mm equivalent): COLMAP and the face-aware recovery start from it");
+    }
+  }
   summary.left_out = screen.dropped;
   summary.turned_deg = screen.rotation_deg;
   std::string mapper_log;
@@ -378,6 +389,15 @@ SfmSummary RunSfm(const SfmOptions& o) {
     } else {
       extract.insert(extract.end(), {"--ImageReader.camera_model", "SIMPLE_RADIAL"});
     }
+    // COLMAP takes given parameters as a prior focal length; per size, since it is in pixels.
+    const auto with_exif = [&](std::vector<std::string> args, const std::pair<int, int>& wh) {
+      if (exif.Known()) {
+        args.insert(args.end(),
+                    {"--ImageReader.camera_params", Join({exif.FocalPixels(wh.first, wh.second),
+                                                          wh.first / 2.0, wh.second / 2.0, 0.0})});
+      }
+      return args;
+    };
     if (!o.mask_dir.empty()) {
       // COLMAP wants NAME.ext.png beside each image name, at the images' size.
       const std::string masks = JoinPath(work, "masks");
@@ -407,12 +427,12 @@ SfmSummary RunSfm(const SfmOptions& o) {
         std::string text;
         for (const auto& n : names) text += n + "\n";
         WriteFileAtomic(list, text);
-        std::vector<std::string> group = extract;
+        std::vector<std::string> group = with_exif(extract, wh);
         group.insert(group.end(), {"--image_list_path", list});
         run("feature_extractor", group);
       }
     } else {
-      run("feature_extractor", extract);
+      run("feature_extractor", with_exif(extract, size_groups.begin()->first));
     }
     std::vector<std::string> match = {"--database_path",
                                       database,
@@ -478,6 +498,10 @@ SfmSummary RunSfm(const SfmOptions& o) {
     for (const std::string& photo : photos) names.push_back(fs::path(photo).filename().string());
     FaceSfmOptions face = o.face;
     face.threads = o.num_threads;
+    if (exif.Known()) {
+      const auto& [w, h] = size_groups.begin()->first;
+      face.focal_guess = exif.FocalPixels(w, h) / std::max(w, h);
+    }
     SparseModel recovered =
         RecoverCamerasFromFace(images, names, calibrated ? &camera : nullptr, face, &summary.face);
     LogInfo("sfm: face-aware recovery registered ", recovered.images.size(), " of ", photos.size(),

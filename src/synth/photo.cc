@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "facemvs/core/error.h"
+#include "facemvs/core/exif.h"
 #include "facemvs/core/image_io.h"
 #include "noise.h"
 
@@ -156,6 +157,15 @@ DevelopedPhoto DevelopPhoto(const SynthOptions& o, cv::Mat image, std::mt19937& 
     d.jpeg_quality = std::min(d.jpeg_quality, r.jpeg_quality_max);
     cv::imencode(".jpg", bytes8, buffer, {cv::IMWRITE_JPEG_QUALITY, d.jpeg_quality});
     d.extension = ".jpg";
+    if (r.exif_focal) {
+      const double focal_px = 0.5 * o.width / std::tan(0.5 * o.hfov_deg * M_PI / 180);
+      ExifFocal f;
+      f.focal_35mm = std::round(focal_px * std::hypot(36.0, 24.0) / std::hypot(o.width, o.height));
+      f.focal_mm = f.focal_35mm / 6.0;  // a phone's sensor, 1/6 of a 35 mm frame's diagonal
+      f.make = "facemvs";
+      f.model = "synth";
+      buffer = AddExifFocal({buffer.begin(), buffer.end()}, f);
+    }
   } else {
     cv::imencode(".png", bytes8, buffer);
     d.extension = ".png";

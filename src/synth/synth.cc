@@ -269,7 +269,7 @@ nlohmann::json SynthOptions::ToJson() const {
 bool PhotoRealism::Any() const {
   return specular > 0 || subsurface > 0 || environment || white_balance_jitter > 0 ||
          vignetting > 0 || defocus_max_px > 0 || shot_noise > 0 || jpeg_quality_min > 0 ||
-         motion_px > 0 || expression_jitter > 0;
+         motion_px > 0 || expression_jitter > 0 || exif_focal;
 }
 
 void PhotoRealism::Check() const {
@@ -307,7 +307,8 @@ nlohmann::json PhotoRealism::ToJson() const {
           {"shot_noise", shot_noise},
           {"jpeg_quality", {jpeg_quality_min, jpeg_quality_max}},
           {"motion_px", motion_px},
-          {"expression_jitter", expression_jitter}};
+          {"expression_jitter", expression_jitter},
+          {"exif_focal", exif_focal}};
 }
 
 void SynthOptions::MakeRealistic() {
@@ -325,6 +326,7 @@ void SynthOptions::MakeRealistic() {
   realism.jpeg_quality_max = 92;
   realism.motion_px = 2;
   realism.expression_jitter = 0.25;
+  realism.exif_focal = true;
   exposure_jitter = 0.12;
   noise_sigma = 0.004;
   background = SynthBackground::kClutter;

@@ -9,6 +9,7 @@
 
 #include "facemvs/core/dense_io.h"
 #include "facemvs/core/error.h"
+#include "facemvs/core/exif.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
 #include "facemvs/core/mesh_io.h"
@@ -69,6 +70,31 @@ TEST(Synth, BuiltinCaptureIsCompleteAndDeterministic) {
   for (const auto& entry : fs::directory_iterator(fs::path(a).parent_path())) {
     EXPECT_EQ(entry.path().string().find("facemvs_synth_test_a.partial"), std::string::npos);
   }
+}
+
+// Realistic photos are JPEGs that record their lens as a phone does (whole millimetres, 35 mm
+// equivalent): within 1 % of the true focal length.
+TEST(Synth, RealisticPhotosRecordTheirLensInExif) {
+  const std::string dir = TempDir("exif");
+  SynthOptions o = SmallOptions(dir);
+  o.views = 2;
+  o.calibration_views = 0;
+  o.MakeRealistic();
+  o.background = SynthBackground::kPlain;
+  RunSynth(o, MakeBuiltinSubject());
+  const SparseModel model = ReadSparseModelText(JoinPath(dir, "sparse"));
+  const double fx = model.cameras.begin()->second.params[0];
+  for (const auto& [id, image] : model.images) {
+    const ExifFocal f = ReadExifFocal(JoinPath(dir, "images/" + image.name));
+    ASSERT_TRUE(f.Known()) << image.name;
+    EXPECT_EQ(f.focal_35mm, std::round(f.focal_35mm));
+    EXPECT_NEAR(f.FocalPixels(o.width, o.height) / fx, 1, 0.01) << image.name;
+    EXPECT_EQ(ReadImage(JoinPath(dir, "images/" + image.name)).cols, o.width);
+  }
+  o.realism.exif_focal = false;
+  o.out_dir = TempDir("no_exif");
+  RunSynth(o, MakeBuiltinSubject());
+  EXPECT_FALSE(ReadExifFocal(JoinPath(o.out_dir, "images/view_000.jpg")).Known());
 }
 
 TEST(Synth, TrueDepthMatchesTheTruthMeshAlongRays) {

@@ -7,9 +7,11 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "facemvs/core/dense_io.h"
 #include "facemvs/core/error.h"
+#include "facemvs/core/exif.h"
 #include "facemvs/core/image_io.h"
 #include "facemvs/core/mesh_io.h"
 #include "facemvs/core/sparse_model.h"
@@ -54,6 +56,8 @@ void Feed(const std::string& bytes) {
     ReadObj(in, "fuzz.obj", &mtllib).Check();
   } else if (target == "image") {
     DecodeImage(bytes, "fuzz image");
+  } else if (target == "exif") {
+    ParseExifFocal(std::vector<uint8_t>(bytes.begin(), bytes.end()));
   } else if (target == "dense") {
     auto in = Stream(bytes);
     ReadDenseMap(in, "fuzz.bin");

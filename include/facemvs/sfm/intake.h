@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "facemvs/core/exif.h"
+
 namespace facemvs {
 
 class LandmarkDetector;
@@ -36,6 +38,11 @@ struct PhotoScreen {
 
 // `image` turned clockwise by 0, 90, 180 or 270 degrees.
 cv::Mat TurnClockwise(const cv::Mat& image, int degrees);
+
+// The lens's focal length all `photos` record in Exif (facemvs/core/exif.h). Unknown, with
+// `note` saying why, when some record none or they record different ones (a zoom): one
+// shared start would then be wrong for some.
+ExifFocal CommonExifFocal(const std::vector<std::string>& photos, std::string* note);
 
 // `detector` may be null (no orientation check).
 PhotoScreen ScreenPhotos(const std::vector<std::string>& photos, const PhotoScreenOptions& options,

@@ -68,6 +68,10 @@ struct SfmOptions {
   // degrees off while still registering (24 realistic views, the last seven), and COLMAP's
   // poses of the others are then lost for more views of worse ones.
   double max_view_disagreement_deg = 2;
+  // Without a calibration, the focal length the photos' Exif records (one 35 mm equivalent
+  // for all) starts COLMAP (as a prior it refines, so image pairs are verified with the
+  // essential matrix) and the face-aware recovery (instead of face.focal_guess).
+  bool use_exif_focal = true;
   void Check() const;
 };
 
@@ -93,6 +97,10 @@ struct SfmSummary {
   // ("" when they were, or were not needed).
   std::string face_rejected;
   std::map<std::string, std::string> source;
+  // The photos' Exif focal length used as the start (0: none; a note says why, e.g. "2 of
+  // 10 photos record none").
+  double exif_focal_35mm = 0;
+  std::string exif_note;
   FaceSfmSummary face;
   double seconds = 0;
 };

@@ -40,6 +40,9 @@ struct PhotoRealism {
   // Shape change between shots: 3DMM subjects blink and breathe with blendshape weights up to
   // this; meshes deform smoothly by up to this many millimetres.
   double expression_jitter = 0;
+  // JPEGs carry the lens's focal length in Exif as a phone writes it: the 35 mm equivalent in
+  // whole millimetres (up to 1 % off the true one).
+  bool exif_focal = false;
   bool Any() const;
   void Check() const;
   nlohmann::json ToJson() const;
