@@ -444,8 +444,9 @@ void AddSfm(CLI::App& app) {
                   "Mapper: triangulation angle of the initial pair, degrees")->capture_default_str();
   cmd->add_option("--threads", o->num_threads, "Threads (-1: all)")->capture_default_str();
   cmd->add_option("--init", o->init,
-                  "auto (COLMAP, then the face when COLMAP registers too few), colmap, or "
-                  "landmarks (face-aware recovery only)")
+                  "auto (COLMAP, then the face when COLMAP registers too few; the face first "
+                  "where the photos stand far apart, --face-first-step), colmap, or landmarks "
+                  "(face-aware recovery only)")
       ->capture_default_str();
   AddModelOptions(cmd, &o->face.model_path, "3DMM (HDF5) for face-aware camera recovery");
   cmd->add_flag_callback(
@@ -461,6 +462,11 @@ void AddSfm(CLI::App& app) {
                 "noisy or blurred photos)");
   cmd->add_option("--focal-guess", o->face.focal_guess,
                   "Face-aware recovery without --camera: focal length / longer image side")
+      ->capture_default_str();
+  cmd->add_option("--face-first-step", o->face_first_min_step_deg,
+                  "With --init auto: where the faces put neighbouring photos further apart "
+                  "than this (median, degrees), the face-aware recovery runs first and COLMAP "
+                  "only if it leaves photos out (0: COLMAP first)")
       ->capture_default_str();
   cmd->add_flag_callback(
       "--no-exif-focal", [o]() { o->use_exif_focal = false; },
@@ -489,6 +495,8 @@ void AddSfm(CLI::App& app) {
             {"method", s.method},
             {"colmap_registered", s.colmap_registered},
             {"exif_focal_35mm", s.exif_focal_35mm},
+            {"face_step_deg", s.face_step_deg},
+            {"colmap_skipped", s.colmap_skipped},
             {"exif_focal", s.exif_note},
             {"pose_source", s.source},
             {"registered", s.registered},

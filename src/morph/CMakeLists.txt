@@ -1,5 +1,5 @@
 facemvs_add_library(morph
-  SOURCES morphable_model.cc fit.cc fit_stage.cc
+  SOURCES morphable_model.cc fit.cc fit_stage.cc landmark_yaw.cc
   DEPS facemvs_core
   PRIVATE_DEPS ${HDF5_C_LIBRARIES} Ceres::ceres CGAL::CGAL OpenMP::OpenMP_CXX
     nlohmann_json::nlohmann_json)

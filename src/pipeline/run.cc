@@ -320,6 +320,8 @@ std::string RunCameras(RunContext& c) {
                                     {"colmap_failure", r.colmap_failure},
                                     {"face_rejected", r.face_rejected},
                                     {"exif_focal_35mm", r.exif_focal_35mm},
+                                    {"face_step_deg", r.face_step_deg},
+                                    {"colmap_skipped", r.colmap_skipped},
                                     {"exif_focal", r.exif_note},
                                     {"views", r.source},
                                     {"unregistered", r.unregistered},
@@ -330,8 +332,9 @@ std::string RunCameras(RunContext& c) {
       note =
           StrCat("ran: face-aware recovery, ", r.face.from_landmarks.size(),
                  " views from landmarks, ", r.face.from_features.size(), " from features",
-                 o.sfm_init == "landmarks" ? std::string(" (COLMAP not run)")
-                                           : StrCat("; COLMAP registered ", r.colmap_registered));
+                 o.sfm_init == "landmarks"   ? std::string(" (COLMAP not run)")
+                 : !r.colmap_skipped.empty() ? StrCat(" (COLMAP not run: ", r.colmap_skipped, ")")
+                                             : StrCat("; COLMAP registered ", r.colmap_registered));
     }
   }
   SplitHeldOut(c);

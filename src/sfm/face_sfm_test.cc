@@ -72,6 +72,7 @@ SfmOptions ColmapDefaults(const Capture& c, const std::string& workspace) {
   o.init_min_num_inliers = 100;
   o.init_min_tri_angle_deg = 16;
   o.face.model_path = ModelPath();
+  o.face_first_min_step_deg = 0;  // COLMAP first, whatever the steps
   return o;
 }
 
@@ -236,8 +237,9 @@ TEST(FaceSfm, PerturbedLandmarks) {
   fs::remove_all(c.dir);
 }
 
-// Where COLMAP (with facemvs's settings for skin) registers every view, its model is kept;
-// the face-aware recovery forced on the same photos is within the same floors.
+// Where COLMAP (with facemvs's settings for skin) registers every view, its model is kept
+// when COLMAP runs first; the face-aware recovery forced on the same photos is within the
+// same floors, and by default, the views 20 degrees apart, it runs first and COLMAP not at all.
 TEST(FaceSfm, KeepsColmapWhereItSucceeds) {
   ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   const Capture c = Synthesize("colmap_ok", ModelSubject(1));
@@ -245,9 +247,11 @@ TEST(FaceSfm, KeepsColmapWhereItSucceeds) {
   o.images_dir = (c.dir / "images").string();
   o.workspace = (c.dir / "auto").string();
   o.face.model_path = ModelPath();
+  o.face_first_min_step_deg = 0;
   const SfmSummary s = RunSfm(o);
   EXPECT_EQ(s.method, "colmap");
   EXPECT_EQ(s.registered, 10);
+  EXPECT_TRUE(s.colmap_skipped.empty());
   const CameraErrors colmap =
       Check(c, ReadSparseModelText((c.dir / "auto/sparse").string()), "auto (COLMAP)");
   o.workspace = (c.dir / "forced").string();
@@ -256,8 +260,22 @@ TEST(FaceSfm, KeepsColmapWhereItSucceeds) {
   EXPECT_EQ(f.method, "landmarks");
   const CameraErrors face =
       Check(c, ReadSparseModelText((c.dir / "forced/sparse").string()), "forced landmarks");
-  std::printf("rotation median: COLMAP %.3f deg, face-aware %.3f deg\n", colmap.rotation_median_deg,
-              face.rotation_median_deg);
+  o.workspace = (c.dir / "face_first").string();
+  o.init = "auto";
+  o.face_first_min_step_deg = SfmOptions().face_first_min_step_deg;
+  const SfmSummary first = RunSfm(o);
+  std::printf("face first: steps %.1f deg by the landmarks; %s\n", first.face_step_deg,
+              first.colmap_skipped.c_str());
+  EXPECT_GT(first.face_step_deg, o.face_first_min_step_deg);
+  EXPECT_LT(first.face_step_deg, 24);  // 20 degrees apart
+  EXPECT_EQ(first.method, "landmarks");
+  EXPECT_EQ(first.registered, 10);
+  EXPECT_FALSE(first.colmap_skipped.empty());
+  EXPECT_FALSE(fs::exists(c.dir / "face_first/colmap/database.db"));
+  const CameraErrors ahead =
+      Check(c, ReadSparseModelText((c.dir / "face_first/sparse").string()), "face first");
+  std::printf("rotation median: COLMAP %.3f deg, face-aware %.3f deg, face first %.3f deg\n",
+              colmap.rotation_median_deg, face.rotation_median_deg, ahead.rotation_median_deg);
   fs::remove_all(c.dir);
 }
 

@@ -135,15 +135,28 @@ PhotoScreen ScreenPhotos(const std::vector<std::string>& photos, const PhotoScre
   if (o.detect_orientation && detector) {
     std::vector<const Info*> faceless;
     for (const Info* info : kept) {
-      if (detector->Detect(info->small).empty()) faceless.push_back(info);
+      const std::vector<FaceDetection> faces = detector->Detect(info->small);
+      if (faces.empty()) {
+        faceless.push_back(info);
+      } else {
+        screen.faces[info->name] = {faces[0].points, info->small.size()};
+      }
     }
     if (!faceless.empty() && faceless.size() * 2 <= kept.size()) {
       for (const Info* info : faceless) {
         std::vector<int> turns;
+        PhotoScreen::Face turned;
         for (int deg : {90, 180, 270}) {
-          if (!detector->Detect(TurnClockwise(info->small, deg)).empty()) turns.push_back(deg);
+          const cv::Mat copy = TurnClockwise(info->small, deg);
+          const std::vector<FaceDetection> faces = detector->Detect(copy);
+          if (faces.empty()) continue;
+          turns.push_back(deg);
+          turned = {faces[0].points, copy.size()};
         }
-        if (turns.size() == 1) screen.rotation_deg[info->name] = turns[0];
+        if (turns.size() == 1) {
+          screen.rotation_deg[info->name] = turns[0];
+          screen.faces[info->name] = turned;
+        }
       }
     }
   }

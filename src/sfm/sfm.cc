@@ -21,6 +21,8 @@
 #include "facemvs/core/progress.h"
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/face/landmarks.h"
+#include "facemvs/morph/landmark_yaw.h"
+#include "facemvs/morph/morphable_model.h"
 
 namespace facemvs {
 namespace fs = std::filesystem;
@@ -188,6 +190,9 @@ void SfmOptions::Check() const {
   if (features != "auto" && features != "sift" && features != "affine") {
     ThrowError("--features must be auto, sift or affine (got '", features, "').");
   }
+  if (!(face_first_min_step_deg >= 0 && face_first_min_step_deg < 180)) {
+    ThrowError("--face-first-step must be 0 (off) to 180 degrees.");
+  }
 }
 
 // The orientations of each model's views by name, and the names both hold.
@@ -256,6 +261,27 @@ ViewDisagreement WorstViewRotationDisagreement(const SparseModel& a, const Spars
     worst.common = static_cast<int>(CommonOrientations(a, b, &ra, &rb).size());
   }
   return worst;
+}
+
+// The median step (degrees) between photos neighbouring in their faces' yaw; 0 with fewer
+// than 3 faces.
+static double MedianFaceStepDeg(const PhotoScreen& screen, const std::string& model_path) {
+  if (screen.faces.size() < 3) return 0;
+  MorphableModelOptions mo;
+  mo.max_identity_modes = 0;
+  mo.max_expression_modes = 0;
+  const LandmarkYaw yaw(LoadMorphableModel(model_path, mo));
+  std::vector<double> yaws;
+  for (const auto& [name, face] : screen.faces) {
+    double deg = 0;
+    if (yaw.Estimate(face.points, face.size.width, face.size.height, &deg)) yaws.push_back(deg);
+  }
+  if (yaws.size() < 3) return 0;
+  std::sort(yaws.begin(), yaws.end());
+  std::vector<double> steps;
+  for (size_t k = 1; k < yaws.size(); ++k) steps.push_back(yaws[k] - yaws[k - 1]);
+  std::nth_element(steps.begin(), steps.begin() + steps.size() / 2, steps.end());
+  return steps[steps.size() / 2];
 }
 
 SfmSummary RunSfm(const SfmOptions& o) {
@@ -525,7 +551,34 @@ SfmSummary RunSfm(const SfmOptions& o) {
     summary.colmap_registered = static_cast<int>(best.images.size());
   };
   std::string failure;
-  const bool colmap_ran = o.init != "landmarks";
+  SparseModel recovered;
+  bool recovered_tried = false;
+  std::string face_error;
+  if (o.init == "auto" && face_possible && o.face_first_min_step_deg > 0) {
+    summary.face_step_deg = MedianFaceStepDeg(screen, o.face.model_path);
+    const bool wide = summary.face_step_deg > o.face_first_min_step_deg;
+    if (summary.face_step_deg > 0) {
+      LogInfo("sfm: the faces put neighbouring photos ", std::round(summary.face_step_deg),
+              " degrees apart (median)",
+              wide ? "; COLMAP's mapper needs 10-15, so the face-aware recovery runs first" : "");
+    }
+    if (wide) {
+      recovered_tried = true;
+      try {
+        recovered = register_faces();
+      } catch (const Error& e) {
+        face_error = e.what();
+        LogWarning(face_error, "; COLMAP next");
+      }
+      if (recovered.images.size() == photos.size()) {
+        summary.colmap_skipped =
+            StrCat("the faces put neighbouring photos ", std::round(summary.face_step_deg),
+                   " degrees apart and the face-aware recovery registered every photo");
+        keep_faces(recovered);
+      }
+    }
+  }
+  const bool colmap_ran = o.init != "landmarks" && summary.colmap_skipped.empty();
   if (colmap_ran) {
     const bool affine_first = o.features == "affine";
     try {
@@ -539,22 +592,29 @@ SfmSummary RunSfm(const SfmOptions& o) {
     }
     keep_colmap();
   }
-  SparseModel recovered;
   if (o.init == "landmarks" ||
-      (o.init == "auto" && face_possible && best.images.size() < photos.size())) {
+      (colmap_ran && o.init == "auto" && face_possible && best.images.size() < photos.size())) {
     if (!failure.empty()) {
       summary.colmap_failure = failure;
       LogWarning("sfm: COLMAP registered no photo (", failure,
-                 "); recovering the cameras from the face instead");
+                 recovered_tried ? "); the face-aware recovery's photos are kept"
+                                 : "); recovering the cameras from the face instead");
     }
-    try {
-      recovered = register_faces();
-    } catch (const Error& e) {
-      if (!best.images.empty() || failure.empty()) throw;
-      // Both ways failed: say why COLMAP did, then why the face could not help.
+    // Both ways failed: say why COLMAP did, then why the face could not help.
+    const auto neither = [&](const std::string& face) {
       std::string first = failure;
       while (!first.empty() && (first.back() == '.' || first.back() == ' ')) first.pop_back();
-      ThrowError(first, "; nor could the face-aware recovery: ", e.what());
+      ThrowError(first, "; nor could the face-aware recovery: ", face);
+    };
+    if (!recovered_tried) {
+      try {
+        recovered = register_faces();
+      } catch (const Error& e) {
+        if (!best.images.empty() || failure.empty()) throw;
+        neither(e.what());
+      }
+    } else if (recovered.images.empty() && best.images.empty() && !failure.empty()) {
+      neither(face_error);
     }
     if (recovered.images.size() > best.images.size()) {
       const ViewDisagreement d = WorstViewRotationDisagreement(best, recovered);

@@ -22,6 +22,7 @@
 #include "facemvs/core/logging.h"
 #include "facemvs/core/progress.h"
 #include "facemvs/face/landmarks.h"
+#include "facemvs/morph/landmark_yaw.h"
 #include "facemvs/morph/morphable_model.h"
 
 namespace facemvs {
@@ -55,8 +56,7 @@ std::string KeyframeName(int64_t index) {
 
 struct FaceYaw::Impl {
   std::unique_ptr<LandmarkDetector> detector;
-  std::vector<cv::Point3d> mean;  // landmarks 17-67 of the model's mean face
-  std::vector<int> ids;
+  std::unique_ptr<LandmarkYaw> yaw;
 };
 
 FaceYaw::FaceYaw(const std::string& model_path) : impl_(std::make_unique<Impl>()) {
@@ -67,16 +67,7 @@ FaceYaw::FaceYaw(const std::string& model_path) : impl_(std::make_unique<Impl>()
   if (model.landmarks_ibug68.size() != 68) {
     ThrowError("The face model '", model_path, "' has no 68-landmark list; give another --model.");
   }
-  // The jaw line (0-16) follows the silhouette as the head turns: left out.
-  for (int id = 17; id < 68; ++id) {
-    const int v = model.landmarks_ibug68[id];
-    Eigen::Vector3f p = model.shape_mean.segment<3>(3 * v);
-    if (model.expression_mean.size() == model.shape_mean.size()) {
-      p += model.expression_mean.segment<3>(3 * v);
-    }
-    impl_->mean.emplace_back(p.x(), p.y(), p.z());
-    impl_->ids.push_back(id);
-  }
+  impl_->yaw = std::make_unique<LandmarkYaw>(model);
   LandmarkDetectorOptions d;
   d.max_upsample = 0;  // faces in a walk-around fill a good part of the frame
   d.box_jitter = 0;
@@ -89,21 +80,7 @@ FaceYaw::~FaceYaw() = default;
 bool FaceYaw::Estimate(const cv::Mat& bgr, double* yaw_deg) const {
   const std::vector<FaceDetection> faces = impl_->detector->Detect(bgr);
   if (faces.empty()) return false;
-  std::vector<cv::Point2d> image;
-  for (int id : impl_->ids) image.emplace_back(faces[0].points[id].x(), faces[0].points[id].y());
-  const double f = 1.2 * std::max(bgr.cols, bgr.rows);
-  const cv::Matx33d k(f, 0, 0.5 * bgr.cols, 0, f, 0.5 * bgr.rows, 0, 0, 1);
-  cv::Mat rvec, tvec;
-  if (!cv::solvePnP(impl_->mean, image, k, cv::noArray(), rvec, tvec, false, cv::SOLVEPNP_EPNP)) {
-    return false;
-  }
-  cv::solvePnP(impl_->mean, image, k, cv::noArray(), rvec, tvec, true, cv::SOLVEPNP_ITERATIVE);
-  cv::Mat r;
-  cv::Rodrigues(rvec, r);
-  const cv::Mat center = -r.t() * tvec;  // the camera in model coordinates (+Z out of the face)
-  if (center.at<double>(2) <= 0) return false;
-  *yaw_deg = std::atan2(center.at<double>(0), center.at<double>(2)) * 180 / M_PI;
-  return true;
+  return impl_->yaw->Estimate(faces[0].points, bgr.cols, bgr.rows, yaw_deg);
 }
 
 namespace {

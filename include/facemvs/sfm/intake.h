@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "facemvs/core/exif.h"
+#include "facemvs/core/landmarks_io.h"
 
 namespace facemvs {
 
@@ -34,6 +35,13 @@ struct PhotoScreen {
   std::map<std::string, int> rotation_deg;     // file name -> clockwise turn to upright
   std::map<std::string, std::string> dropped;  // file name -> why (one sentence)
   std::map<std::string, double> sharpness;     // file name -> relative to the median
+  // The face the orientation check found in each kept photo (upright, in the copy of
+  // `size` the detector saw): 68 landmarks, for a first look at where the views stand.
+  struct Face {
+    Landmarks2D points;
+    cv::Size size;
+  };
+  std::map<std::string, Face> faces;  // file name -> face
 };
 
 // `image` turned clockwise by 0, 90, 180 or 270 degrees.

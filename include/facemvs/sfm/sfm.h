@@ -72,6 +72,12 @@ struct SfmOptions {
   // for all) starts COLMAP (as a prior it refines, so image pairs are verified with the
   // essential matrix) and the face-aware recovery (instead of face.focal_guess).
   bool use_exif_focal = true;
+  // In "auto": where the faces' landmarks put neighbouring photos further apart than this
+  // (median, degrees), the face-aware recovery runs first and COLMAP only when it leaves
+  // photos unregistered. COLMAP's incremental mapper needs views every 10-15 degrees: at 20
+  // it registered none of 10 real hand-held photos of a face nor of 10 realistic renders, and
+  // spent 90 s finding so. 0: COLMAP always first.
+  double face_first_min_step_deg = 12;
   void Check() const;
 };
 
@@ -96,6 +102,10 @@ struct SfmSummary {
   // Why the face-aware recovery's poses were not kept although they registered more photos
   // ("" when they were, or were not needed).
   std::string face_rejected;
+  // The median step between neighbouring photos by their faces' landmarks (0: not measured),
+  // and why COLMAP was not run ("" when it was).
+  double face_step_deg = 0;
+  std::string colmap_skipped;
   std::map<std::string, std::string> source;
   // The photos' Exif focal length used as the start (0: none; a note says why, e.g. "2 of
   // 10 photos record none").
