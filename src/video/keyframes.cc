@@ -92,6 +92,68 @@ double Median(std::vector<double> v) {
   return v[mid];
 }
 
+// The least-squares line y = slope x + icept through the points added.
+struct LineFit {
+  double sx = 0, sy = 0, sxx = 0, sxy = 0, m = 0;
+  void Add(double x, double y) { sx += x, sy += y, sxx += x * x, sxy += x * y, m += 1; }
+  // False when the points fix no line (fewer than two, or all at one x).
+  bool Solve(double* slope, double* icept) const {
+    const double den = m * sxx - sx * sx;
+    if (m < 2 || den <= 1e-9) return false;
+    *slope = (m * sxy - sx * sy) / den;
+    *icept = (sy - *slope * sx) / m;
+    return true;
+  }
+};
+
+// Which face detections (frames `face_at`, in order) calibrate the viewpoint. Landmarks read
+// the yaw well near frontal; turned past ~45 degrees they snap to the face's outline and read
+// 10-25 degrees short and erratic, and at the end of a run such a reading has the most
+// leverage on the rate fitted there. So each run of detections (no gap above `gap_frames`) is
+// accepted outwards from its near-frontal ones: a detection joins when it lies on the line,
+// yaw against accumulated parallax, through the accepted ones within +- `window` frames on
+// its inner side; the first that does not ends its side.
+std::vector<char> YawsOnTheLine(const std::vector<int>& face_at,
+                                const std::vector<double>& flow_sum,
+                                const std::vector<FrameRecord>& frames, int gap_frames,
+                                int window) {
+  constexpr double kFrontalDeg = 20, kOffLineDeg = 6;  // degrees
+  const auto yaw = [&](long q) { return frames[face_at[q]].yaw_deg; };
+  std::vector<char> keep(face_at.size(), 1);
+  for (size_t r0 = 0; r0 < face_at.size();) {
+    size_t r1 = r0;  // [r0, r1]: one unbroken run
+    while (r1 + 1 < face_at.size() && face_at[r1 + 1] - face_at[r1] <= gap_frames) ++r1;
+    const long first = static_cast<long>(r0), last = static_cast<long>(r1);
+    r0 = r1 + 1;
+    // [lo, hi]: the near-frontal detections around the least turned one.
+    long lo = first;
+    for (long q = first; q <= last; ++q) {
+      if (std::abs(yaw(q)) < std::abs(yaw(lo))) lo = q;
+    }
+    long hi = lo;
+    while (lo > first && std::abs(yaw(lo - 1)) <= kFrontalDeg) --lo;
+    while (hi < last && std::abs(yaw(hi + 1)) <= kFrontalDeg) ++hi;
+    if (std::abs(yaw(lo)) > kFrontalDeg || hi == lo) continue;  // the run is kept as it is
+    for (long q = first; q <= last; ++q) keep[q] = q >= lo && q <= hi;
+    for (int dir : {-1, 1}) {
+      for (long q = dir < 0 ? lo - 1 : hi + 1; q >= first && q <= last; q += dir) {
+        LineFit line;
+        for (long r = q - dir; std::abs(face_at[r] - face_at[q]) <= window; r -= dir) {
+          line.Add(flow_sum[face_at[r]], yaw(r));
+          if (r == (dir > 0 ? first : last)) break;
+        }
+        double slope = 0, icept = 0;
+        if (!line.Solve(&slope, &icept) ||
+            std::abs(yaw(q) - icept - slope * flow_sum[face_at[q]]) > kOffLineDeg) {
+          break;
+        }
+        keep[q] = 1;
+      }
+    }
+  }
+  return keep;
+}
+
 double Sharpness(const cv::Mat& grey) {
   // At half the analysis size with a light pre-blur, so that sensor noise and compression
   // blocks, the same in smeared and sharp frames, do not count as detail. Motion blur smears
@@ -360,53 +422,9 @@ KeyframeSelection SelectKeyframes(const std::string& video_path, const KeyframeO
   }
   const int gap_frames = 2 * std::max(1, face_every);
   const int window = std::max(1, static_cast<int>(std::lround(1.0 * fps)));
-  // Landmarks read the yaw well near frontal; turned past ~45 degrees they snap to the face's
-  // outline and read 10-25 degrees short and erratic, and at the end of a run such a reading
-  // has the most leverage on the rate fitted there. So each run of detections is accepted
-  // outwards from its near-frontal ones: a detection joins when it lies on the line through
-  // the accepted ones within +- 1 s on its inner side; the first that does not ends its side.
   std::vector<int64_t> dropped;
   {
-    constexpr double kFrontalDeg = 20, kOffLineDeg = 6;  // degrees
-    std::vector<char> keep(face_at.size(), 1);
-    for (size_t r0 = 0; r0 < face_at.size();) {
-      size_t r1 = r0;  // [r0, r1]: one unbroken run
-      while (r1 + 1 < face_at.size() && face_at[r1 + 1] - face_at[r1] <= gap_frames) ++r1;
-      // [lo, hi]: the near-frontal detections around the least turned one.
-      auto turn = [&](long q) { return std::abs(sel.frames[face_at[q]].yaw_deg); };
-      long lo = static_cast<long>(r0);
-      for (long q = lo; q <= static_cast<long>(r1); ++q) {
-        if (turn(q) < turn(lo)) lo = q;
-      }
-      long hi = lo;
-      while (lo > static_cast<long>(r0) && turn(lo - 1) <= kFrontalDeg) --lo;
-      while (hi < static_cast<long>(r1) && turn(hi + 1) <= kFrontalDeg) ++hi;
-      if (turn(lo) <= kFrontalDeg && hi > lo) {
-        std::vector<char> in(face_at.size(), 0);
-        for (long q = lo; q <= hi; ++q) in[q] = 1;
-        for (int dir : {-1, 1}) {
-          bool open = true;
-          for (long q = dir < 0 ? lo - 1 : hi + 1;
-               open && q >= static_cast<long>(r0) && q <= static_cast<long>(r1); q += dir) {
-            double sx = 0, sy = 0, sxx = 0, sxy = 0, m = 0;
-            for (long r = q - dir; std::abs(face_at[r] - face_at[q]) <= window; r -= dir) {
-              const double x = flow_sum[face_at[r]], y = sel.frames[face_at[r]].yaw_deg;
-              sx += x, sy += y, sxx += x * x, sxy += x * y, m += 1;
-              if (r == static_cast<long>(dir > 0 ? r0 : r1)) break;
-            }
-            const double den = m * sxx - sx * sx;
-            if (m < 2 || den <= 1e-9) break;
-            const double slope = (m * sxy - sx * sy) / den, icept = (sy - slope * sx) / m;
-            const double off =
-                sel.frames[face_at[q]].yaw_deg - icept - slope * flow_sum[face_at[q]];
-            open = std::abs(off) <= kOffLineDeg;
-            in[q] = open;
-          }
-        }
-        for (size_t q = r0; q <= r1; ++q) keep[q] = in[q];
-      }
-      r0 = r1 + 1;
-    }
+    const std::vector<char> keep = YawsOnTheLine(face_at, flow_sum, sel.frames, gap_frames, window);
     std::vector<int> kept;
     for (size_t q = 0; q < face_at.size(); ++q) {
       if (keep[q]) {
@@ -436,14 +454,10 @@ KeyframeSelection SelectKeyframes(const std::string& video_path, const KeyframeO
     }
     std::vector<int> idx(face_at.begin() + a, face_at.begin() + b + 1);
     for (int pass = 0; pass < 2 && idx.size() >= 4; ++pass) {
-      double sx = 0, sy = 0, sxx = 0, sxy = 0;
-      for (int i : idx) {
-        const double x = flow_sum[i], y = sel.frames[i].yaw_deg;
-        sx += x, sy += y, sxx += x * x, sxy += x * y;
-      }
-      const double m = static_cast<double>(idx.size()), den = m * sxx - sx * sx;
-      if (den <= 1e-9) break;
-      const double slope = (m * sxy - sx * sy) / den, icept = (sy - slope * sx) / m;
+      LineFit line;
+      for (int i : idx) line.Add(flow_sum[i], sel.frames[i].yaw_deg);
+      double slope = 0, icept = 0;
+      if (!line.Solve(&slope, &icept)) break;
       if (pass == 1) {
         double lo = 1e300, hi = -1e300;
         for (int i : idx)
