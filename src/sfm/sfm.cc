@@ -264,13 +264,16 @@ ViewDisagreement WorstViewRotationDisagreement(const SparseModel& a, const Spars
 }
 
 // The median step (degrees) between photos neighbouring in their faces' yaw; 0 with fewer
-// than 3 faces.
+// than 3 faces or a model without a 68-landmark list (COLMAP then runs first, as before; the
+// face-aware recovery says what is wrong with the model if it is needed).
 static double MedianFaceStepDeg(const PhotoScreen& screen, const std::string& model_path) {
   if (screen.faces.size() < 3) return 0;
   MorphableModelOptions mo;
   mo.max_identity_modes = 0;
   mo.max_expression_modes = 0;
-  const LandmarkYaw yaw(LoadMorphableModel(model_path, mo));
+  const MorphableModel model = LoadMorphableModel(model_path, mo);
+  if (model.landmarks_ibug68.size() != kNumLandmarks) return 0;
+  const LandmarkYaw yaw(model);
   std::vector<double> yaws;
   for (const auto& [name, face] : screen.faces) {
     double deg = 0;
