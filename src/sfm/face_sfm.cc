@@ -41,6 +41,9 @@ void FaceSfmOptions::Check() const {
   if (!(epipolar_px > 0 && max_reprojection_px > 0))
     ThrowError("Pixel thresholds must be positive.");
   if (max_features < 100) ThrowError("At least 100 SIFT features per view are needed.");
+  if (!(register_share >= 0 && register_share <= 1)) {
+    ThrowError("The share of the best-seen view's points a view registers by must be 0 to 1.");
+  }
   if (!(landmark_init_max_yaw_deg >= 0 && landmark_init_max_yaw_deg <= 180)) {
     ThrowError("The largest yaw a view starts from its landmarks at must be 0 to 180 degrees.");
   }
@@ -430,9 +433,11 @@ class FaceSfm {
     }
   }
 
-  // Views without a pose: PnP from their features' tracks with triangulated points.
+  // Views without a pose: PnP from their features' tracks with triangulated points. Only the
+  // views seeing at least register_share of the best-seen one's points register in a round;
+  // the others wait for the points the new views triangulate (if none of those registers, all
+  // are tried).
   int RegisterByFeatures() {
-    int added = 0;
     std::vector<std::vector<std::pair<int, Eigen::Vector3d>>> corr(views_.size());
     for (const Track& t : tracks_) {
       if (!t.triangulated) continue;
@@ -440,9 +445,24 @@ class FaceSfm {
         if (!views_[v].registered) corr[v].emplace_back(f, t.point);
       }
     }
+    size_t best = 0;
+    for (size_t i = 0; i < views_.size(); ++i) {
+      if (!views_[i].registered) best = std::max(best, corr[i].size());
+    }
+    const int share = static_cast<int>(std::ceil(o_.register_share * best));
+    int added = RegisterFromCorrespondences(corr, std::max(o_.min_pnp_inliers, share));
+    if (added == 0 && share > o_.min_pnp_inliers) {
+      added = RegisterFromCorrespondences(corr, o_.min_pnp_inliers);
+    }
+    return added;
+  }
+
+  int RegisterFromCorrespondences(
+      const std::vector<std::vector<std::pair<int, Eigen::Vector3d>>>& corr, int min_points) {
+    int added = 0;
     for (size_t i = 0; i < views_.size(); ++i) {
       View& v = views_[i];
-      if (v.registered || static_cast<int>(corr[i].size()) < o_.min_pnp_inliers) continue;
+      if (v.registered || static_cast<int>(corr[i].size()) < min_points) continue;
       std::vector<cv::Point3d> object;
       std::vector<cv::Point2d> image;
       for (const auto& [f, p] : corr[i]) {
@@ -455,7 +475,8 @@ class FaceSfm {
       v.registered = true;
       v.source = "features";
       ++added;
-      LogInfo("face sfm: ", v.name, " registered by ", inliers, " feature points");
+      LogInfo("face sfm: ", v.name, " registered by ", inliers, " of ", corr[i].size(),
+              " feature points");
     }
     return added;
   }
@@ -775,7 +796,7 @@ SparseModel RecoverCamerasFromFace(const std::string& images_dir,
   sfm.Adjust(/*with_features=*/false, /*refine_focal=*/false);
   sfm.MatchAndBuildTracks(/*guided=*/false);
   const bool refine_focal = calibration == nullptr && o.refine_focal;
-  for (int round = 0; round < 20; ++round) {
+  for (int round = 0; round < 100; ++round) {
     sfm.TriangulateTracks();
     sfm.Adjust(/*with_features=*/true, refine_focal);
     sfm.TriangulateTracks();

@@ -183,8 +183,10 @@ TEST(FaceSfm, RealisticTwentyFourViews) {
   std::sort(errors.begin(), errors.end());
   std::printf("realistic 24: rotation median %.3f deg, 22nd %.3f, max %.3f\n", errors[12],
               errors[21], errors[23]);
-  EXPECT_LE(errors[12], 0.3);
-  EXPECT_LE(errors[21], 1.5);  // at most two views beyond
+  // Registered all at once, an end view seen by 50 points came out 38 degrees off and took two
+  // neighbours with it (2 of 5 runs); the best-seen first, all 24 were within 0.45 degrees.
+  EXPECT_LE(errors[12], 0.2);
+  EXPECT_LE(errors[23], 1.0);
   if (!HasFailure()) fs::remove_all(dir);
 }
 

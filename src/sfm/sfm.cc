@@ -642,13 +642,14 @@ SfmSummary RunSfm(const SfmOptions& o) {
       // Checked against the face's poses, or COLMAP's own when those were not kept.
       const double disagreement =
           RelativeRotationDisagreementDeg(second, summary.face_rejected.empty() ? recovered : best);
-      if (second.images.size() > best.images.size() && disagreement <= 2.0) {
+      if (second.images.size() > best.images.size() &&
+          disagreement <= o.max_view_disagreement_deg) {
         best = std::move(second);
         summary.features = "affine";
         summary.method = "colmap";
         keep_colmap();
         failure.clear();
-      } else if (disagreement > 2.0) {
+      } else if (disagreement > o.max_view_disagreement_deg) {
         LogWarning("sfm: COLMAP with affine features registered ", second.images.size(),
                    " photos, but its poses disagree with the face's by ", disagreement,
                    " degrees; kept the face's");

@@ -49,6 +49,13 @@ struct FaceSfmOptions {
   int min_pair_inliers = 15;       // a verified image pair
   double max_reprojection_px = 3;  // feature observations beyond are dropped
   int min_pnp_inliers = 25;        // to register a view without landmarks
+  // A round registers by features only the views that see at least this share of the points
+  // the best-seen view sees; the rest wait for the points those add (COLMAP's next-best-view
+  // order, in batches). All at once (0), a view at the end of 24 realistic views seen by 35 of
+  // 50 points came out 38 degrees off and the points it triangulated pulled two neighbours
+  // 20-54 degrees away (2 of 5 runs); with 0.5 all 24 were within 0.45 degrees in 4 of 4 runs,
+  // registered by 211 of 297 points. 10 realistic views: 0.174 degrees either way.
+  double register_share = 0.5;
   int min_pnp_landmarks = 20;      // landmark inliers to initialize a view
   // Views whose landmarks put them turned further than this from frontal (and all but the two
   // least turned) start from their features, from their landmarks only when features cannot

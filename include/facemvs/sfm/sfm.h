@@ -66,7 +66,8 @@ struct SfmOptions {
   // The face-aware recovery's poses replace a partial COLMAP model only when every view both
   // hold agrees to this many degrees: landmark poses of strongly turned views can be 10-60
   // degrees off while still registering (24 realistic views, the last seven), and COLMAP's
-  // poses of the others are then lost for more views of worse ones.
+  // poses of the others are then lost for more views of worse ones. COLMAP's second run with
+  // affine features replaces the first model only within this of it, or of the face's poses.
   double max_view_disagreement_deg = 2;
   // Without a calibration, the focal length the photos' Exif records (one 35 mm equivalent
   // for all) starts COLMAP (as a prior it refines, so image pairs are verified with the
