@@ -907,6 +907,10 @@ void AddRun(CLI::App& app) {
   cmd->add_option("--eval-masks", o->eval_masks_dir, "Masks (NAME.png) for image figures");
   cmd->add_option("--max-image-size", o->max_image_size, "Longer image side, px")
       ->capture_default_str();
+  cmd->add_option("--depth-mask-region", o->depth_mask_region,
+                  "The model's region the depth maps cover (face: with sides, ears, neck and "
+                  "scalp; face_narrow: the region measured)")
+      ->capture_default_str();
   cmd->footer(PipelineStagesHelp());
   cmd->callback([=]() {
     std::error_code ec;

@@ -390,6 +390,7 @@ std::string RunMask(RunContext& c) {
   MaskStageOptions m;
   m.workspace = c.o.workspace;
   m.model_path = c.model_path;
+  m.model_region = c.o.depth_mask_region;
   const MaskSummary s = RunMaskStage(m);
   return s.from_model || c.model_path.empty()
              ? ""
@@ -421,7 +422,7 @@ std::string RunHoldout(RunContext& c) {
   };
   const size_t total = rest.images.size();
   if (FileExists(c.at("landmarks3d.txt"))) {
-    MaskStageOptions m;
+    MaskStageOptions m;  // the measured region: the narrow face, whatever the depth used
     m.workspace = c.o.workspace;
     m.model_path = c.model_path;
     m.sparse_dir = c.at("eval/cameras_holdout");
@@ -614,7 +615,7 @@ const std::vector<StageSpec>& Stages() {
        RunLandmarks},
       {"mask", "face masks from the model's face region or the landmark hull -> masks/",
        [](const RunContext& c) -> nlohmann::json {
-         return {{"model", c.model_path}};
+         return {{"model", c.model_path}, {"region", c.o.depth_mask_region}};
        },
        [](const RunContext& c) -> Paths { return {c.at("landmarks3d.txt")}; },
        [](const RunContext& c) -> Paths { return {c.at("masks")}; }, NeedsLandmarks, RunMask},
@@ -744,6 +745,11 @@ void RunOptions::Check() const {
     ThrowError("--cameras-from import needs --import (a COLMAP model folder or transforms.json).");
   }
   if (holdout < 0 || holdout == 1) ThrowError("--holdout must be 0 (none) or at least 2.");
+  if (depth_mask_region != "face" && depth_mask_region != "face_narrow" &&
+      depth_mask_region != "head_and_neck") {
+    ThrowError("--depth-mask-region must be face, face_narrow or head_and_neck, not '",
+               depth_mask_region, "'.");
+  }
   const auto& stages = PipelineStages();
   for (const std::string* s : {&from_stage, &to_stage}) {
     if (!s->empty() && std::find(stages.begin(), stages.end(), *s) == stages.end()) {

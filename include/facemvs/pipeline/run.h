@@ -35,6 +35,12 @@ struct RunOptions {
   std::string reference_cameras;
   std::string eval_masks_dir;   // masks for image figures (default: the render's coverage)
   int max_image_size = 1600;
+  // The model's region the depth maps are computed on (the masks stage; the held-out views
+  // are measured on face_narrow and its forehead whatever this is). "face" adds the sides,
+  // ears, neck and scalp: on 10 realistic photos of the scan the side views then reach the
+  // strip along the jaw that the frontal view's face ends in: mesh recall at 1 mm 0.836 ->
+  // 0.857, held-out coverage 87.7 -> 90.9 %, depth 37 -> 57 s; the demo 0.903 -> 0.978.
+  std::string depth_mask_region = "face";
   // The facemvs binary. When set, the mesh stage runs as a child process: CGAL's advancing
   // front orders some of its work by memory address, so the same cloud meshed in a process
   // whose heap earlier stages have used can come out differently; a fresh process started
