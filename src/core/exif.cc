@@ -60,6 +60,8 @@ class Tiff {
     const size_t unit = type == kShort ? 2 : type == kLong ? 4 : type == kRational ? 8 : 1;
     if (count > n_ / unit) return false;
     if (unit * count <= 4) {
+      // The entry's own field: an entry cut off by the end of the block holds none.
+      if (field + unit * count > n_) return false;
       *at = field;
       return true;
     }
