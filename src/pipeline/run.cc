@@ -422,9 +422,10 @@ std::string RunHoldout(RunContext& c) {
   };
   const size_t total = rest.images.size();
   if (FileExists(c.at("landmarks3d.txt"))) {
-    MaskStageOptions m;  // the measured region: the narrow face, whatever the depth used
+    MaskStageOptions m;
     m.workspace = c.o.workspace;
     m.model_path = c.model_path;
+    m.model_region = "face_narrow";  // the measured region, whatever the depth maps covered
     m.sparse_dir = c.at("eval/cameras_holdout");
     m.out_dir = c.at("eval/masks");
     m.require_any = false;
