@@ -260,34 +260,61 @@ std::string FormatPercent(double factor) {
   return (percent >= 0 ? "+" : "") + std::to_string(percent) + "%";
 }
 
-// Fills texels outside the covered set from their covered neighbours, ring by ring.
+// Fills texels outside the covered set from their covered neighbours, ring by ring: each ring
+// gives an empty texel next to a covered one the mean of its covered 3x3 neighbours. Only the
+// front is visited (an atlas of 5376^2 texels would otherwise be swept and copied whole per ring).
 void Dilate(cv::Mat* color, cv::Mat* valid, int rings) {
-  for (int it = 0; it < rings; ++it) {
-    cv::Mat validf, sum, count;
-    valid->convertTo(validf, CV_32F, 1.0 / 255);
-    cv::Mat weighted;
-    cv::Mat channels[3];
-    cv::split(*color, channels);
-    for (auto& ch : channels) ch = ch.mul(validf);
-    cv::merge(channels, 3, weighted);
-    cv::boxFilter(weighted, sum, -1, cv::Size(3, 3), cv::Point(-1, -1), false);
-    cv::boxFilter(validf, count, -1, cv::Size(3, 3), cv::Point(-1, -1), false);
-    bool changed = false;
-    for (int y = 0; y < color->rows; ++y) {
-      uint8_t* vr = valid->ptr<uint8_t>(y);
-      const float* cr = count.ptr<float>(y);
-      const cv::Vec3f* sr = sum.ptr<cv::Vec3f>(y);
-      cv::Vec3f* out = color->ptr<cv::Vec3f>(y);
-      for (int x = 0; x < color->cols; ++x) {
-        if (vr[x] || cr[x] < 0.5f) continue;
-        out[x] = sr[x] / cr[x];
-        vr[x] = 254;  // newly filled: becomes a source in the next ring
-        changed = true;
+  const int rows = valid->rows, cols = valid->cols;
+  constexpr uint8_t kQueued = 1;  // empty, already on the next ring's front
+  std::vector<int> front;
+  const auto enqueue_neighbours = [&](int y, int x, std::vector<int>* out) {
+    for (int dy = -1; dy <= 1; ++dy) {
+      const int yy = y + dy;
+      if (yy < 0 || yy >= rows) continue;
+      uint8_t* vr = valid->ptr<uint8_t>(yy);
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int xx = x + dx;
+        if (xx < 0 || xx >= cols || vr[xx] != 0) continue;
+        vr[xx] = kQueued;
+        out->push_back(yy * cols + xx);
       }
     }
-    *valid = *valid > 0;
-    if (!changed) break;
+  };
+  for (int y = 0; y < rows; ++y) {
+    const uint8_t* vr = valid->ptr<uint8_t>(y);
+    for (int x = 0; x < cols; ++x) {
+      if (vr[x] > kQueued) enqueue_neighbours(y, x, &front);
+    }
   }
+  std::vector<cv::Vec3f> values;
+  for (int ring = 0; ring < rings && !front.empty(); ++ring) {
+    // Read every value of the ring before writing any, so a ring only grows from the last.
+    values.resize(front.size());
+    for (size_t i = 0; i < front.size(); ++i) {
+      const int y = front[i] / cols, x = front[i] % cols;
+      cv::Vec3f sum(0, 0, 0);
+      int count = 0;
+      for (int yy = std::max(0, y - 1); yy <= std::min(rows - 1, y + 1); ++yy) {
+        const uint8_t* vr = valid->ptr<uint8_t>(yy);
+        const cv::Vec3f* cr = color->ptr<cv::Vec3f>(yy);
+        for (int xx = std::max(0, x - 1); xx <= std::min(cols - 1, x + 1); ++xx) {
+          if (vr[xx] > kQueued) sum += cr[xx], ++count;
+        }
+      }
+      values[i] = sum / static_cast<float>(std::max(count, 1));
+    }
+    for (size_t i = 0; i < front.size(); ++i) {
+      const int y = front[i] / cols, x = front[i] % cols;
+      color->at<cv::Vec3f>(y, x) = values[i];
+      valid->at<uint8_t>(y, x) = 255;
+    }
+    std::vector<int> next;
+    if (ring + 1 < rings) {
+      for (int idx : front) enqueue_neighbours(idx / cols, idx % cols, &next);
+    }
+    front.swap(next);
+  }
+  for (int idx : front) valid->at<uint8_t>(idx / cols, idx % cols) = 0;  // queued, never filled
 }
 
 // Fills the texels where `valid` is 0 with a smooth interpolation of the valid ones
