@@ -275,6 +275,11 @@ void MaskStageOptions::Check() const {
   if (!(model_max_yaw_deg > 0 && model_max_yaw_deg <= 180)) {
     ThrowError("The model mask's maximum yaw must be 0 to 180 degrees.");
   }
+  if (std::find(kModelRegionNames.begin(), kModelRegionNames.end(), model_region) ==
+      kModelRegionNames.end()) {
+    ThrowError("mask: --region must be face, face_narrow or head_and_neck, not '", model_region,
+               "'.");
+  }
   mask.Check();
 }
 
@@ -292,7 +297,13 @@ struct ModelRegion {
 ModelRegion FitModelRegion(const MaskStageOptions& o, const std::string& landmarks_path) {
   const MorphableModel model = LoadMorphableModel(o.model_path);
   std::string region = o.model_region;
-  if (!model.regions.count(region)) region = "face";
+  if (!model.regions.count(region)) {
+    region = "face";
+    if (model.regions.count(region)) {
+      LogWarning("mask: the morphable model '", o.model_path, "' has no '", o.model_region,
+                 "' region; its 'face' region masks the photos instead.");
+    }
+  }
   if (!model.regions.count(region)) {
     ThrowError("mask: the morphable model '", o.model_path, "' has no '", o.model_region,
                "' or 'face' region; pass a model with one or leave --model out.");

@@ -194,7 +194,7 @@ MorphableModel LoadMorphableModel(const std::string& path, const MorphableModelO
       if (id < 0 || id >= nv) Malformed(f, "landmarks/ibug68", StrCat("holds vertex id ", id));
     }
   }
-  for (const char* region : {"face", "face_narrow", "head_and_neck"}) {
+  for (const char* region : kModelRegionNames) {
     const std::string name = std::string("regions/") + region;
     if (!f.Has(name)) continue;
     const auto range = f.Read<int>(name, &dims);

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <array>
 #include <cstdint>
 #include <map>
 #include <string>
@@ -21,6 +22,11 @@ struct MorphableModelOptions {
   int max_expression_modes = -1;
   void Check() const;
 };
+
+// The vertex regions a model file may hold (regions/NAME, a [first, last) id range): "face"
+// (with the sides, ears, neck and scalp), "face_narrow" (without them), "head_and_neck".
+inline constexpr std::array<const char*, 3> kModelRegionNames = {"face", "face_narrow",
+                                                                 "head_and_neck"};
 
 struct MorphableModel {
   Eigen::VectorXf shape_mean;          // 3N, metres
