@@ -7,12 +7,14 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <memory>
 #include <numeric>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <set>
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
@@ -46,6 +48,9 @@ void FaceSfmOptions::Check() const {
   }
   if (!(landmark_init_max_yaw_deg >= 0 && landmark_init_max_yaw_deg <= 180)) {
     ThrowError("The largest yaw a view starts from its landmarks at must be 0 to 180 degrees.");
+  }
+  if (!(landmark_check_max_deg > 0 && landmark_check_max_deg <= 180)) {
+    ThrowError("The landmark poses' agreement with the features must be 0 to 180 degrees.");
   }
 }
 
@@ -321,6 +326,8 @@ class FaceSfm {
     std::sort(by_yaw.begin(), by_yaw.end());
     for (size_t k = 0; k < by_yaw.size(); ++k) {
       View& v = views_[by_yaw[k].second];
+      LogDebug("face sfm: ", v.name, ": its landmarks put it ", by_yaw[k].first,
+               " degrees from the face's front");
       if (by_yaw[k].first <= o_.landmark_init_max_yaw_deg || k < 2) {
         v.registered = true;
         v.source = "landmarks";
@@ -329,6 +336,84 @@ class FaceSfm {
         std::copy(v.pose, v.pose + 6, v.landmark_pose);
       }
     }
+  }
+
+  // The views placed by their landmarks, checked against each other's features: a pair's
+  // relative rotation from its verified matches (essential matrix) must agree with the one
+  // their landmark poses give within landmark_check_max_deg. The views agreeing with the
+  // agreeing pair of most matches are kept; the others are deferred (features first, their
+  // landmarks only if features cannot place them). Returns how many were deferred; none
+  // without an agreeing pair.
+  int DeferDisagreeingLandmarkViews() {
+    std::vector<int> placed;
+    for (size_t i = 0; i < views_.size(); ++i) {
+      if (views_[i].registered && views_[i].source == "landmarks")
+        placed.push_back(static_cast<int>(i));
+    }
+    if (placed.size() < 2) return 0;
+    std::map<std::pair<int, int>, std::vector<std::pair<int, int>>> shared;  // (a, b) -> features
+    for (const Track& t : tracks_) {
+      for (const auto& [a, fa] : t.observations) {
+        for (const auto& [b, fb] : t.observations) {
+          if (a < b && views_[a].registered && views_[b].registered)
+            shared[{a, b}].emplace_back(fa, fb);
+        }
+      }
+    }
+    std::map<std::pair<int, int>, int> agreeing;  // pair -> matches, for the pairs that agree
+    for (const auto& [pair, matches] : shared) {
+      if (static_cast<int>(matches.size()) < o_.min_pair_inliers) continue;
+      const View &a = views_[pair.first], &b = views_[pair.second];
+      std::vector<cv::Point2d> pa, pb;
+      for (const auto& [fa, fb] : matches) {
+        pa.emplace_back(a.features[fa].x(), a.features[fa].y());
+        pb.emplace_back(b.features[fb].x(), b.features[fb].y());
+      }
+      cv::Mat inlier;
+      const cv::Mat e =
+          cv::findEssentialMat(pa, pb, K(), cv::RANSAC, 0.999, o_.epipolar_px * Scale(), inlier);
+      if (e.rows != 3 || e.cols != 3) continue;
+      cv::Mat r, t;
+      if (cv::recoverPose(e, pa, pb, K(), r, t, inlier) < o_.min_pair_inliers) continue;
+      Eigen::Matrix3d r_features;
+      cv::cv2eigen(r, r_features);
+      const Eigen::Matrix3d r_landmarks =
+          (b.CamFromWorld() * a.CamFromWorld().Inverse()).rotation.toRotationMatrix();
+      const double deg =
+          Eigen::AngleAxisd(r_features * r_landmarks.transpose()).angle() * 180 / M_PI;
+      LogDebug("face sfm: ", a.name, " and ", b.name, ": their features turn them ",
+               Eigen::AngleAxisd(r_features).angle() * 180 / M_PI, " degrees, their landmarks ",
+               Eigen::AngleAxisd(r_landmarks).angle() * 180 / M_PI, " (", deg, " apart, ",
+               matches.size(), " matches)");
+      if (deg <= o_.landmark_check_max_deg) agreeing[pair] = static_cast<int>(matches.size());
+    }
+    if (agreeing.empty()) return 0;
+    const auto seeds =
+        std::max_element(agreeing.begin(), agreeing.end(), [](const auto& x, const auto& y) {
+          return x.second < y.second;
+        })->first;
+    std::set<int> kept{seeds.first, seeds.second};
+    for (bool grew = true; grew;) {
+      grew = false;
+      for (const auto& [pair, n] : agreeing) {
+        const bool a = kept.count(pair.first), b = kept.count(pair.second);
+        if (a != b) kept.insert(a ? pair.second : pair.first), grew = true;
+      }
+    }
+    int deferred = 0;
+    for (int i : placed) {
+      if (kept.count(i)) continue;
+      View& v = views_[i];
+      v.registered = false;
+      v.source.clear();
+      v.landmark_pose_deferred = true;
+      std::copy(v.pose, v.pose + 6, v.landmark_pose);
+      LogInfo("face sfm: ", v.name,
+              ": its landmark pose disagrees with the other views' "
+              "features; trying its features first");
+      ++deferred;
+    }
+    return deferred;
   }
 
   // Deferred views that their features could not place: registered from their landmarks.
@@ -602,6 +687,39 @@ class FaceSfm {
     return model;
   }
 
+  // Everything after the landmark poses and the first matching: registration round by
+  // round, then the final adjustments.
+  void Reconstruct(bool refine_focal) {
+    Adjust(/*with_features=*/false, /*refine_focal=*/false);
+    for (int round = 0; round < 100; ++round) {
+      TriangulateTracks();
+      Adjust(/*with_features=*/true, refine_focal);
+      TriangulateTracks();
+      FilterTracks();
+      if (RegisterByFeatures() == 0 && RegisterDeferredByLandmarks() == 0) break;
+    }
+    // Once every view has a pose, matches found again under the epipolar geometry make longer
+    // tracks than the first, RANSAC-verified ones.
+    Adjust(/*with_features=*/true, refine_focal);
+    if (o_.guided_matching) {
+      MatchAndBuildTracks(/*guided=*/true);
+      TriangulateTracks();
+      Adjust(/*with_features=*/true, refine_focal);
+    }
+    TriangulateTracks();
+    FilterTracks();
+    Adjust(/*with_features=*/true, refine_focal);
+  }
+
+  int NumRegistered() const {
+    return static_cast<int>(
+        std::count_if(views_.begin(), views_.end(), [](const View& v) { return v.registered; }));
+  }
+  int NumTriangulated() const {
+    return static_cast<int>(std::count_if(tracks_.begin(), tracks_.end(),
+                                          [](const Track& t) { return t.triangulated; }));
+  }
+
   double FocalScale() const { return focal_scale_; }
 
  private:
@@ -793,36 +911,36 @@ SparseModel RecoverCamerasFromFace(const std::string& images_dir,
                "about 40 degrees).");
   }
   sfm.InitializeFromLandmarks();
-  sfm.Adjust(/*with_features=*/false, /*refine_focal=*/false);
   sfm.MatchAndBuildTracks(/*guided=*/false);
   const bool refine_focal = calibration == nullptr && o.refine_focal;
-  for (int round = 0; round < 100; ++round) {
-    sfm.TriangulateTracks();
-    sfm.Adjust(/*with_features=*/true, refine_focal);
-    sfm.TriangulateTracks();
-    sfm.FilterTracks();
-    if (sfm.RegisterByFeatures() == 0 && sfm.RegisterDeferredByLandmarks() == 0) break;
+  // Two hypotheses when a landmark pose disagrees with the features: as detected (the
+  // adjustment often turns a pose 30 degrees off into place), and with those views placed by
+  // their features first (a detector that put a view 50 degrees round at 10 made it a seed,
+  // and the views registered from it came out as far off, self-consistently). The one that
+  // registers more views, then triangulates more points, is kept.
+  FaceSfm checked = sfm;
+  const bool two = checked.DeferDisagreeingLandmarkViews() > 0;
+  sfm.Reconstruct(refine_focal);
+  const FaceSfm* best = &sfm;
+  if (two) {
+    checked.Reconstruct(refine_focal);
+    const auto score = [](const FaceSfm& h) {
+      return std::make_pair(h.NumRegistered(), h.NumTriangulated());
+    };
+    LogInfo("face sfm: with the landmark poses as detected ", sfm.NumRegistered(), " views and ",
+            sfm.NumTriangulated(), " points; with the disagreeing ones placed by features ",
+            checked.NumRegistered(), " views and ", checked.NumTriangulated(), " points");
+    if (score(checked) > score(sfm)) best = &checked;
   }
-  // Once every view has a pose, matches found again under the epipolar geometry make longer
-  // tracks than the first, RANSAC-verified ones.
-  sfm.Adjust(/*with_features=*/true, refine_focal);
-  if (o.guided_matching) {
-    sfm.MatchAndBuildTracks(/*guided=*/true);
-    sfm.TriangulateTracks();
-    sfm.Adjust(/*with_features=*/true, refine_focal);
-  }
-  sfm.TriangulateTracks();
-  sfm.FilterTracks();
-  sfm.Adjust(/*with_features=*/true, refine_focal);
   // The written camera: the calibration, or the refined pinhole.
   Camera out = camera;
   if (!calibration) {
     Intrinsics k = camera.GetIntrinsics();
-    k.fx *= sfm.FocalScale(), k.fy *= sfm.FocalScale();
+    k.fx *= best->FocalScale(), k.fy *= best->FocalScale();
     out = Camera::Create(CameraModel::kSimplePinhole, camera.width, camera.height, k);
   }
   FaceSfmSummary s;
-  const SparseModel model = sfm.ToModel(out, &s);
+  const SparseModel model = best->ToModel(out, &s);
   s.focal_px = out.GetIntrinsics().fx;
   if (model.images.size() < 2) {
     ThrowError("sfm: face-aware recovery registered ", model.images.size(), " of ", names.size(),

@@ -190,6 +190,49 @@ TEST(FaceSfm, RealisticTwentyFourViews) {
   if (!HasFailure()) fs::remove_all(dir);
 }
 
+// 10 realistic photos (1600x1200) of two 3DMM identities, cameras from the face alone. On
+// both, the detector put the view 50 degrees round at 10-12 degrees from the front, a seed;
+// it came out 50 and 27 degrees off, and on the first the two views registered from it 95
+// and 118, consistently with each other. Its landmark pose disagreeing with the features
+// (essential matrix) by 49-66 degrees, the recovery also tries it placed by features first
+// and keeps the reconstruction with more points: all 10 within 0.5 degrees on both.
+TEST(FaceSfm, RealisticModelIdentities) {
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
+  for (const uint32_t identity : {1u, 2u}) {
+    const std::string name = "identity " + std::to_string(identity);
+    const fs::path dir = fs::temp_directory_path() /
+                         ("facemvs_face_sfm_realistic_identity" + std::to_string(identity));
+    SynthOptions o;
+    o.out_dir = dir.string();
+    o.views = 10;
+    o.width = 1600, o.height = 1200;
+    o.calibration_views = 0;
+    o.seed = identity;
+    o.MakeRealistic();
+    RunSynth(o, ModelSubject(identity));
+    SfmOptions so;
+    so.images_dir = (dir / "images").string();
+    so.workspace = (dir / "ws").string();
+    so.init = "landmarks";
+    so.face.model_path = ModelPath();
+    const SfmSummary s = RunSfm(so);
+    EXPECT_EQ(s.registered, 10) << name;
+    std::vector<double> errors;
+    for (const auto& [view, deg] :
+         ViewRotationDisagreementsDeg(ReadSparseModelText((dir / "ws/sparse").string()),
+                                      ReadSparseModelText((dir / "sparse").string()))) {
+      errors.push_back(deg);
+    }
+    ASSERT_EQ(errors.size(), 10u) << name;
+    std::sort(errors.begin(), errors.end());
+    std::printf("realistic %s: rotation median %.3f deg, max %.3f\n", name.c_str(), errors[5],
+                errors[9]);
+    EXPECT_LE(errors[5], 0.3) << name;
+    EXPECT_LE(errors[9], 1.0) << name;
+    if (!HasFailure()) fs::remove_all(dir);
+  }
+}
+
 // Bad detections: 5 % of all detected landmarks moved by 20 px in a random direction.
 TEST(FaceSfm, PerturbedLandmarks) {
   ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();

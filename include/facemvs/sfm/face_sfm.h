@@ -64,6 +64,12 @@ struct FaceSfmOptions {
   // there (all views registered, median 10.6 degrees off); with 20: all within 0.47 degrees,
   // median 0.13 (35: three views 11-29 degrees off). 10 realistic views: 0.17 -> 0.18.
   double landmark_init_max_yaw_deg = 20;
+  // Two views placed by their landmarks agree when the relative rotation their verified
+  // matches give (essential matrix) is within this of their landmark poses'. A disagreeing
+  // view is tried both ways: as placed, and placed by features first. Essential-matrix
+  // rotations were 2-16 degrees off on 10 realistic views (20 degrees apart); a view 50 degrees
+  // round whose landmarks put it near frontal disagreed by 49-66.
+  double landmark_check_max_deg = 20;
   int threads = -1;
   void Check() const;
 };
