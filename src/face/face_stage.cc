@@ -275,8 +275,7 @@ void MaskStageOptions::Check() const {
   if (!(model_max_yaw_deg > 0 && model_max_yaw_deg <= 180)) {
     ThrowError("The model mask's maximum yaw must be 0 to 180 degrees.");
   }
-  if (std::find(kModelRegionNames.begin(), kModelRegionNames.end(), model_region) ==
-      kModelRegionNames.end()) {
+  if (!IsModelRegionName(model_region)) {
     ThrowError("mask: --region must be face, face_narrow or head_and_neck, not '", model_region,
                "'.");
   }

@@ -746,8 +746,7 @@ void RunOptions::Check() const {
     ThrowError("--cameras-from import needs --import (a COLMAP model folder or transforms.json).");
   }
   if (holdout < 0 || holdout == 1) ThrowError("--holdout must be 0 (none) or at least 2.");
-  if (std::find(kModelRegionNames.begin(), kModelRegionNames.end(), depth_mask_region) ==
-      kModelRegionNames.end()) {
+  if (!IsModelRegionName(depth_mask_region)) {
     ThrowError("--depth-mask-region must be face, face_narrow or head_and_neck, not '",
                depth_mask_region, "'.");
   }

@@ -146,6 +146,35 @@ TEST(FaceSfm, SharedScanWhereColmapFails) {
   RecoversWhereColmapFails("scan", LoadMeshSubject(ScanPath()));
 }
 
+// A realistic capture (1600x1200: a room, sheen, motion, JPEG) of `subject` in `dir`, cameras
+// from the face alone; the views' rotation errors, sorted, each under the frame rotation most
+// views agree with (one misplaced view does not move the others' figures).
+std::vector<double> RealisticRotationErrors(const fs::path& dir, int views, uint32_t seed,
+                                            const SynthSubject& subject, SfmSummary* summary) {
+  SynthOptions o;
+  o.out_dir = dir.string();
+  o.views = views;
+  o.width = 1600, o.height = 1200;
+  o.calibration_views = 0;
+  o.seed = seed;
+  o.MakeRealistic();
+  RunSynth(o, subject);
+  SfmOptions so;
+  so.images_dir = (dir / "images").string();
+  so.workspace = (dir / "ws").string();
+  so.init = "landmarks";
+  so.face.model_path = ModelPath();
+  *summary = RunSfm(so);
+  std::vector<double> errors;
+  for (const auto& [name, deg] :
+       ViewRotationDisagreementsDeg(ReadSparseModelText((dir / "ws/sparse").string()),
+                                    ReadSparseModelText((dir / "sparse").string()))) {
+    errors.push_back(deg);
+  }
+  std::sort(errors.begin(), errors.end());
+  return errors;
+}
+
 // 24 realistic photos of the scan (1600x1200: a room, sheen, motion, JPEG), cameras from the
 // face alone. Landmark poses of turned views were up to 49 degrees off, and starting from them
 // left seven views 10-63 degrees off (median 10.6). Starting from the near-frontal ones: all
@@ -156,31 +185,11 @@ TEST(FaceSfm, RealisticTwentyFourViews) {
   ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   if (!FileExists(ScanPath())) GTEST_SKIP() << "shared scan not found at " << ScanPath();
   const fs::path dir = fs::temp_directory_path() / "facemvs_face_sfm_realistic24";
-  SynthOptions o;
-  o.out_dir = dir.string();
-  o.views = 24;
-  o.width = 1600, o.height = 1200;
-  o.calibration_views = 0;
-  o.seed = 3;
-  o.MakeRealistic();
-  RunSynth(o, LoadMeshSubject(ScanPath()));
-  SfmOptions so;
-  so.images_dir = (dir / "images").string();
-  so.workspace = (dir / "ws").string();
-  so.init = "landmarks";
-  so.face.model_path = ModelPath();
-  const SfmSummary s = RunSfm(so);
+  SfmSummary s;
+  const std::vector<double> errors =
+      RealisticRotationErrors(dir, 24, 3, LoadMeshSubject(ScanPath()), &s);
   EXPECT_EQ(s.registered, 24);
-  // Per view, under the frame rotation most views agree with: one misplaced view does not move
-  // the others' figures.
-  std::vector<double> errors;
-  for (const auto& [name, deg] :
-       ViewRotationDisagreementsDeg(ReadSparseModelText((dir / "ws/sparse").string()),
-                                    ReadSparseModelText((dir / "sparse").string()))) {
-    errors.push_back(deg);
-  }
   ASSERT_EQ(errors.size(), 24u);
-  std::sort(errors.begin(), errors.end());
   std::printf("realistic 24: rotation median %.3f deg, 22nd %.3f, max %.3f\n", errors[12],
               errors[21], errors[23]);
   // Registered all at once, an end view seen by 50 points came out 38 degrees off and took two
@@ -202,29 +211,11 @@ TEST(FaceSfm, RealisticModelIdentities) {
     const std::string name = "identity " + std::to_string(identity);
     const fs::path dir = fs::temp_directory_path() /
                          ("facemvs_face_sfm_realistic_identity" + std::to_string(identity));
-    SynthOptions o;
-    o.out_dir = dir.string();
-    o.views = 10;
-    o.width = 1600, o.height = 1200;
-    o.calibration_views = 0;
-    o.seed = identity;
-    o.MakeRealistic();
-    RunSynth(o, ModelSubject(identity));
-    SfmOptions so;
-    so.images_dir = (dir / "images").string();
-    so.workspace = (dir / "ws").string();
-    so.init = "landmarks";
-    so.face.model_path = ModelPath();
-    const SfmSummary s = RunSfm(so);
+    SfmSummary s;
+    const std::vector<double> errors =
+        RealisticRotationErrors(dir, 10, identity, ModelSubject(identity), &s);
     EXPECT_EQ(s.registered, 10) << name;
-    std::vector<double> errors;
-    for (const auto& [view, deg] :
-         ViewRotationDisagreementsDeg(ReadSparseModelText((dir / "ws/sparse").string()),
-                                      ReadSparseModelText((dir / "sparse").string()))) {
-      errors.push_back(deg);
-    }
     ASSERT_EQ(errors.size(), 10u) << name;
-    std::sort(errors.begin(), errors.end());
     std::printf("realistic %s: rotation median %.3f deg, max %.3f\n", name.c_str(), errors[5],
                 errors[9]);
     EXPECT_LE(errors[5], 0.3) << name;

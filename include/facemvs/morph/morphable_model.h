@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <array>
 #include <cstdint>
 #include <map>
@@ -27,6 +28,10 @@ struct MorphableModelOptions {
 // (with the sides, ears, neck and scalp), "face_narrow" (without them), "head_and_neck".
 inline constexpr std::array<const char*, 3> kModelRegionNames = {"face", "face_narrow",
                                                                  "head_and_neck"};
+inline bool IsModelRegionName(const std::string& name) {
+  return std::find(kModelRegionNames.begin(), kModelRegionNames.end(), name) !=
+         kModelRegionNames.end();
+}
 
 struct MorphableModel {
   Eigen::VectorXf shape_mean;          // 3N, metres
