@@ -424,7 +424,17 @@ void AddSfm(CLI::App& app) {
   cmd->add_option("--images", o->images_dir, "Folder of photos")->required();
   cmd->add_option("--workspace", o->workspace, "Workspace folder")->required();
   cmd->add_option("--camera", o->camera_json, "camera.json from calibrate (intrinsics fixed)");
-  cmd->add_option("--matcher", o->matcher, "exhaustive or sequential")->capture_default_str();
+  cmd->add_option("--matcher", o->matcher,
+                  "exhaustive (every pair), sequential (name order, as video frames), pairs "
+                  "(each photo's best partners by a look at small copies), or auto "
+                  "(exhaustive up to --exhaustive-max-photos, pairs beyond)")
+      ->capture_default_str();
+  cmd->add_option("--exhaustive-max-photos", o->exhaustive_max_photos,
+                  "With --matcher auto: match every pair up to this many photos")
+      ->capture_default_str();
+  cmd->add_option("--pair-neighbours", o->pair_selection.neighbours,
+                  "With --matcher pairs: partners each photo is matched with")
+      ->capture_default_str();
   cmd->add_option("--mask-dir", o->mask_dir, "Masks NAME.png: features only where non-zero");
   cmd->add_option("--max-image-size", o->max_image_size, "Longer image side, pixels")
       ->capture_default_str();
@@ -484,6 +494,10 @@ void AddSfm(CLI::App& app) {
            {{"images", o->images_dir},
             {"camera", o->camera_json},
             {"matcher", o->matcher},
+            {"exhaustive_max_photos", o->exhaustive_max_photos},
+            {"pair_neighbours", o->pair_selection.neighbours},
+            {"matcher_used", s.matcher},
+            {"pairs_matched", s.pairs_matched},
             {"mask_dir", o->mask_dir},
             {"max_image_size", o->max_image_size},
             {"sift_peak_threshold", o->sift_peak_threshold},

@@ -317,6 +317,8 @@ std::string RunCameras(RunContext& c) {
     // Where each pose came from, for the report.
     const nlohmann::json sources = {{"method", r.method},
                                     {"colmap_registered", r.colmap_registered},
+                                    {"matcher", r.matcher},
+                                    {"pairs_matched", r.pairs_matched},
                                     {"colmap_failure", r.colmap_failure},
                                     {"face_rejected", r.face_rejected},
                                     {"exif_focal_35mm", r.exif_focal_35mm},

@@ -1,5 +1,5 @@
 facemvs_add_library(sfm
-  SOURCES sfm.cc face_sfm.cc triangulate.cc matching.cc intake.cc
+  SOURCES sfm.cc face_sfm.cc triangulate.cc matching.cc pair_selection.cc intake.cc
   DEPS facemvs_core facemvs_face
   PRIVATE_DEPS facemvs_morph Ceres::ceres)
 
@@ -22,3 +22,4 @@ facemvs_add_test_cases(sfm face_sfm_recovery OF face_sfm
                        LABELS slow regression TIMEOUT 2400)
 facemvs_add_test(sfm triangulate SOURCES triangulate_test.cc DEPS facemvs_sfm facemvs_synth)
 facemvs_add_test(sfm intake SOURCES intake_test.cc DEPS facemvs_sfm facemvs_face facemvs_synth)
+facemvs_add_test(sfm pair_selection SOURCES pair_selection_test.cc DEPS facemvs_sfm facemvs_synth)

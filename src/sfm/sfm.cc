@@ -127,6 +127,48 @@ std::string PrepareFeatureImages(const SfmOptions& o, const std::vector<std::str
   return dir;
 }
 
+std::vector<std::string> Concat(std::vector<std::string> a, const std::vector<std::string>& b) {
+  a.insert(a.end(), b.begin(), b.end());
+  return a;
+}
+
+// The pairs a look at small grey copies of the photos COLMAP sees selects, as COLMAP's match
+// list (one "NAME1 NAME2" line per pair); the photos' masks, where given, apply.
+std::string WriteMatchList(const SfmOptions& o, const std::vector<std::string>& names,
+                           const std::string& feature_images, const std::string& work,
+                           SfmSummary* summary) {
+  std::vector<cv::Mat> grays(names.size()), masks;
+  const std::string mask_dir = JoinPath(work, "masks");
+  if (!o.mask_dir.empty()) masks.resize(names.size());
+  for (size_t i = 0; i < names.size(); ++i) {
+    const cv::Mat image = ReadImage(JoinPath(feature_images, names[i]));
+    if (image.channels() == 3) {
+      cv::cvtColor(image, grays[i], cv::COLOR_BGR2GRAY);
+    } else {
+      grays[i] = image;
+    }
+    const double s =
+        static_cast<double>(o.pair_selection.max_side) / std::max(image.cols, image.rows);
+    if (s < 1) cv::resize(grays[i], grays[i], cv::Size(), s, s, cv::INTER_AREA);
+    if (!masks.empty()) {
+      cv::resize(ReadGrayImage(JoinPath(mask_dir, names[i] + ".png")), masks[i], grays[i].size(), 0,
+                 0, cv::INTER_NEAREST);
+    }
+  }
+  const std::vector<ScoredPair> pairs =
+      SelectImagePairs(static_cast<int>(names.size()),
+                       ScoreImagePairs(grays, masks, o.pair_selection), o.pair_selection);
+  std::string text;
+  for (const ScoredPair& p : pairs) text += names[p.a] + " " + names[p.b] + "\n";
+  const std::string path = JoinPath(work, "match_list.txt");
+  WriteFileAtomic(path, text);
+  summary->pairs_matched = static_cast<int>(pairs.size());
+  LogInfo("sfm: matching ", pairs.size(), " of the ", names.size() * (names.size() - 1) / 2,
+          " photo pairs: each photo's ", o.pair_selection.neighbours,
+          " best partners by a look at small copies (", path, ")");
+  return path;
+}
+
 std::string MapperHint(const std::string& log) {
   const std::string text = FileExists(log) ? ReadFileToString(log) : "";
   if (text.find("No good initial image pair") != std::string::npos) {
@@ -176,9 +218,14 @@ void SfmOptions::Check() const {
   if (images_dir.empty()) ThrowError("sfm needs --images.");
   if (workspace.empty()) ThrowError("sfm needs --workspace.");
   if (sequential_overlap < 1) ThrowError("The sequential matcher's overlap must be at least 1.");
-  if (matcher != "exhaustive" && matcher != "sequential") {
-    ThrowError("--matcher must be exhaustive or sequential (got '", matcher, "').");
+  if (matcher != "auto" && matcher != "exhaustive" && matcher != "sequential" &&
+      matcher != "pairs") {
+    ThrowError("--matcher must be auto, exhaustive, sequential or pairs (got '", matcher, "').");
   }
+  if (exhaustive_max_photos < 2) {
+    ThrowError("--exhaustive-max-photos must be at least 2 (auto matches every pair up to it).");
+  }
+  pair_selection.Check();
   if (max_image_size < 64) ThrowError("--max-image-size must be at least 64 pixels.");
   if (max_features < 100) ThrowError("--max-features must be at least 100.");
   if (!(max_view_disagreement_deg > 0)) {
@@ -365,6 +412,9 @@ SfmSummary RunSfm(const SfmOptions& o) {
   summary.left_out = screen.dropped;
   summary.turned_deg = screen.rotation_deg;
   std::string mapper_log;
+  // Selected once: the affine features' run matches the same pairs.
+  std::string match_list;
+  int pairs_selected = 0;
   const auto run_colmap = [&](bool affine) -> SparseModel {
     const std::string feature_images = PrepareFeatureImages(o, photos, images, work, &summary);
     const std::string database = JoinPath(work, "database.db");
@@ -471,12 +521,38 @@ SfmSummary RunSfm(const SfmOptions& o) {
                                       threads,
                                       "--SiftMatching.guided_matching",
                                       affine ? "1" : "0"};
-    if (o.matcher == "sequential") {
-      match.insert(match.end(),
-                   {"--SequentialMatching.overlap", std::to_string(o.sequential_overlap),
-                    "--SequentialMatching.quadratic_overlap", o.sequential_quadratic ? "1" : "0"});
+    const int n = static_cast<int>(photos.size());
+    summary.matcher = o.matcher;
+    if (o.matcher == "auto") summary.matcher = n > o.exhaustive_max_photos ? "pairs" : "exhaustive";
+    summary.pairs_matched = n * (n - 1) / 2;
+    std::vector<std::string> names;
+    for (const std::string& photo : photos) names.push_back(fs::path(photo).filename().string());
+    if (summary.matcher == "pairs" &&
+        std::any_of(names.begin(), names.end(),
+                    [](const std::string& name) { return name.find(' ') != std::string::npos; })) {
+      // COLMAP's match list splits its lines at spaces.
+      LogWarning(
+          "sfm: some photo names hold spaces, which COLMAP's match list cannot; every "
+          "pair is matched instead");
+      summary.matcher = "exhaustive";
     }
-    run(o.matcher + "_matcher", match);
+    if (summary.matcher == "pairs") {
+      if (match_list.empty()) {
+        match_list = WriteMatchList(o, names, feature_images, work, &summary);
+        pairs_selected = summary.pairs_matched;
+      } else {
+        summary.pairs_matched = pairs_selected;
+      }
+      run("matches_importer",
+          Concat(match, {"--match_list_path", match_list, "--match_type", "pairs"}));
+    } else if (summary.matcher == "sequential") {
+      run("sequential_matcher",
+          Concat(match,
+                 {"--SequentialMatching.overlap", std::to_string(o.sequential_overlap),
+                  "--SequentialMatching.quadratic_overlap", o.sequential_quadratic ? "1" : "0"}));
+    } else {
+      run("exhaustive_matcher", match);
+    }
     std::vector<std::string> mapper = {"--database_path",
                                        database,
                                        "--image_path",

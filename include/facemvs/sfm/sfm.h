@@ -11,6 +11,7 @@
 #include "facemvs/core/camera.h"
 #include "facemvs/sfm/face_sfm.h"
 #include "facemvs/sfm/intake.h"
+#include "facemvs/sfm/pair_selection.h"
 
 namespace facemvs {
 
@@ -20,7 +21,14 @@ struct SfmOptions {
   // A calibration (camera.json); its intrinsics are held fixed. Empty: COLMAP estimates one
   // SIMPLE_RADIAL camera shared by all images.
   std::string camera_json;
-  std::string matcher = "exhaustive";  // exhaustive | sequential
+  // exhaustive (every pair), sequential (neighbours in name order, as a video's frames),
+  // pairs (those a look at small copies selects, see pair_selection.h), or auto: exhaustive up
+  // to exhaustive_max_photos photos, pairs beyond. 24 realistic photos of a 3DMM identity:
+  // 138 of 276 pairs, COLMAP's matching 4.6 -> 2.2 min, the stage 425 -> 274 s, every view
+  // within 0.06 degrees (0.09 exhaustive); the 61 Buddha photos: 349 of 1,830 pairs.
+  std::string matcher = "auto";
+  int exhaustive_max_photos = 20;
+  PairSelectionOptions pair_selection;
   // With sequential: each photo (in name order, as a video's frames) is matched with this many
   // next ones, and with those 2, 4, 8... further when quadratic.
   int sequential_overlap = 10;
@@ -90,6 +98,8 @@ struct SfmSummary {
   std::map<std::string, std::string> left_out;  // photo -> why it was not used (one sentence)
   std::map<std::string, int> turned_deg;        // photo -> clockwise turn applied to its copy
   int models = 0;
+  std::string matcher;    // what COLMAP's kept model was matched with (auto resolved)
+  int pairs_matched = 0;  // photo pairs matched in full, of images (images - 1) / 2
   int points = 0;
   double mean_reprojection_error_px = 0;
   double mean_track_length = 0;
