@@ -524,7 +524,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
     const int n = static_cast<int>(photos.size());
     summary.matcher = o.matcher;
     if (o.matcher == "auto") summary.matcher = n > o.exhaustive_max_photos ? "pairs" : "exhaustive";
-    summary.pairs_matched = n * (n - 1) / 2;
+    summary.pairs_matched = summary.matcher == "sequential" ? 0 : n * (n - 1) / 2;
     std::vector<std::string> names;
     for (const std::string& photo : photos) names.push_back(fs::path(photo).filename().string());
     if (summary.matcher == "pairs" &&

@@ -99,7 +99,8 @@ struct SfmSummary {
   std::map<std::string, int> turned_deg;        // photo -> clockwise turn applied to its copy
   int models = 0;
   std::string matcher;    // what COLMAP's kept model was matched with (auto resolved)
-  int pairs_matched = 0;  // photo pairs matched in full, of images (images - 1) / 2
+  // Photo pairs matched in full, of images (images - 1) / 2 (0: not counted, sequential).
+  int pairs_matched = 0;
   int points = 0;
   double mean_reprojection_error_px = 0;
   double mean_track_length = 0;
