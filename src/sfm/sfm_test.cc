@@ -104,16 +104,16 @@ TEST(Sfm, BuiltinHeadWithoutShared) {
 // camera per photo this small capture came out 8.9 degrees off.
 TEST(Sfm, PhotosOfTwoSizes) {
   SynthOptions o;
-  o.views = 10;
+  o.views = 16;
   o.arc_deg = 90;
-  o.width = 480, o.height = 360;
+  o.width = 800, o.height = 600;
   o.background = SynthBackground::kClutter;
   const Capture c = Synthesize("two_sizes", MakeBuiltinSubject(), o);
   for (const auto& [id, image] : c.truth.images) {
     if (id % 3 != 0) continue;
     const std::string path = (c.dir / "images" / image.name).string();
     cv::Mat smaller;
-    cv::resize(cv::imread(path), smaller, cv::Size(384, 288), 0, 0, cv::INTER_AREA);
+    cv::resize(cv::imread(path), smaller, cv::Size(640, 480), 0, 0, cv::INTER_AREA);
     cv::imwrite(path, smaller);
   }
   SfmOptions so;
@@ -124,11 +124,12 @@ TEST(Sfm, PhotosOfTwoSizes) {
   const CameraErrors e = CompareCameras(estimated, c.truth);
   std::printf("two sizes: %d/%d registered, %zu cameras, rotation median %.4f deg\n", s.registered,
               s.images, estimated.cameras.size(), e.rotation_median_deg);
-  EXPECT_EQ(s.registered, 10);
+  EXPECT_EQ(s.registered, 16);
   EXPECT_EQ(estimated.cameras.size(), 2u);
-  // Registration is the point: COLMAP's accuracy on so small a capture (10 views of 480x360
-  // and 384x288) varies from run to run (0.15 and 0.41 degrees); 16 views of 800x600 with every
-  // third at 640x480 gave 0.011. A camera per photo was 8.9 degrees off.
+  // Registration is the point. 10 views of 480x360 and 384x288 varied from run to run (0.15
+  // and 0.41 degrees) and came out mirrored now and then (128 and 143 degrees off in CI, with
+  // every view registered); 16 views of 800x600 with every third at 640x480 gave 0.011. A
+  // camera per photo was 8.9 degrees off.
   EXPECT_LE(e.rotation_median_deg, 1.0);
   if (!HasFailure()) fs::remove_all(c.dir);  // kept for a look when it fails
 }
