@@ -9,7 +9,6 @@
 #include <cmath>
 #include <map>
 #include <memory>
-#include <numeric>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 #include <opencv2/features2d.hpp>
@@ -24,6 +23,7 @@
 #include "facemvs/morph/morphable_model.h"
 #include "facemvs/sfm/sfm.h"
 #include "matching.h"
+#include "union_find.h"
 
 namespace facemvs {
 
@@ -452,24 +452,18 @@ class FaceSfm {
     std::vector<int> offset(n + 1, 0);
     for (int i = 0; i < n; ++i)
       offset[i + 1] = offset[i] + static_cast<int>(views_[i].features.size());
-    std::vector<int> parent(offset[n]);
-    std::iota(parent.begin(), parent.end(), 0);
-    const auto find = [&parent](int x) {
-      while (parent[x] != x) x = parent[x] = parent[parent[x]];
-      return x;
-    };
+    sfm_internal::UnionFind tracks(offset[n]);
     int verified_pairs = 0;
     for (size_t p = 0; p < pairs.size(); ++p) {
       if (!matches[p].empty()) ++verified_pairs;
       for (const auto& [a, b] : matches[p]) {
-        const int x = find(offset[pairs[p].first] + a), y = find(offset[pairs[p].second] + b);
-        if (x != y) parent[std::max(x, y)] = std::min(x, y);
+        tracks.Join(offset[pairs[p].first] + a, offset[pairs[p].second] + b);
       }
     }
     std::map<int, Track> by_root;
     for (int i = 0; i < n; ++i) {
       for (int f = 0; f < static_cast<int>(views_[i].features.size()); ++f) {
-        const int root = find(offset[i] + f);
+        const int root = tracks.Find(offset[i] + f);
         by_root[root].observations.emplace_back(i, f);
       }
     }

@@ -1,13 +1,13 @@
 #include "facemvs/sfm/pair_selection.h"
 
 #include <algorithm>
-#include <numeric>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
 
 #include "facemvs/core/error.h"
 #include "facemvs/core/progress.h"
 #include "matching.h"
+#include "union_find.h"
 
 namespace facemvs {
 
@@ -92,17 +92,11 @@ std::vector<ScoredPair> SelectImagePairs(int num_images, const std::vector<Score
     }
   }
   // Kruskal's maximum spanning tree over the pairs that share any verified match.
-  std::vector<int> parent(num_images);
-  std::iota(parent.begin(), parent.end(), 0);
-  const auto root = [&](int i) {
-    while (parent[i] != i) i = parent[i] = parent[parent[i]];
-    return i;
-  };
+  sfm_internal::UnionFind trees(num_images);
   for (size_t k = 0; k < order.size(); ++k) {
     const ScoredPair& p = order[k];
     if (p.inliers <= 0) break;
-    const int ra = root(p.a), rb = root(p.b);
-    if (ra != rb) parent[ra] = rb, keep[k] = 1;
+    if (trees.Join(p.a, p.b)) keep[k] = 1;
   }
   std::vector<ScoredPair> out;
   for (size_t k = 0; k < order.size(); ++k) {

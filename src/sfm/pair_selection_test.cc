@@ -3,7 +3,6 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
-#include <numeric>
 #include <opencv2/imgproc.hpp>
 
 #include "expect_error.h"
@@ -11,6 +10,7 @@
 #include "facemvs/core/image_io.h"
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/synth/synth.h"
+#include "union_find.h"
 
 namespace facemvs {
 namespace {
@@ -18,17 +18,9 @@ namespace {
 namespace fs = std::filesystem;
 
 bool Connected(int n, const std::vector<ScoredPair>& pairs) {
-  std::vector<int> parent(n);
-  std::iota(parent.begin(), parent.end(), 0);
-  const auto root = [&](int i) {
-    while (parent[i] != i) i = parent[i];
-    return i;
-  };
+  sfm_internal::UnionFind sets(n);
   int components = n;
-  for (const ScoredPair& p : pairs) {
-    const int a = root(p.a), b = root(p.b);
-    if (a != b) parent[a] = b, --components;
-  }
+  for (const ScoredPair& p : pairs) components -= sets.Join(p.a, p.b);
   return components == 1;
 }
 

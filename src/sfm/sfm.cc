@@ -357,6 +357,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
   const PhotoScreen screen = ScreenPhotos(listed, o.screen, detector.get());
   detector.reset();
   const std::vector<std::string>& photos = screen.kept;
+  std::vector<std::string> names;  // the photos' file names, as COLMAP and the report know them
+  for (const std::string& photo : photos) names.push_back(fs::path(photo).filename().string());
   if (photos.size() < 3) {
     ThrowError("sfm: only ", photos.size(), " of the ", listed.size(), " photos in '", o.images_dir,
                "' are usable (", screen.dropped.size(),
@@ -481,8 +483,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
       // COLMAP wants NAME.ext.png beside each image name, at the images' size.
       const std::string masks = JoinPath(work, "masks");
       CreateDirs(masks);
-      for (const std::string& photo : photos) {
-        const std::string name = fs::path(photo).filename().string();
+      for (const std::string& name : names) {
         std::string mask_path = JoinPath(o.mask_dir, FileStem(name) + ".png");
         if (!FileExists(mask_path)) mask_path = JoinPath(o.mask_dir, name + ".png");
         if (!FileExists(mask_path)) {
@@ -501,10 +502,10 @@ SfmSummary RunSfm(const SfmOptions& o) {
     if (size_groups.size() > 1) {
       // One extraction per size: each adds one shared camera to the database.
       int k = 0;
-      for (const auto& [wh, names] : size_groups) {
+      for (const auto& [wh, sized] : size_groups) {
         const std::string list = JoinPath(work, "image_list_" + std::to_string(k++) + ".txt");
         std::string text;
-        for (const auto& n : names) text += n + "\n";
+        for (const auto& n : sized) text += n + "\n";
         WriteFileAtomic(list, text);
         std::vector<std::string> group = with_exif(extract, wh);
         group.insert(group.end(), {"--image_list_path", list});
@@ -525,8 +526,6 @@ SfmSummary RunSfm(const SfmOptions& o) {
     summary.matcher = o.matcher;
     if (o.matcher == "auto") summary.matcher = n > o.exhaustive_max_photos ? "pairs" : "exhaustive";
     summary.pairs_matched = summary.matcher == "sequential" ? 0 : n * (n - 1) / 2;
-    std::vector<std::string> names;
-    for (const std::string& photo : photos) names.push_back(fs::path(photo).filename().string());
     if (summary.matcher == "pairs" &&
         std::any_of(names.begin(), names.end(),
                     [](const std::string& name) { return name.find(' ') != std::string::npos; })) {
@@ -599,8 +598,6 @@ SfmSummary RunSfm(const SfmOptions& o) {
   const bool face_possible = !o.face.model_path.empty();
   SparseModel best;
   const auto register_faces = [&]() {
-    std::vector<std::string> names;
-    for (const std::string& photo : photos) names.push_back(fs::path(photo).filename().string());
     FaceSfmOptions face = o.face;
     face.threads = o.num_threads;
     if (exif.Known()) {
@@ -739,8 +736,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
   }
   std::map<std::string, bool> registered;
   for (const auto& [id, image] : best.images) registered[image.name] = true;
-  for (const std::string& photo : photos) {
-    const std::string name = fs::path(photo).filename().string();
+  for (const std::string& name : names) {
     if (!registered.count(name)) summary.unregistered.push_back(name);
   }
   summary.registered = static_cast<int>(best.images.size());

@@ -16,6 +16,7 @@
 #include "facemvs/core/logging.h"
 #include "facemvs/core/progress.h"
 #include "matching.h"
+#include "union_find.h"
 
 namespace facemvs {
 namespace {
@@ -60,19 +61,6 @@ Features Detect(const std::string& path, const Camera& camera, const KnownPoseTr
 std::vector<std::pair<int, int>> Match(const Features& a, const Features& b, double ratio) {
   return sfm_internal::MutualRatioMatches(a.descriptors, b.descriptors, ratio);
 }
-
-// Union-find over (view, feature) nodes.
-struct Tracks {
-  std::vector<int> parent;
-  int Find(int i) {
-    while (parent[i] != i) i = parent[i] = parent[parent[i]];
-    return i;
-  }
-  void Join(int a, int b) {
-    a = Find(a), b = Find(b);
-    if (a != b) parent[std::max(a, b)] = std::min(a, b);
-  }
-};
 
 double AngleDeg(const Eigen::Vector3d& point, const Eigen::Vector3d& c1, const Eigen::Vector3d& c2) {
   const Eigen::Vector3d a = (c1 - point).normalized(), b = (c2 - point).normalized();
@@ -222,19 +210,13 @@ KnownPoseTriangulationSummary TriangulateKnownPoses(const std::string& images_di
   KnownPoseTriangulationSummary summary;
   std::vector<char> trusted(n, 1);
   {
-    std::vector<int> group(n);
-    std::iota(group.begin(), group.end(), 0);
-    const auto find = [&](int i) {
-      while (group[i] != i) i = group[i] = group[group[i]];
-      return i;
-    };
+    sfm_internal::UnionFind group(n);
     std::vector<char> disputed(n, 0);
     for (size_t p = 0; p < pairs.size(); ++p) {
       if (overlap[p] < o.min_overlap_inliers) continue;
       const bool agree = 2 * static_cast<int>(verified[p].size()) >= overlap[p];
       if (agree) {
-        const int a = find(pairs[p].first), b = find(pairs[p].second);
-        if (a != b) group[std::max(a, b)] = std::min(a, b);
+        group.Join(pairs[p].first, pairs[p].second);
       } else {
         disputed[pairs[p].first] = disputed[pairs[p].second] = 1;
       }
@@ -244,12 +226,12 @@ KnownPoseTriangulationSummary TriangulateKnownPoses(const std::string& images_di
     std::vector<int> size(n, 0);
     std::vector<char> group_disputed(n, 0);
     for (int i = 0; i < n; ++i) {
-      ++size[find(i)];
-      if (disputed[i]) group_disputed[find(i)] = 1;
+      ++size[group.Find(i)];
+      if (disputed[i]) group_disputed[group.Find(i)] = 1;
     }
     const int main_group = static_cast<int>(std::max_element(size.begin(), size.end()) - size.begin());
     for (int i = 0; i < n; ++i) {
-      if (find(i) != main_group && group_disputed[find(i)]) {
+      if (group.Find(i) != main_group && group_disputed[group.Find(i)]) {
         trusted[i] = 0;
         summary.inconsistent.push_back(model->images.at(ids[i]).name);
       }
@@ -268,9 +250,7 @@ KnownPoseTriangulationSummary TriangulateKnownPoses(const std::string& images_di
   // Tracks over all pairs; a track that sees a view twice is ambiguous and dropped.
   std::vector<int> offset(n + 1, 0);
   for (int i = 0; i < n; ++i) offset[i + 1] = offset[i] + static_cast<int>(features[i].pixels.size());
-  Tracks tracks;
-  tracks.parent.resize(offset[n]);
-  std::iota(tracks.parent.begin(), tracks.parent.end(), 0);
+  sfm_internal::UnionFind tracks(offset[n]);  // over (view, feature) nodes
   summary.pairs = static_cast<int>(pairs.size());
   for (size_t p = 0; p < pairs.size(); ++p) {
     summary.matches += static_cast<int64_t>(verified[p].size());
