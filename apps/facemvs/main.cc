@@ -438,6 +438,12 @@ void AddSfm(CLI::App& app) {
   cmd->add_option("--mask-dir", o->mask_dir, "Masks NAME.png: features only where non-zero");
   cmd->add_option("--max-image-size", o->max_image_size, "Longer image side, pixels")
       ->capture_default_str();
+  cmd->add_option("--min-focal-ratio", o->min_focal_ratio,
+                  "Shortest plausible focal length over the longer photo side (fisheye: lower)")
+      ->capture_default_str();
+  cmd->add_option("--max-focal-ratio", o->max_focal_ratio,
+                  "Longest plausible focal length over the longer photo side")
+      ->capture_default_str();
   cmd->add_option("--max-features", o->max_features,
                   "COLMAP features kept per photo (largest scales first)")
       ->capture_default_str();
@@ -500,6 +506,8 @@ void AddSfm(CLI::App& app) {
             {"pairs_matched", s.pairs_matched},
             {"mask_dir", o->mask_dir},
             {"max_image_size", o->max_image_size},
+            {"min_focal_ratio", o->min_focal_ratio},
+            {"max_focal_ratio", o->max_focal_ratio},
             {"sift_peak_threshold", o->sift_peak_threshold},
             {"max_features", o->max_features},
             {"init_min_inliers", o->init_min_num_inliers},

@@ -222,6 +222,11 @@ void SfmOptions::Check() const {
       matcher != "pairs") {
     ThrowError("--matcher must be auto, exhaustive, sequential or pairs (got '", matcher, "').");
   }
+  if (!(min_focal_ratio > 0 && min_focal_ratio < max_focal_ratio)) {
+    ThrowError(
+        "--min-focal-ratio must be positive and below --max-focal-ratio (focal length "
+        "over the longer side, e.g. 0.3 and 6).");
+  }
   if (exhaustive_max_photos < 2) {
     ThrowError("--exhaustive-max-photos must be at least 2 (auto matches every pair up to it).");
   }
@@ -563,7 +568,11 @@ SfmSummary RunSfm(const SfmOptions& o) {
                                        "--Mapper.init_min_num_inliers",
                                        std::to_string(o.init_min_num_inliers),
                                        "--Mapper.init_min_tri_angle",
-                                       std::to_string(o.init_min_tri_angle_deg)};
+                                       std::to_string(o.init_min_tri_angle_deg),
+                                       "--Mapper.min_focal_length_ratio",
+                                       std::to_string(o.min_focal_ratio),
+                                       "--Mapper.max_focal_length_ratio",
+                                       std::to_string(o.max_focal_ratio)};
     if (calibrated) {
       mapper.insert(mapper.end(),
                     {"--Mapper.ba_refine_focal_length", "0", "--Mapper.ba_refine_principal_point",

@@ -125,11 +125,19 @@ TEST(Sfm, PhotosOfTwoSizes) {
   std::printf("two sizes: %d/%d registered, %zu cameras, rotation median %.4f deg\n", s.registered,
               s.images, estimated.cameras.size(), e.rotation_median_deg);
   EXPECT_EQ(s.registered, 16);
-  EXPECT_EQ(estimated.cameras.size(), 2u);
+  ASSERT_EQ(estimated.cameras.size(), 2u);
+  // Each size's focal length over its width as rendered: a degenerate model shows here first
+  // (10 views of 480x360 and 384x288 once shrank the smaller camera's to 0.21 of 1.37).
+  const Camera& truth = c.truth.cameras.begin()->second;
+  const double true_ratio = truth.params[0] / truth.width;
+  for (const auto& [id, camera] : estimated.cameras) {
+    EXPECT_NEAR(camera.params[0] / camera.width, true_ratio, 0.05 * true_ratio)
+        << "camera " << id << " (" << camera.width << "x" << camera.height << ")";
+  }
   // Registration is the point. 10 views of 480x360 and 384x288 varied from run to run (0.15
-  // and 0.41 degrees) and came out mirrored now and then (128 and 143 degrees off in CI, with
-  // every view registered); 16 views of 800x600 with every third at 640x480 gave 0.011. A
-  // camera per photo was 8.9 degrees off.
+  // and 0.41 degrees), came out wrong now and then (128 and 143 degrees off in CI, with every
+  // view registered) and at times found no initial pair; 16 views of 800x600 with every third
+  // at 640x480 gave 0.011. A camera per photo was 8.9 degrees off.
   EXPECT_LE(e.rotation_median_deg, 1.0);
   if (!HasFailure()) fs::remove_all(c.dir);  // kept for a look when it fails
 }

@@ -40,13 +40,18 @@ struct SfmOptions {
   double sift_peak_threshold = 0.001;
   // Features kept per photo (the largest scales first; COLMAP's default). It matches them all
   // against all on the CPU: 10 photos of 1600 px in a cluttered room made 9,500 each and took
-  // 30 s; 4,096 took 17 s with the same cameras, but sfm/sfm PhotosOfTwoSizes then registered
-  // its photos 143 degrees off once in CI (an intermittent failure it has shown before).
+  // 30 s; 4,096 took 17 s with the same cameras.
   int max_features = 8192;
   // Mapper initialization: COLMAP's defaults (100 inliers, 16 degrees) reject the sparse
   // matches faces give.
   int init_min_num_inliers = 50;
   double init_min_tri_angle_deg = 8;
+  // Plausible focal lengths over the photo's longer side (0.3-6: 11-216 mm for 35 mm film);
+  // the mapper drops views whose camera leaves the range and registers them again. With
+  // COLMAP's 0.1-10, 10 views of two sizes (480x360, 384x288) collapsed the smaller camera to
+  // 0.21 and put views up to 38 degrees off with all registered; with 0.3-6, 0.03.
+  double min_focal_ratio = 0.3;
+  double max_focal_ratio = 6;
   // COLMAP's features: "sift", "affine" (affine-adapted regions with domain-size pooled
   // descriptors, Dong & Soatto, "Domain-Size Pooling in Local Descriptors: DSP-SIFT", CVPR
   // 2015, matched again under each pair's two-view geometry), or "auto": SIFT, then affine
