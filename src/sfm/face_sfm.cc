@@ -67,6 +67,10 @@ struct View {
   Landmarks2D landmarks;                  // undistorted pixels
   std::vector<Eigen::Vector2d> features;  // undistorted pixels
   std::vector<Eigen::Vector2d> raw;       // as detected (the written model's points2D)
+  // A photo of another size is worked on resized to the camera's: photo pixels per camera
+  // pixel, and the photo's size.
+  double to_photo = 1;
+  int photo_width = 0, photo_height = 0;
   cv::Mat descriptors;
   std::vector<cv::Vec3b> colors;
   bool registered = false;
@@ -220,8 +224,10 @@ class FaceSfm {
     }
   }
 
+  // resizable: photos of another size but the camera's aspect ratio are resized to it (an
+  // uncalibrated pinhole scales with the photo); otherwise they are refused.
   void LoadViews(const std::string& dir, const std::vector<std::string>& names,
-                 const std::map<std::string, Landmarks2D>* given) {
+                 const std::map<std::string, Landmarks2D>* given, bool resizable) {
     std::unique_ptr<LandmarkDetector> detector;
     if (!given) detector = std::make_unique<LandmarkDetector>(o_.detector);
     views_.resize(names.size());
@@ -238,11 +244,20 @@ class FaceSfm {
           errors[i] = e.what();
           continue;
         }
+        v.photo_width = bgr.cols, v.photo_height = bgr.rows;
         if (bgr.cols != camera_.width || bgr.rows != camera_.height) {
-          errors[i] = StrCat("sfm: '", JoinPath(dir, names[i]), "' is ", bgr.cols, "x", bgr.rows,
-                             " but the camera is ", camera_.width, "x", camera_.height,
-                             "; all photos must have one size.");
-          continue;
+          const double aspect = static_cast<double>(bgr.cols) / bgr.rows;
+          const double camera_aspect = static_cast<double>(camera_.width) / camera_.height;
+          if (!resizable || std::abs(aspect / camera_aspect - 1) > 0.01) {
+            errors[i] = StrCat("sfm: '", JoinPath(dir, names[i]), "' is ", bgr.cols, "x", bgr.rows,
+                               " but the camera is ", camera_.width, "x", camera_.height,
+                               resizable ? "; photos of another aspect ratio need cropping alike."
+                                         : "; one calibration needs photos of one size.");
+            continue;
+          }
+          v.to_photo = static_cast<double>(bgr.cols) / camera_.width;
+          cv::resize(bgr, bgr, cv::Size(camera_.width, camera_.height), 0, 0,
+                     v.to_photo > 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
         }
         std::vector<FaceDetection> faces;
         if (detector) {
@@ -250,6 +265,7 @@ class FaceSfm {
         } else if (given->count(v.name)) {
           FaceDetection face;
           face.points = given->at(v.name);
+          for (auto& p : face.points) p /= v.to_photo;
           Eigen::AlignedBox2d box;
           for (const auto& p : face.points) box.extend(p);
           face.box = cv::Rect(cvRound(box.min().x()), cvRound(box.min().y()),
@@ -627,6 +643,20 @@ class FaceSfm {
     Camera cam = out_camera;
     cam.camera_id = 1;
     model.cameras[1] = cam;
+    // Photos of another size: the pinhole scaled to it (LoadViews resized only those).
+    std::map<std::pair<int, int>, int> camera_of_size = {{{cam.width, cam.height}, 1}};
+    const auto camera_id = [&](const View& v) {
+      const auto [it, added] = camera_of_size.emplace(std::make_pair(v.photo_width, v.photo_height),
+                                                      static_cast<int>(model.cameras.size()) + 1);
+      if (added) {
+        Intrinsics k = cam.GetIntrinsics();
+        k.fx *= v.to_photo, k.fy *= v.to_photo, k.cx *= v.to_photo, k.cy *= v.to_photo;
+        Camera scaled = Camera::Create(cam.model, v.photo_width, v.photo_height, k);
+        scaled.camera_id = it->second;
+        model.cameras[scaled.camera_id] = scaled;
+      }
+      return it->second;
+    };
     int next = 1;
     std::vector<int> image_id(views_.size(), -1);
     for (size_t i = 0; i < views_.size(); ++i) {
@@ -638,7 +668,7 @@ class FaceSfm {
       (v.source == "landmarks" ? s->from_landmarks : s->from_features).push_back(v.name);
       Image image;
       image.image_id = image_id[i] = next++;
-      image.camera_id = 1;
+      image.camera_id = camera_id(v);
       image.name = v.name;
       image.cam_from_world = v.CamFromWorld();
       model.images[image.image_id] = image;
@@ -659,7 +689,7 @@ class FaceSfm {
         if (e > FeatureThresholdPx()) continue;
         Image& image = model.images.at(image_id[vi]);
         p.track.push_back({image.image_id, static_cast<int>(image.points2D.size())});
-        image.points2D.push_back({views_[vi].raw[f], p.point3D_id});
+        image.points2D.push_back({views_[vi].raw[f] * views_[vi].to_photo, p.point3D_id});
         error += e, sum += e * e, ++count;
         color += cv::Vec3d(views_[vi].colors[f]);
       }
@@ -897,7 +927,7 @@ SparseModel RecoverCamerasFromFace(const std::string& images_dir,
     camera = Camera::Create(CameraModel::kSimplePinhole, first.cols, first.rows, k);
   }
   FaceSfm sfm(o, camera);
-  sfm.LoadViews(images_dir, names, landmarks);
+  sfm.LoadViews(images_dir, names, landmarks, /*resizable=*/calibration == nullptr);
   if (sfm.NumWithLandmarks() < 2) {
     ThrowError("sfm: a face was found in ", sfm.NumWithLandmarks(), " of ", names.size(),
                " photos in '", images_dir,

@@ -10,7 +10,9 @@
 #include <algorithm>
 #include <filesystem>
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 #include <random>
+#include <set>
 
 #include "expect_error.h"
 #include "facemvs/core/error.h"
@@ -312,6 +314,51 @@ TEST(FaceSfm, KeepsColmapWhereItSucceeds) {
       Check(c, ReadSparseModelText((c.dir / "face_first/sparse").string()), "face first");
   std::printf("rotation median: COLMAP %.3f deg, face-aware %.3f deg, face first %.3f deg\n",
               colmap.rotation_median_deg, face.rotation_median_deg, ahead.rotation_median_deg);
+  fs::remove_all(c.dir);
+}
+
+// Photos of two sizes (some resized, as messaging apps do): the face-aware recovery works on
+// them resized to the first photo's size and writes one camera per size, the smaller the
+// larger one scaled.
+TEST(FaceSfm, PhotosOfTwoSizes) {
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
+  const Capture c = Synthesize("two_sizes", ModelSubject(1));
+  std::set<std::string> smaller;
+  for (const auto& [id, image] : c.truth.images) {
+    if (id % 3 != 0) continue;
+    const std::string path = (c.dir / "images" / image.name).string();
+    cv::Mat resized;
+    cv::resize(ReadImage(path), resized, cv::Size(640, 480), 0, 0, cv::INTER_AREA);
+    WriteImage(path, resized);
+    smaller.insert(image.name);
+  }
+  SfmOptions o;
+  o.images_dir = (c.dir / "images").string();
+  o.workspace = (c.dir / "ws").string();
+  o.face.model_path = ModelPath();
+  o.init = "landmarks";
+  const SfmSummary s = RunSfm(o);
+  EXPECT_EQ(s.registered, 10);
+  const SparseModel estimated = ReadSparseModelText((c.dir / "ws/sparse").string());
+  ASSERT_EQ(estimated.cameras.size(), 2u);
+  const Camera& truth = c.truth.cameras.begin()->second;
+  const double true_ratio = truth.params[0] / truth.width;
+  for (const auto& [id, camera] : estimated.cameras) {
+    std::printf("camera %d: %dx%d, focal %.1f px (%.4f of the width; rendered %.4f)\n", id,
+                camera.width, camera.height, camera.params[0], camera.params[0] / camera.width,
+                true_ratio);
+    EXPECT_NEAR(camera.params[0] / camera.width, true_ratio, 0.02 * true_ratio);
+  }
+  for (const auto& [id, image] : estimated.images) {
+    const Camera& camera = estimated.cameras.at(image.camera_id);
+    EXPECT_EQ(camera.width, smaller.count(image.name) ? 640 : 800) << image.name;
+    for (const Point2D& p : image.points2D) {
+      EXPECT_TRUE(p.xy.x() >= 0 && p.xy.x() <= camera.width && p.xy.y() >= 0 &&
+                  p.xy.y() <= camera.height)
+          << image.name << ": " << p.xy.transpose();
+    }
+  }
+  Check(c, estimated, "two sizes");
   fs::remove_all(c.dir);
 }
 
