@@ -138,7 +138,8 @@ cv::Mat DevelopImage(const SynthOptions& o, cv::Mat image, std::mt19937& rng, De
     cv::randn(gauss, cv::Scalar::all(0), cv::Scalar::all(1));
     cv::Mat signal, variance;
     cv::threshold(image, signal, 0, 0, cv::THRESH_TOZERO);
-    variance = signal * r.shot_noise + o.noise_sigma * o.noise_sigma;
+    // Scalar::all: a bare double on a multi-channel MatExpr is deprecated (OpenCV 16739).
+    variance = signal * r.shot_noise + cv::Scalar::all(o.noise_sigma * o.noise_sigma);
     cv::sqrt(variance, variance);
     image += gauss.mul(variance);
   }
