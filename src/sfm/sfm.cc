@@ -339,6 +339,22 @@ static double MedianFaceStepDeg(const PhotoScreen& screen, const std::string& mo
   return steps[steps.size() / 2];
 }
 
+std::string ResolveMatcher(const SfmOptions& o, const std::vector<std::string>& names) {
+  std::string matcher = o.matcher;
+  if (matcher == "auto") {
+    matcher = static_cast<int>(names.size()) > o.exhaustive_max_photos ? "pairs" : "exhaustive";
+  }
+  if (matcher == "pairs" && std::any_of(names.begin(), names.end(), [](const std::string& name) {
+        return name.find(' ') != std::string::npos;
+      })) {
+    LogWarning(
+        "sfm: some photo names hold spaces, which COLMAP's match list cannot; every pair is "
+        "matched instead");
+    matcher = "exhaustive";
+  }
+  return matcher;
+}
+
 SfmSummary RunSfm(const SfmOptions& o) {
   o.Check();
   const auto start = std::chrono::steady_clock::now();
@@ -528,18 +544,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
                                       "--SiftMatching.guided_matching",
                                       affine ? "1" : "0"};
     const int n = static_cast<int>(photos.size());
-    summary.matcher = o.matcher;
-    if (o.matcher == "auto") summary.matcher = n > o.exhaustive_max_photos ? "pairs" : "exhaustive";
+    summary.matcher = ResolveMatcher(o, names);
     summary.pairs_matched = summary.matcher == "sequential" ? 0 : n * (n - 1) / 2;
-    if (summary.matcher == "pairs" &&
-        std::any_of(names.begin(), names.end(),
-                    [](const std::string& name) { return name.find(' ') != std::string::npos; })) {
-      // COLMAP's match list splits its lines at spaces.
-      LogWarning(
-          "sfm: some photo names hold spaces, which COLMAP's match list cannot; every "
-          "pair is matched instead");
-      summary.matcher = "exhaustive";
-    }
     if (summary.matcher == "pairs") {
       if (match_list.empty()) {
         match_list = WriteMatchList(o, names, feature_images, work, &summary);

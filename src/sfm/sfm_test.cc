@@ -142,6 +142,30 @@ TEST(Sfm, PhotosOfTwoSizes) {
   if (!HasFailure()) fs::remove_all(c.dir);  // kept for a look when it fails
 }
 
+// Which COLMAP matcher a set of photos gets: every pair up to exhaustive_max_photos, the
+// selected pairs beyond, and every pair again when a name holds a space (COLMAP's match list
+// cannot).
+TEST(Sfm, ResolveMatcher) {
+  std::vector<std::string> names;
+  for (int i = 0; i < 24; ++i) names.push_back("IMG_" + std::to_string(1000 + i) + ".jpg");
+  SfmOptions o;
+  EXPECT_EQ(ResolveMatcher(o, names), "pairs");
+  EXPECT_EQ(ResolveMatcher(o, {names.begin(), names.begin() + 20}), "exhaustive");
+  EXPECT_EQ(ResolveMatcher(o, {names.begin(), names.begin() + 21}), "pairs");
+  o.exhaustive_max_photos = 30;
+  EXPECT_EQ(ResolveMatcher(o, names), "exhaustive");
+  o = SfmOptions();
+  names[7] = "IMG 1007.jpg";
+  EXPECT_EQ(ResolveMatcher(o, names), "exhaustive");
+  o.matcher = "pairs";
+  EXPECT_EQ(ResolveMatcher(o, names), "exhaustive");
+  o.matcher = "sequential";
+  EXPECT_EQ(ResolveMatcher(o, names), "sequential");
+  names[7] = "IMG_1007.jpg";
+  o.matcher = "pairs";
+  EXPECT_EQ(ResolveMatcher(o, {names.begin(), names.begin() + 5}), "pairs");
+}
+
 // The check that keeps COLMAP's poses when the face-aware recovery registers more photos but
 // gets some wrong: the frames differ by a rotation, one view is off by 10 degrees.
 TEST(Sfm, WorstViewRotationDisagreement) {

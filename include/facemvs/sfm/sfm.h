@@ -138,6 +138,11 @@ double EstimateImageNoise(const cv::Mat& image);
 
 SfmSummary RunSfm(const SfmOptions& options);
 
+// The COLMAP matcher options.matcher comes to for these photo names: auto is exhaustive up to
+// exhaustive_max_photos and pairs beyond; pairs is exhaustive (with a warning) when a name
+// holds a space, at which COLMAP's match list splits its lines.
+std::string ResolveMatcher(const SfmOptions& options, const std::vector<std::string>& names);
+
 // How far two reconstructions of the same photos disagree: the largest angle between a view's
 // orientations in the two, once the frames are rotated onto each other (by the rotation that
 // the most views agree with), and that view.
