@@ -532,9 +532,15 @@ std::string ReportHtml(const nlohmann::json& report) {
            << HtmlEscape(source.is_string() ? source.get<std::string>() : source.dump())
            << "</td></tr>\n";
     }
+    const nlohmann::json misplaced = Member(sources, "misplaced");
     for (const auto& u : sources.value("unregistered", nlohmann::json::array())) {
-      html << "<tr><td>" << HtmlEscape(u.is_string() ? u.get<std::string>() : u.dump())
-           << "</td><td>not registered</td></tr>\n";
+      const std::string name = u.is_string() ? u.get<std::string>() : u.dump();
+      const auto why = misplaced.find(name);
+      html << "<tr><td>" << HtmlEscape(name) << "</td><td>not registered"
+           << (why != misplaced.end() && why->is_string()
+                   ? ": " + HtmlEscape(why->get<std::string>())
+                   : std::string())
+           << "</td></tr>\n";
     }
     for (const auto& [name, why] : Member(sources, "left_out").items()) {
       html << "<tr><td>" << HtmlEscape(name) << "</td><td>left out: "

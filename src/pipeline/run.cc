@@ -328,6 +328,7 @@ std::string RunCameras(RunContext& c) {
                                     {"views", r.source},
                                     {"unregistered", r.unregistered},
                                     {"left_out", r.left_out},
+                                    {"misplaced", r.misplaced},
                                     {"turned_deg", r.turned_deg}};
     WriteFileAtomic(c.at("pose_sources.json"), sources.dump(2) + "\n");
     if (r.method != "colmap") {

@@ -9,6 +9,7 @@
 #include <memory>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <set>
 #include <sstream>
 
 #include "facemvs/core/camera_json.h"
@@ -222,6 +223,7 @@ void SfmOptions::Check() const {
       matcher != "pairs") {
     ThrowError("--matcher must be auto, exhaustive, sequential or pairs (got '", matcher, "').");
   }
+  if (!(max_center_spread > 2)) ThrowError("SfmOptions::max_center_spread must exceed 2.");
   if (!(min_focal_ratio > 0 && min_focal_ratio < max_focal_ratio)) {
     ThrowError(
         "--min-focal-ratio must be positive and below --max-focal-ratio (focal length "
@@ -337,6 +339,40 @@ static double MedianFaceStepDeg(const PhotoScreen& screen, const std::string& mo
   for (size_t k = 1; k < yaws.size(); ++k) steps.push_back(yaws[k] - yaws[k - 1]);
   std::nth_element(steps.begin(), steps.begin() + steps.size() / 2, steps.end());
   return steps[steps.size() / 2];
+}
+
+std::map<std::string, std::string> DropFarOffViews(double max_spread, SparseModel* model) {
+  std::map<std::string, std::string> dropped;
+  if (model->images.size() < 4) return dropped;
+  std::vector<Eigen::Vector3d> centers;
+  for (const auto& [id, image] : model->images) centers.push_back(image.ProjectionCenter());
+  const auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  Eigen::Vector3d middle;
+  for (int k = 0; k < 3; ++k) {
+    std::vector<double> c;
+    for (const Eigen::Vector3d& x : centers) c.push_back(x[k]);
+    middle[k] = median(c);
+  }
+  std::vector<double> distances;
+  for (const Eigen::Vector3d& x : centers) distances.push_back((x - middle).norm());
+  const double spread = median(distances);
+  if (!(spread > 0)) return dropped;
+  std::set<int> ids;
+  size_t i = 0;
+  for (const auto& [id, image] : model->images) {
+    const double ratio = distances[i++] / spread;
+    if (ratio <= max_spread) continue;
+    ids.insert(id);
+    dropped[image.name] =
+        StrCat("COLMAP placed it ",
+               ratio < 1000 ? std::to_string(static_cast<int>(std::round(ratio))) : "over 1,000",
+               " times further from the others' centre than they are");
+  }
+  RemoveImages(ids, model);
+  return dropped;
 }
 
 std::string ResolveMatcher(const SfmOptions& o, const std::vector<std::string>& names) {
@@ -607,6 +643,10 @@ SfmSummary RunSfm(const SfmOptions& o) {
     if (summary.models > 1) {
       LogWarning("sfm: COLMAP produced ", summary.models, " separate models; kept the largest (",
                  best.images.size(), " images)");
+    }
+    for (const auto& [name, why] : DropFarOffViews(o.max_center_spread, &best)) {
+      LogWarning("sfm: ", name, ": ", why, "; its pose is dropped");
+      summary.misplaced[name] = why;
     }
     return best;
   };

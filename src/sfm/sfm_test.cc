@@ -119,11 +119,16 @@ TEST(Sfm, PhotosOfTwoSizes) {
   SfmOptions so;
   so.images_dir = (c.dir / "images").string();
   so.workspace = (c.dir / "ws").string();
+  // COLMAP's default features. With fewer the test ran faster but COLMAP misplaced views: at
+  // 2,048 one 46-850 times the capture's size away in 3 runs of 3, at 4,096 two (of 16) in one
+  // run of 3; dropped, the affine rerun placed all within 0.05 degrees, at 2-3 times the cost.
   const SfmSummary s = RunSfm(so);
   const SparseModel estimated = ReadSparseModelText((c.dir / "ws/sparse").string());
   const CameraErrors e = CompareCameras(estimated, c.truth);
-  std::printf("two sizes: %d/%d registered, %zu cameras, rotation median %.4f deg\n", s.registered,
-              s.images, estimated.cameras.size(), e.rotation_median_deg);
+  std::printf(
+      "two sizes: %d/%d registered (%zu misplaced and dropped), %zu cameras, rotation "
+      "median %.4f deg\n",
+      s.registered, s.images, s.misplaced.size(), estimated.cameras.size(), e.rotation_median_deg);
   EXPECT_EQ(s.registered, 16);
   ASSERT_EQ(estimated.cameras.size(), 2u);
   // Each size's focal length over its width as rendered: a degenerate model shows here first
@@ -140,6 +145,41 @@ TEST(Sfm, PhotosOfTwoSizes) {
   // at 640x480 gave 0.011. A camera per photo was 8.9 degrees off.
   EXPECT_LE(e.rotation_median_deg, 1.0);
   if (!HasFailure()) fs::remove_all(c.dir);  // kept for a look when it fails
+}
+
+// A view COLMAP registers with its centre far off the others' is dropped; a ring and a long
+// straight walk keep every view.
+TEST(Sfm, DropFarOffViews) {
+  const auto view = [](SparseModel* m, int id, const Eigen::Vector3d& center) {
+    Image image;
+    image.image_id = id;
+    image.camera_id = 1;
+    image.name = "view_" + std::to_string(id) + ".jpg";
+    image.cam_from_world.rotation = Eigen::Quaterniond::Identity();
+    image.cam_from_world.translation = -center;
+    m->images[id] = image;
+  };
+  SparseModel ring;
+  for (int i = 0; i < 16; ++i) {
+    const double a = M_PI / 2 * i / 15;
+    view(&ring, i + 1, 0.6 * Eigen::Vector3d(std::sin(a), 0, std::cos(a)));
+  }
+  SparseModel far = ring;
+  view(&far, 10, Eigen::Vector3d(0.1, -0.2, 0.3) * 850);  // 850 times off, as in a run
+  EXPECT_TRUE(DropFarOffViews(20, &ring).empty());
+  EXPECT_EQ(ring.images.size(), 16u);
+  const auto dropped = DropFarOffViews(20, &far);
+  ASSERT_EQ(dropped.size(), 1u);
+  EXPECT_EQ(dropped.begin()->first, "view_10.jpg");
+  EXPECT_NE(dropped.begin()->second.find("times further"), std::string::npos);
+  EXPECT_EQ(far.images.size(), 15u);
+  EXPECT_FALSE(far.images.count(10));
+  SparseModel walk;  // 40 frames along a corridor: the ends are twice the median away
+  for (int i = 0; i < 40; ++i) view(&walk, i + 1, Eigen::Vector3d(0.05 * i, 0, 0));
+  EXPECT_TRUE(DropFarOffViews(20, &walk).empty());
+  SparseModel three = far;  // too few views to tell
+  for (int id = 4; id <= 16; ++id) three.images.erase(id);
+  EXPECT_TRUE(DropFarOffViews(20, &three).empty());
 }
 
 // Which COLMAP matcher a set of photos gets: every pair up to exhaustive_max_photos, the

@@ -52,6 +52,9 @@ struct SfmOptions {
   // 0.21 and put views up to 38 degrees off with all registered; with 0.3-6, 0.03.
   double min_focal_ratio = 0.3;
   double max_focal_ratio = 6;
+  // A view COLMAP puts this many times further from the others' median centre than they are
+  // is dropped (DropFarOffViews); a walk along a line reaches about 2.
+  double max_center_spread = 20;
   // COLMAP's features: "sift", "affine" (affine-adapted regions with domain-size pooled
   // descriptors, Dong & Soatto, "Domain-Size Pooling in Local Descriptors: DSP-SIFT", CVPR
   // 2015, matched again under each pair's two-view geometry), or "auto": SIFT, then affine
@@ -102,6 +105,8 @@ struct SfmSummary {
   std::vector<std::string> unregistered;
   std::map<std::string, std::string> left_out;  // photo -> why it was not used (one sentence)
   std::map<std::string, int> turned_deg;        // photo -> clockwise turn applied to its copy
+  // photo -> why COLMAP's pose of it was dropped (a centre far off all the others')
+  std::map<std::string, std::string> misplaced;
   int models = 0;
   std::string matcher;    // what COLMAP's kept model was matched with (auto resolved)
   // Photo pairs matched in full, of images (images - 1) / 2 (0: not counted, sequential).
@@ -137,6 +142,12 @@ struct SfmSummary {
 double EstimateImageNoise(const cv::Mat& image);
 
 SfmSummary RunSfm(const SfmOptions& options);
+
+// Drops the views whose camera centre lies more than `max_spread` times the median distance
+// of the centres from their median away from it, and returns their names and why. COLMAP can
+// register a view with the right orientation 850 times the capture's size away (from points
+// near infinity); one such view also turns an alignment of the centres over.
+std::map<std::string, std::string> DropFarOffViews(double max_spread, SparseModel* model);
 
 // The COLMAP matcher options.matcher comes to for these photo names: auto is exhaustive up to
 // exhaustive_max_photos and pairs beyond; pairs is exhaustive (with a warning) when a name
