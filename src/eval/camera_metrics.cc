@@ -4,16 +4,10 @@
 #include <cmath>
 #include <map>
 
+#include "facemvs/core/statistics.h"
 #include "facemvs/eval/geometry_metrics.h"
 
 namespace facemvs {
-namespace {
-double MedianOf(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0 : v[v.size() / 2];
-}
-}  // namespace
-
 nlohmann::json CameraErrors::ToJson() const {
   return {{"matched", matched},
           {"scale", scale},
@@ -57,7 +51,7 @@ CameraErrors CompareCameras(const SparseModel& estimated, const SparseModel& tru
       relative.push_back(est.angularDistance(tru) * 180 / M_PI);
     }
   }
-  e.relative_rotation_median_deg = MedianOf(relative);
+  e.relative_rotation_median_deg = Median(relative);
 
   // Centres plus points one arm's length along each camera's x, y and z axes.
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
@@ -85,9 +79,9 @@ CameraErrors CompareCameras(const SparseModel& estimated, const SparseModel& tru
     const Eigen::Quaterniond aligned = p.first->cam_from_world.rotation * axes.rotation.inverse();
     axes_rotations.push_back(aligned.angularDistance(p.second->cam_from_world.rotation) * 180 / M_PI);
   }
-  e.rotation_median_deg_axes_aligned = MedianOf(axes_rotations);
-  e.rotation_median_deg = MedianOf(rotations);
-  e.center_median_m = MedianOf(centers);
+  e.rotation_median_deg_axes_aligned = Median(axes_rotations);
+  e.rotation_median_deg = Median(rotations);
+  e.center_median_m = Median(centers);
   e.rotation_max_deg = rotations.empty() ? 0 : *std::max_element(rotations.begin(), rotations.end());
   e.center_max_m = centers.empty() ? 0 : *std::max_element(centers.begin(), centers.end());
   return e;

@@ -19,8 +19,6 @@
 namespace facemvs {
 namespace {
 
-using mvs_internal::Median;
-
 // Bilinear sample at (x, y) in continuous pixel coordinates (pixel i spans [i, i + 1)).
 inline bool Sample(const cv::Mat& g, double x, double y, float* out) {
   const double u = x - 0.5, v = y - 0.5;

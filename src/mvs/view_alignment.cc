@@ -12,8 +12,6 @@
 namespace facemvs {
 namespace {
 
-using mvs_internal::Median;
-
 // The small motion p -> p + w x (p - c) + t as a rigid transform.
 Rigid3d SmallMotion(const Eigen::Vector3d& w, const Eigen::Vector3d& t, const Eigen::Vector3d& c) {
   Rigid3d m;

@@ -1,5 +1,5 @@
-// What the depth methods share (private header): source-view ranking, medians, grey input
-// images.
+// What the depth methods share (private header): source-view ranking, grey input images
+// (and core's Median, which they use).
 #pragma once
 
 #include <algorithm>
@@ -7,6 +7,8 @@
 #include <opencv2/imgproc.hpp>
 #include <utility>
 #include <vector>
+
+#include "facemvs/core/statistics.h"
 
 namespace facemvs::mvs_internal {
 
@@ -18,13 +20,6 @@ inline std::vector<int> BestCandidates(std::vector<std::pair<double, int>> candi
     out.push_back(candidates[i].second);
   }
   return out;
-}
-
-// The median (0 for none); takes a copy to partially sort.
-inline double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
 }
 
 // Grey float image in [0, 1] from 8-bit or float, grey or BGR.

@@ -21,6 +21,7 @@
 #include "facemvs/core/process.h"
 #include "facemvs/core/progress.h"
 #include "facemvs/core/sparse_model.h"
+#include "facemvs/core/statistics.h"
 #include "facemvs/face/landmarks.h"
 #include "facemvs/morph/landmark_yaw.h"
 #include "facemvs/morph/morphable_model.h"
@@ -346,19 +347,15 @@ std::map<std::string, std::string> DropFarOffViews(double max_spread, SparseMode
   if (model->images.size() < 4) return dropped;
   std::vector<Eigen::Vector3d> centers;
   for (const auto& [id, image] : model->images) centers.push_back(image.ProjectionCenter());
-  const auto median = [](std::vector<double> v) {
-    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-    return v[v.size() / 2];
-  };
   Eigen::Vector3d middle;
   for (int k = 0; k < 3; ++k) {
     std::vector<double> c;
     for (const Eigen::Vector3d& x : centers) c.push_back(x[k]);
-    middle[k] = median(c);
+    middle[k] = Median(c);
   }
   std::vector<double> distances;
   for (const Eigen::Vector3d& x : centers) distances.push_back((x - middle).norm());
-  const double spread = median(distances);
+  const double spread = Median(distances);
   if (!(spread > 0)) return dropped;
   std::set<int> ids;
   size_t i = 0;
@@ -580,7 +577,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
                                       "--SiftMatching.guided_matching",
                                       affine ? "1" : "0"};
     const int n = static_cast<int>(photos.size());
-    summary.matcher = ResolveMatcher(o, names);
+    // Resolved once: the affine features' rerun matches the same way (and warns no second time).
+    if (summary.matcher.empty()) summary.matcher = ResolveMatcher(o, names);
     summary.pairs_matched = summary.matcher == "sequential" ? 0 : n * (n - 1) / 2;
     if (summary.matcher == "pairs") {
       if (match_list.empty()) {

@@ -21,6 +21,7 @@
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/logging.h"
 #include "facemvs/core/progress.h"
+#include "facemvs/core/statistics.h"
 #include "facemvs/face/landmarks.h"
 #include "facemvs/morph/landmark_yaw.h"
 #include "facemvs/morph/morphable_model.h"
@@ -84,13 +85,6 @@ bool FaceYaw::Estimate(const cv::Mat& bgr, double* yaw_deg) const {
 }
 
 namespace {
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  const size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + mid, v.end());
-  return v[mid];
-}
 
 // The least-squares line y = slope x + icept through the points added.
 struct LineFit {
