@@ -476,6 +476,10 @@ void AddSfm(CLI::App& app) {
   cmd->add_flag("--guided-matching", o->face.guided_matching,
                 "Face-aware recovery: match again under the recovered epipolar geometry (very "
                 "noisy or blurred photos)");
+  cmd->add_option("--expression-change", o->face.expression_change,
+                  "Face-aware recovery: 1-sigma change of the model's expression between shots "
+                  "(standardised), given to each shot in a final adjustment (0: a rigid face)")
+      ->capture_default_str();
   cmd->add_option("--focal-guess", o->face.focal_guess,
                   "Face-aware recovery without --camera: focal length / longer image side")
       ->capture_default_str();
@@ -518,6 +522,9 @@ void AddSfm(CLI::App& app) {
             {"colmap_registered", s.colmap_registered},
             {"exif_focal_35mm", s.exif_focal_35mm},
             {"face_step_deg", s.face_step_deg},
+            {"expression_change", o->face.expression_change},
+            {"face_expression_gain", s.face.expression_gain},
+            {"face_expression_kept", s.face.expression_kept},
             {"colmap_skipped", s.colmap_skipped},
             {"exif_focal", s.exif_note},
             {"pose_source", s.source},

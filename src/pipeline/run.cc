@@ -323,6 +323,8 @@ std::string RunCameras(RunContext& c) {
                                     {"face_rejected", r.face_rejected},
                                     {"exif_focal_35mm", r.exif_focal_35mm},
                                     {"face_step_deg", r.face_step_deg},
+                                    {"face_expression_gain", r.face.expression_gain},
+                                    {"face_expression_kept", r.face.expression_kept},
                                     {"colmap_skipped", r.colmap_skipped},
                                     {"exif_focal", r.exif_note},
                                     {"views", r.source},

@@ -5,6 +5,7 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <map>
@@ -14,7 +15,10 @@
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <set>
+#include <tuple>
+#include <unordered_map>
 
+#include "face_sfm_costs.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
@@ -52,6 +56,14 @@ void FaceSfmOptions::Check() const {
   if (!(landmark_check_max_deg > 0 && landmark_check_max_deg <= 180)) {
     ThrowError("The landmark poses' agreement with the features must be 0 to 180 degrees.");
   }
+  if (!(expression_change >= 0 && expression_change <= 1)) {
+    ThrowError("--expression-change must be 0 to 1 (model standard deviations between shots), not ",
+               expression_change, ".");
+  }
+  if (!(min_expression_gain >= 0 && min_expression_gain < 1)) {
+    ThrowError("The share of the cost the expression changes must explain must be 0 to 1, not ",
+               min_expression_gain, ".");
+  }
 }
 
 namespace {
@@ -59,7 +71,12 @@ namespace {
 // Compile-time sizes of the coefficient blocks (autodiff); a model with fewer modes pads with
 // zero columns, whose coefficients the prior keeps at zero.
 constexpr int kIdentity = 40;
-constexpr int kExpression = 20;
+using sfm_internal::DeformedReprojectionCost;
+using sfm_internal::kExpression;
+using sfm_internal::Pinhole;
+using sfm_internal::ReprojectionCost;
+// A feature point this close to the fitted face's nearest vertex lies on the face.
+constexpr double kFaceSurfaceRadiusM = 0.01;
 
 struct View {
   std::string name;
@@ -75,6 +92,8 @@ struct View {
   std::vector<cv::Vec3b> colors;
   bool registered = false;
   double pose[6] = {0, 0, 0, 0, 0, 0};  // angle-axis, translation: cam_from_world
+  // This shot's change of the model's expression coefficients (standardised).
+  std::array<double, kExpression> expression{};
   std::string source;
   // A turned view's pose from its landmarks, used only if its features cannot place it.
   bool landmark_pose_deferred = false;
@@ -97,36 +116,6 @@ struct View {
     ceres::AngleAxisRotatePoint(pose, in, out);
     return Eigen::Vector3d(out[0] + pose[3], out[1] + pose[4], out[2] + pose[5]);
   }
-};
-
-struct Pinhole {
-  double fx, fy, cx, cy;
-  Eigen::Vector2d Project(const Eigen::Vector3d& p, double focal_scale) const {
-    return {focal_scale * fx * p.x() / p.z() + cx, focal_scale * fy * p.y() / p.z() + cy};
-  }
-};
-
-// Reprojection in undistorted pixels, divided by the observation's noise.
-struct ReprojectionCost {
-  ReprojectionCost(const Pinhole& k, const Eigen::Vector2d& uv, double sigma)
-      : k(k), uv(uv), sigma(sigma) {}
-  template <typename T>
-  bool operator()(const T* pose, const T* point, const T* focal_scale, T* r) const {
-    T p[3];
-    ceres::AngleAxisRotatePoint(pose, point, p);
-    p[0] += pose[3], p[1] += pose[4], p[2] += pose[5];
-    if (p[2] < T(1e-6)) p[2] = T(1e-6);
-    r[0] = (focal_scale[0] * T(k.fx) * p[0] / p[2] + T(k.cx) - T(uv.x())) / T(sigma);
-    r[1] = (focal_scale[0] * T(k.fy) * p[1] / p[2] + T(k.cy) - T(uv.y())) / T(sigma);
-    return true;
-  }
-  static ceres::CostFunction* Create(const Pinhole& k, const Eigen::Vector2d& uv, double sigma) {
-    return new ceres::AutoDiffCostFunction<ReprojectionCost, 2, 6, 3, 1>(
-        new ReprojectionCost(k, uv, sigma));
-  }
-  Pinhole k;
-  Eigen::Vector2d uv;
-  double sigma;
 };
 
 // A 3D landmark near the model's landmark vertex for the current coefficients.
@@ -160,20 +149,27 @@ struct LandmarkPriorCost {
 // Standardised coefficients ~ N(0, 1).
 template <int N>
 struct CoefficientPrior {
+  explicit CoefficientPrior(double sigma) : sigma(sigma) {}
   template <typename T>
   bool operator()(const T* c, T* r) const {
-    for (int k = 0; k < N; ++k) r[k] = c[k];
+    for (int k = 0; k < N; ++k) r[k] = c[k] / T(sigma);
     return true;
   }
-  static ceres::CostFunction* Create() {
-    return new ceres::AutoDiffCostFunction<CoefficientPrior, N, N>(new CoefficientPrior);
+  // ~ N(0, sigma^2) each: 1 for the model's coefficients, less for a shot's change of them.
+  static ceres::CostFunction* Create(double sigma = 1) {
+    return new ceres::AutoDiffCostFunction<CoefficientPrior, N, N>(new CoefficientPrior(sigma));
   }
+  double sigma;
 };
 
 struct FaceLandmarkModel {
   std::array<Eigen::Vector3d, kNumLandmarks> mean;
   std::array<Eigen::Matrix<double, 3, kIdentity>, kNumLandmarks> identity;
   std::array<Eigen::Matrix<double, 3, kExpression>, kNumLandmarks> expression;
+  // The face's vertices (the model's "face" region, or all), 3V rows: mean and scaled bases
+  // as above, for the points the features triangulate.
+  Eigen::VectorXf surface_mean;
+  Eigen::MatrixXf surface_identity, surface_expression;
 };
 
 FaceLandmarkModel LoadLandmarkModel(const FaceSfmOptions& o) {
@@ -202,7 +198,60 @@ FaceLandmarkModel LoadLandmarkModel(const FaceSfmOptions& o) {
       }
     }
   }
+  int first = 0, last = model.NumVertices();
+  if (model.regions.count("face")) std::tie(first, last) = model.regions.at("face");
+  const int n = last - first;
+  m.surface_mean = model.shape_mean.segment(3 * first, 3 * n);
+  if (model.expression_mean.size())
+    m.surface_mean += model.expression_mean.segment(3 * first, 3 * n);
+  m.surface_identity = Eigen::MatrixXf::Zero(3 * n, kIdentity);
+  m.surface_expression = Eigen::MatrixXf::Zero(3 * n, kExpression);
+  for (int k = 0; k < k_id; ++k) {
+    m.surface_identity.col(k) =
+        model.shape_basis.col(k).segment(3 * first, 3 * n) * std::sqrt(model.shape_variance[k]);
+  }
+  for (int k = 0; k < k_ex; ++k) {
+    m.surface_expression.col(k) = model.expression_basis.col(k).segment(3 * first, 3 * n) *
+                                  std::sqrt(model.expression_variance[k]);
+  }
   return m;
+}
+
+// Index of each point's nearest vertex within `radius`, or -1 (a hash grid of that cell size).
+std::vector<int> NearestVertices(const Eigen::VectorXf& vertices,
+                                 const std::vector<Eigen::Vector3d>& points, double radius) {
+  const auto cell = [&](const Eigen::Vector3d& p) {
+    return Eigen::Vector3i(static_cast<int>(std::floor(p.x() / radius)),
+                           static_cast<int>(std::floor(p.y() / radius)),
+                           static_cast<int>(std::floor(p.z() / radius)));
+  };
+  const auto key = [](const Eigen::Vector3i& c) {
+    return (static_cast<int64_t>(c.x() & 0x1fffff) << 42) |
+           (static_cast<int64_t>(c.y() & 0x1fffff) << 21) | static_cast<int64_t>(c.z() & 0x1fffff);
+  };
+  std::unordered_map<int64_t, std::vector<int>> grid;
+  const int n = static_cast<int>(vertices.size() / 3);
+  for (int v = 0; v < n; ++v) {
+    grid[key(cell(vertices.segment<3>(3 * v).cast<double>()))].push_back(v);
+  }
+  std::vector<int> nearest(points.size(), -1);
+  for (size_t i = 0; i < points.size(); ++i) {
+    const Eigen::Vector3i c = cell(points[i]);
+    double best = radius * radius;
+    for (int dx = -1; dx <= 1; ++dx) {
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dz = -1; dz <= 1; ++dz) {
+          const auto it = grid.find(key(c + Eigen::Vector3i(dx, dy, dz)));
+          if (it == grid.end()) continue;
+          for (int v : it->second) {
+            const double d2 = (vertices.segment<3>(3 * v).cast<double>() - points[i]).squaredNorm();
+            if (d2 < best) best = d2, nearest[i] = v;
+          }
+        }
+      }
+    }
+  }
+  return nearest;
 }
 
 struct Track {
@@ -578,7 +627,9 @@ class FaceSfm {
 
   // Joint adjustment of poses, 3D landmarks, model coefficients and (optionally) feature
   // points and the focal length.
-  void Adjust(bool with_features, bool refine_focal) {
+  // per_view_expression: each shot also has its own small change of expression, which its
+  // landmarks (a blink, the mouth) and the face's feature points see. Returns the final cost.
+  double Adjust(bool with_features, bool refine_focal, bool per_view_expression = false) {
     // Once feature tracks exist they fix the poses; the landmarks, whose definition differs
     // from the model's by a few pixels, then only hold the scale and the frame.
     const double landmark_weight = with_features ? o_.landmark_weight_with_features : 1.0;
@@ -589,12 +640,19 @@ class FaceSfm {
     for (View& v : views_) {
       if (!v.registered || !v.has_landmarks) continue;
       const bool frontal = (v.Center() - center).normalized().dot(forward) >= contour_cos;
+      const double sigma = o_.landmark_sigma_px * Scale() / landmark_weight;
       for (int l = 0; l < kNumLandmarks; ++l) {
         if (l < 17 && !frontal) continue;
-        problem.AddResidualBlock(
-            ReprojectionCost::Create(k_, v.landmarks[l],
-                                     o_.landmark_sigma_px * Scale() / landmark_weight),
-            new ceres::CauchyLoss(2.0), v.pose, landmarks3d_[l].data(), &focal_scale_);
+        if (per_view_expression) {
+          problem.AddResidualBlock(
+              DeformedReprojectionCost::Create(k_, v.landmarks[l], sigma, model_.expression[l]),
+              new ceres::CauchyLoss(2.0), v.pose, landmarks3d_[l].data(), &focal_scale_,
+              v.expression.data());
+        } else {
+          problem.AddResidualBlock(ReprojectionCost::Create(k_, v.landmarks[l], sigma),
+                                   new ceres::CauchyLoss(2.0), v.pose, landmarks3d_[l].data(),
+                                   &focal_scale_);
+        }
       }
     }
     for (int l = 0; l < kNumLandmarks; ++l) {
@@ -609,26 +667,57 @@ class FaceSfm {
       problem.AddResidualBlock(CoefficientPrior<kExpression>::Create(), nullptr, beta_.data());
     }
     if (with_features) {
-      for (Track& t : tracks_) {
+      const std::vector<int> vertex =
+          per_view_expression ? FaceVertexOfTracks() : std::vector<int>(tracks_.size(), -1);
+      for (size_t ti = 0; ti < tracks_.size(); ++ti) {
+        Track& t = tracks_[ti];
         if (!t.triangulated) continue;
         for (const auto& [vi, f] : t.observations) {
           View& v = views_[vi];
           if (!v.registered || Residual({vi, f}, t.point) > FeatureThresholdPx()) continue;
-          problem.AddResidualBlock(ReprojectionCost::Create(k_, v.features[f], 1.0),
-                                   new ceres::CauchyLoss(1.0), v.pose, t.point.data(),
-                                   &focal_scale_);
+          if (vertex[ti] < 0) {
+            problem.AddResidualBlock(ReprojectionCost::Create(k_, v.features[f], 1.0),
+                                     new ceres::CauchyLoss(1.0), v.pose, t.point.data(),
+                                     &focal_scale_);
+          } else {
+            problem.AddResidualBlock(
+                DeformedReprojectionCost::Create(
+                    k_, v.features[f], 1.0,
+                    model_.surface_expression.middleRows<3>(3 * vertex[ti]).cast<double>()),
+                new ceres::CauchyLoss(1.0), v.pose, t.point.data(), &focal_scale_,
+                v.expression.data());
+          }
         }
       }
     }
-    if (!problem.HasParameterBlock(&focal_scale_)) return;
+    // The points and the shared coefficients take the first such shot's expression: a change
+    // common to all shots would move them alike (a gauge, singular but for the priors).
+    bool reference = true;
+    for (View& v : views_) {
+      if (!problem.HasParameterBlock(v.expression.data())) continue;
+      if (reference) {
+        v.expression.fill(0);
+        problem.SetParameterBlockConstant(v.expression.data());
+        reference = false;
+        continue;
+      }
+      problem.AddResidualBlock(CoefficientPrior<kExpression>::Create(o_.expression_change), nullptr,
+                               v.expression.data());
+    }
+    if (!problem.HasParameterBlock(&focal_scale_)) return 0;
     if (!refine_focal) problem.SetParameterBlockConstant(&focal_scale_);
     ceres::Solver::Options solver;
-    solver.linear_solver_type = ceres::SPARSE_SCHUR;
+    // With the shots' expressions the reduced camera system is nearly dense (27 columns a
+    // shot); CHOLMOD called it not positive definite in some steps of 10-24 views (numerically:
+    // the same solution after Levenberg-Marquardt's retries), and dense is faster there.
+    solver.linear_solver_type =
+        per_view_expression && NumRegistered() <= 60 ? ceres::DENSE_SCHUR : ceres::SPARSE_SCHUR;
     solver.max_num_iterations = 100;
     solver.num_threads = o_.threads > 0 ? o_.threads : 2;
     ceres::Solver::Summary summary;
     ceres::Solve(solver, &problem, &summary);
     LogDebug("face sfm: adjustment ", summary.BriefReport());
+    return summary.final_cost;
   }
 
   // Drops feature observations that disagree after an adjustment.
@@ -706,6 +795,7 @@ class FaceSfm {
       ++next_point;
     }
     s->points = static_cast<int>(model.points3D.size());
+    s->expression_gain = expression_gain_, s->expression_kept = expression_kept_;
     s->feature_rms_px = count ? std::sqrt(sum / count) : 0;
     s->landmark_rms_px = LandmarkRms();
     return model;
@@ -732,7 +822,21 @@ class FaceSfm {
     }
     TriangulateTracks();
     FilterTracks();
-    Adjust(/*with_features=*/true, refine_focal);
+    const double rigid_cost = Adjust(/*with_features=*/true, refine_focal);
+    if (o_.expression_change <= 0) return;
+    // The shots' changes of expression, kept only where they explain the residuals: on the
+    // scan (a head the model does not span, deformed off the model's modes) they lowered the
+    // cost by 8 % and moved the cameras along flat directions, 0.17 -> 0.25 degrees; on two
+    // 3DMM identities that blink and breathe, by 29-35 %: 0.24 -> 0.11 and 0.21 -> 0.10.
+    const Snapshot rigid = Save();
+    const double cost = Adjust(/*with_features=*/true, refine_focal, /*per_view_expression=*/true);
+    const double gain = rigid_cost > 0 ? 1 - cost / rigid_cost : 0;
+    const bool kept = gain >= o_.min_expression_gain;
+    LogInfo("face sfm: the shots' changes of expression explain ", std::lround(100 * gain),
+            " % of the residuals; ",
+            kept ? "kept" : StrCat("not kept (below ", 100 * o_.min_expression_gain, " %)"));
+    if (!kept) Restore(rigid);
+    expression_gain_ = gain, expression_kept_ = kept;
   }
 
   int NumRegistered() const {
@@ -747,6 +851,34 @@ class FaceSfm {
   double FocalScale() const { return focal_scale_; }
 
  private:
+  // The adjusted parameters, to go back to.
+  struct Snapshot {
+    std::vector<std::array<double, 6>> poses;
+    std::vector<std::array<double, kExpression>> expressions;
+    std::vector<Eigen::Vector3d> points;
+    std::array<Eigen::Vector3d, kNumLandmarks> landmarks3d;
+    std::array<double, kIdentity> alpha;
+    std::array<double, kExpression> beta;
+    double focal_scale;
+  };
+  Snapshot Save() const {
+    Snapshot s{{}, {}, {}, landmarks3d_, alpha_, beta_, focal_scale_};
+    for (const View& v : views_) {
+      s.poses.push_back({v.pose[0], v.pose[1], v.pose[2], v.pose[3], v.pose[4], v.pose[5]});
+      s.expressions.push_back(v.expression);
+    }
+    for (const Track& t : tracks_) s.points.push_back(t.point);
+    return s;
+  }
+  void Restore(const Snapshot& s) {
+    for (size_t i = 0; i < views_.size(); ++i) {
+      std::copy(s.poses[i].begin(), s.poses[i].end(), views_[i].pose);
+      views_[i].expression = s.expressions[i];
+    }
+    for (size_t i = 0; i < tracks_.size(); ++i) tracks_[i].point = s.points[i];
+    landmarks3d_ = s.landmarks3d, alpha_ = s.alpha, beta_ = s.beta, focal_scale_ = s.focal_scale;
+  }
+
   double Scale() const { return std::max(camera_.width, camera_.height) / 800.0; }
 
   // PnP with RANSAC (EPnP), refined on the inliers; sets the view's pose and returns the
@@ -781,6 +913,28 @@ class FaceSfm {
   }
 
   double FeatureThresholdPx() const { return o_.max_reprojection_px * Scale(); }
+
+  // Per track: the fitted face's vertex its point lies on (within kFaceSurfaceRadiusM, for
+  // the current coefficients), or -1: off the face (hair, the room) or not triangulated.
+  std::vector<int> FaceVertexOfTracks() const {
+    std::vector<int> out(tracks_.size(), -1);
+    if (model_.surface_mean.size() == 0) return out;
+    const Eigen::Map<const Eigen::Matrix<double, kIdentity, 1>> alpha(alpha_.data());
+    const Eigen::Map<const Eigen::Matrix<double, kExpression, 1>> beta(beta_.data());
+    const Eigen::VectorXf surface = model_.surface_mean +
+                                    model_.surface_identity * alpha.cast<float>() +
+                                    model_.surface_expression * beta.cast<float>();
+    std::vector<Eigen::Vector3d> points;
+    std::vector<size_t> which;
+    for (size_t i = 0; i < tracks_.size(); ++i) {
+      if (!tracks_[i].triangulated) continue;
+      points.push_back(tracks_[i].point);
+      which.push_back(i);
+    }
+    const std::vector<int> nearest = NearestVertices(surface, points, kFaceSurfaceRadiusM);
+    for (size_t j = 0; j < points.size(); ++j) out[which[j]] = nearest[j];
+    return out;
+  }
 
   // Registered observations of a track within the feature threshold of `point`.
   int Agreeing(const std::vector<std::pair<int, int>>& observations,
@@ -899,6 +1053,8 @@ class FaceSfm {
   Camera camera_;
   Pinhole k_;
   FaceLandmarkModel model_;
+  double expression_gain_ = 0;
+  bool expression_kept_ = false;
   std::vector<View> views_;
   std::vector<Track> tracks_;
   std::array<Eigen::Vector3d, kNumLandmarks> landmarks3d_;

@@ -198,6 +198,9 @@ TEST(FaceSfm, RealisticTwentyFourViews) {
   // neighbours with it (2 of 5 runs); the best-seen first, all 24 were within 0.45 degrees.
   EXPECT_LE(errors[12], 0.2);
   EXPECT_LE(errors[23], 1.0);
+  // A head the model does not span, deformed off its modes: the shots' expressions explained
+  // 7 % of the residuals, and are not kept.
+  EXPECT_FALSE(s.face.expression_kept);
   if (!HasFailure()) fs::remove_all(dir);
 }
 
@@ -220,8 +223,11 @@ TEST(FaceSfm, RealisticModelIdentities) {
     ASSERT_EQ(errors.size(), 10u) << name;
     std::printf("realistic %s: rotation median %.3f deg, max %.3f\n", name.c_str(), errors[5],
                 errors[9]);
-    EXPECT_LE(errors[5], 0.3) << name;
+    // Rigid, the blinking and breathing face left 0.20 and 0.27 (stop 34's figures); each shot
+    // with its own change of expression, 0.14 and 0.075.
+    EXPECT_LE(errors[5], 0.2) << name;
     EXPECT_LE(errors[9], 1.0) << name;
+    EXPECT_TRUE(s.face.expression_kept) << name;
     if (!HasFailure()) fs::remove_all(dir);
   }
 }

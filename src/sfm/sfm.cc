@@ -216,7 +216,8 @@ void SfmOptions::Check() const {
   if (init != "auto" && init != "colmap" && init != "landmarks") {
     ThrowError("--init must be auto, colmap or landmarks, not '", init, "'.");
   }
-  if (init == "landmarks") face.Check();
+  // Bad face-aware options are refused before COLMAP runs, not turned into a fallback.
+  if (init == "landmarks" || (init == "auto" && !face.model_path.empty())) face.Check();
   if (images_dir.empty()) ThrowError("sfm needs --images.");
   if (workspace.empty()) ThrowError("sfm needs --workspace.");
   if (sequential_overlap < 1) ThrowError("The sequential matcher's overlap must be at least 1.");

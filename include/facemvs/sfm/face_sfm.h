@@ -48,6 +48,14 @@ struct FaceSfmOptions {
   double epipolar_px = 3;          // RANSAC threshold of the fundamental matrix
   int min_pair_inliers = 15;       // a verified image pair
   double max_reprojection_px = 3;  // feature observations beyond are dropped
+  // The subject blinks, breathes and moves the mouth between shots; most tracks are two views
+  // long, so a point that moves along the epipolar line biases the cameras (0.2-0.25 degrees
+  // on 10 realistic views of 3DMM identities, 0.12 without the expression change). A final
+  // adjustment gives each shot its own change of the model's expression coefficients (1-sigma
+  // prior expression_change, standardised; the first shot is the gauge) and keeps it when
+  // it lowers the cost by min_expression_gain; 0 turns it off.
+  double expression_change = 0.1;
+  double min_expression_gain = 0.12;
   int min_pnp_inliers = 25;        // to register a view without landmarks
   // A round registers by features only the views that see at least this share of the points
   // the best-seen view sees; the rest wait for the points those add (COLMAP's next-best-view
@@ -82,6 +90,9 @@ struct FaceSfmSummary {
   double landmark_rms_px = 0;  // after the final adjustment
   double feature_rms_px = 0;
   double focal_px = 0;
+  // Share of the final cost the shots' changes of expression explained, and whether kept.
+  double expression_gain = 0;
+  bool expression_kept = false;
   double seconds = 0;
 };
 
