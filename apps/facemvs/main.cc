@@ -480,6 +480,10 @@ void AddSfm(CLI::App& app) {
                   "Face-aware recovery: 1-sigma change of the model's expression between shots "
                   "(standardised), given to each shot in a final adjustment (0: a rigid face)")
       ->capture_default_str();
+  cmd->add_option("--min-expression-gain", o->face.min_expression_gain,
+                  "Keep the shots' expression changes only if they lower the adjustment's cost by "
+                  "this share (0 to 1)")
+      ->capture_default_str();
   cmd->add_option("--focal-guess", o->face.focal_guess,
                   "Face-aware recovery without --camera: focal length / longer image side")
       ->capture_default_str();
@@ -523,6 +527,7 @@ void AddSfm(CLI::App& app) {
             {"exif_focal_35mm", s.exif_focal_35mm},
             {"face_step_deg", s.face_step_deg},
             {"expression_change", o->face.expression_change},
+            {"min_expression_gain", o->face.min_expression_gain},
             {"face_expression_gain", s.face.expression_gain},
             {"face_expression_kept", s.face.expression_kept},
             {"colmap_skipped", s.colmap_skipped},

@@ -60,8 +60,8 @@ void FaceSfmOptions::Check() const {
     ThrowError("--expression-change must be 0 to 1 (model standard deviations between shots), not ",
                expression_change, ".");
   }
-  if (!(min_expression_gain >= 0 && min_expression_gain < 1)) {
-    ThrowError("The share of the cost the expression changes must explain must be 0 to 1, not ",
+  if (!(min_expression_gain >= 0 && min_expression_gain <= 1)) {
+    ThrowError("--min-expression-gain must be 0 to 1 (a share of the adjustment's cost), not ",
                min_expression_gain, ".");
   }
 }
