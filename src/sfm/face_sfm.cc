@@ -16,13 +16,13 @@
 #include <opencv2/imgproc.hpp>
 #include <set>
 #include <tuple>
-#include <unordered_map>
 
 #include "face_sfm_costs.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
 #include "facemvs/core/logging.h"
+#include "facemvs/core/point_grid.h"
 #include "facemvs/core/progress.h"
 #include "facemvs/morph/morphable_model.h"
 #include "facemvs/sfm/sfm.h"
@@ -215,43 +215,6 @@ FaceLandmarkModel LoadLandmarkModel(const FaceSfmOptions& o) {
                                   std::sqrt(model.expression_variance[k]);
   }
   return m;
-}
-
-// Index of each point's nearest vertex within `radius`, or -1 (a hash grid of that cell size).
-std::vector<int> NearestVertices(const Eigen::VectorXf& vertices,
-                                 const std::vector<Eigen::Vector3d>& points, double radius) {
-  const auto cell = [&](const Eigen::Vector3d& p) {
-    return Eigen::Vector3i(static_cast<int>(std::floor(p.x() / radius)),
-                           static_cast<int>(std::floor(p.y() / radius)),
-                           static_cast<int>(std::floor(p.z() / radius)));
-  };
-  const auto key = [](const Eigen::Vector3i& c) {
-    return (static_cast<int64_t>(c.x() & 0x1fffff) << 42) |
-           (static_cast<int64_t>(c.y() & 0x1fffff) << 21) | static_cast<int64_t>(c.z() & 0x1fffff);
-  };
-  std::unordered_map<int64_t, std::vector<int>> grid;
-  const int n = static_cast<int>(vertices.size() / 3);
-  for (int v = 0; v < n; ++v) {
-    grid[key(cell(vertices.segment<3>(3 * v).cast<double>()))].push_back(v);
-  }
-  std::vector<int> nearest(points.size(), -1);
-  for (size_t i = 0; i < points.size(); ++i) {
-    const Eigen::Vector3i c = cell(points[i]);
-    double best = radius * radius;
-    for (int dx = -1; dx <= 1; ++dx) {
-      for (int dy = -1; dy <= 1; ++dy) {
-        for (int dz = -1; dz <= 1; ++dz) {
-          const auto it = grid.find(key(c + Eigen::Vector3i(dx, dy, dz)));
-          if (it == grid.end()) continue;
-          for (int v : it->second) {
-            const double d2 = (vertices.segment<3>(3 * v).cast<double>() - points[i]).squaredNorm();
-            if (d2 < best) best = d2, nearest[i] = v;
-          }
-        }
-      }
-    }
-  }
-  return nearest;
 }
 
 struct Track {
@@ -825,7 +788,7 @@ class FaceSfm {
     const double rigid_cost = Adjust(/*with_features=*/true, refine_focal);
     if (o_.expression_change <= 0) return;
     // The shots' changes of expression, kept only where they explain the residuals: on the
-    // scan (a head the model does not span, deformed off the model's modes) they lowered the
+    // scan (a real head, whose shape the model's modes do not span) they lowered the
     // cost by 8 % and moved the cameras along flat directions, 0.17 -> 0.25 degrees; on two
     // 3DMM identities that blink and breathe, by 29-35 %: 0.24 -> 0.11 and 0.21 -> 0.10.
     const Snapshot rigid = Save();
@@ -924,15 +887,17 @@ class FaceSfm {
     const Eigen::VectorXf surface = model_.surface_mean +
                                     model_.surface_identity * alpha.cast<float>() +
                                     model_.surface_expression * beta.cast<float>();
-    std::vector<Eigen::Vector3d> points;
-    std::vector<size_t> which;
+    std::vector<Eigen::Vector3d> vertices(surface.size() / 3);
+    for (size_t v = 0; v < vertices.size(); ++v) {
+      vertices[v] = surface.segment<3>(3 * v).cast<double>();
+    }
+    const PointGrid grid(vertices, kFaceSurfaceRadiusM);
     for (size_t i = 0; i < tracks_.size(); ++i) {
       if (!tracks_[i].triangulated) continue;
-      points.push_back(tracks_[i].point);
-      which.push_back(i);
+      double distance = 0;
+      const int v = grid.Nearest(tracks_[i].point, 1, &distance);
+      if (v >= 0 && distance < kFaceSurfaceRadiusM) out[i] = v;
     }
-    const std::vector<int> nearest = NearestVertices(surface, points, kFaceSurfaceRadiusM);
-    for (size_t j = 0; j < points.size(); ++j) out[which[j]] = nearest[j];
     return out;
   }
 
