@@ -1,3 +1,12 @@
+# Precompiled headers: the standard library, Eigen, OpenCV and nlohmann::json that nearly
+# every file includes, parsed once per library instead of once per file (and once for all the
+# tests). Off for a build that checks each file's own includes: -DFACEMVS_PCH=OFF.
+option(FACEMVS_PCH "Precompile the headers most files include" ON)
+set(FACEMVS_PCH_HEADERS
+  <algorithm> <array> <cmath> <cstdint> <filesystem> <functional> <map> <memory> <set>
+  <sstream> <string> <utility> <vector>
+  <Eigen/Core> <Eigen/Geometry> <opencv2/core.hpp> <opencv2/imgproc.hpp> <nlohmann/json.hpp>)
+
 # facemvs_add_library(NAME SOURCES ... DEPS ...): one CMake library per module.
 function(facemvs_add_library name)
   cmake_parse_arguments(ARG "" "" "SOURCES;DEPS;PRIVATE_DEPS" ${ARGN})
@@ -5,6 +14,22 @@ function(facemvs_add_library name)
   target_include_directories(facemvs_${name} PUBLIC
     ${PROJECT_SOURCE_DIR}/include ${PROJECT_BINARY_DIR}/generated)
   target_link_libraries(facemvs_${name} PUBLIC ${ARG_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
+  # Each library's own: its flags (OpenMP, CGAL's rounding mode) must match the header's.
+  if(FACEMVS_PCH)
+    target_precompile_headers(facemvs_${name} PRIVATE ${FACEMVS_PCH_HEADERS})
+  endif()
+endfunction()
+
+# The tests' precompiled header, built once with the flags every test has and reused by all.
+function(facemvs_test_pch_host)
+  if(NOT FACEMVS_BUILD_TESTS OR NOT FACEMVS_PCH OR TARGET facemvs_test_pch)
+    return()
+  endif()
+  file(WRITE ${PROJECT_BINARY_DIR}/generated/test_pch_host.cc "// The tests' precompiled header.\n")
+  add_library(facemvs_test_pch OBJECT ${PROJECT_BINARY_DIR}/generated/test_pch_host.cc)
+  target_link_libraries(facemvs_test_pch PRIVATE facemvs_core GTest::gtest)
+  target_compile_options(facemvs_test_pch PRIVATE ${FACEMVS_TEST_COMPILE_OPTIONS})
+  target_precompile_headers(facemvs_test_pch PRIVATE ${FACEMVS_PCH_HEADERS} <gtest/gtest.h>)
 endfunction()
 
 # Labels, timeout and a scratch folder of this build tree for test MODULE/NAME, so that builds,
@@ -32,6 +57,11 @@ function(facemvs_add_test module name)
   add_executable(${target} ${ARG_SOURCES})
   target_link_libraries(${target} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
   target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  target_compile_options(${target} PRIVATE ${FACEMVS_TEST_COMPILE_OPTIONS})
+  if(FACEMVS_PCH)
+    facemvs_test_pch_host()
+    target_precompile_headers(${target} REUSE_FROM facemvs_test_pch)
+  endif()
   target_compile_definitions(${target} PRIVATE
     FACEMVS_SHARED_DIR="${FACEMVS_SHARED_DIR}"
     FACEMVS_MODEL_FILE="${FACEMVS_SHIPPED_MODEL}"

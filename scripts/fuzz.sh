@@ -13,8 +13,15 @@ if ! command -v clang++-14 > /dev/null; then
     clang-14 libclang-rt-14-dev libomp-14-dev
 fi
 targets=(colmap_text colmap_binary transforms ply obj image dense exif)
-cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang-14 \
-  -DCMAKE_CXX_COMPILER=clang++-14 -DFACEMVS_FUZZ=ON -DFACEMVS_NATIVE=OFF > build-fuzz.log 2>&1 \
+# OSS-Fuzz's flags (-O1, line tables only): builds about twice as fast as -O2 -g and still
+# names the file and line of every frame in a crash's stack.
+generator=()
+if command -v ninja > /dev/null && [ ! -f build-fuzz/Makefile ]; then generator=(-G Ninja); fi
+cmake -S . -B build-fuzz "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -gline-tables-only -DNDEBUG" \
+  -DCMAKE_C_FLAGS_RELWITHDEBINFO="-O1 -gline-tables-only -DNDEBUG" -DCMAKE_C_COMPILER=clang-14 \
+  -DCMAKE_CXX_COMPILER=clang++-14 -DFACEMVS_FUZZ=ON -DFACEMVS_NATIVE=OFF \
+  -DFACEMVS_BUILD_BENCHMARKS=OFF > build-fuzz.log 2>&1 \
   || { tail -30 build-fuzz.log; exit 1; }
 cmake --build build-fuzz -j"$(nproc)" --target "${targets[@]/#/fuzz_}" >> build-fuzz.log 2>&1 \
   || { tail -30 build-fuzz.log; exit 1; }

@@ -14,6 +14,8 @@
 #include "cli_util.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
+#include "facemvs/core/mesh.h"
+#include "facemvs/core/mesh_io.h"
 #include "facemvs/core/process.h"
 
 namespace facemvs {
@@ -290,9 +292,21 @@ TEST_F(BadInput, TransformsJsonMissingKeysOrNaN) {
   ExpectClean(ws, true);
 }
 
+// A fused cloud's layout (binary, with normals and colours), as the writer makes it; a run to
+// fuse for a real one cost 40 s of CI and reads no differently.
 TEST_F(BadInput, PlyWithTruncatedBody) {
   const fs::path ws = root_ / "ws_ply";
-  ASSERT_EQ(Facemvs(Run(Capture() / "images", ws, Import() + " --to fuse")).exit_code, 0);
+  fs::create_directories(ws);
+  TriangleMesh cloud;
+  cv::RNG rng(2);
+  for (int i = 0; i < 5000; ++i) {
+    const Eigen::Vector3f n =
+        Eigen::Vector3f(rng.gaussian(1), rng.gaussian(1), rng.gaussian(1)).normalized();
+    cloud.vertices.push_back(0.1f * n);
+    cloud.normals.push_back(n);
+    cloud.colors.push_back(Eigen::Vector3f(rng.uniform(0.f, 1.f), 0.5f, 0.5f));
+  }
+  WritePlyFile(cloud, (ws / "fused.ply").string());
   const std::string ply = ReadFileToString((ws / "fused.ply").string());
   WriteFileAtomic((root_ / "cut.ply").string(), ply.substr(0, ply.size() * 2 / 3));
   ExpectOneSentence(Facemvs("-q mesh --workspace " + Quote(ws.string()) + " --input " +

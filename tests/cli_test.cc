@@ -83,14 +83,15 @@ TEST(Cli, RunKilledAndResumed) {
   };
   const auto clean = figures(dir / "clean");
   // A much longer path than the clean run's: the mesh must not depend on it.
-  const fs::path ws = dir / "killed at ten moments and resumed each time, ä longer path";
-  // Ten moments drawn over the uninterrupted run's duration (the seed is printed, so a
-  // failure can be replayed).
+  const fs::path ws = dir / "killed at six moments and resumed each time, ä longer path";
+  // Six moments drawn over the uninterrupted run's duration, new ones in every run, so that
+  // runs add up to cover it (the seed is printed, so a failure can be replayed). Ten took 60 s
+  // more of CI's time.
   const unsigned seed = std::random_device()();
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> moment(0.1, std::max(0.5, duration));
   std::printf("kill moments (seed %u, clean run %.1f s):", seed, duration);
-  for (int k = 0; k < 10; ++k) {
+  for (int k = 0; k < 6; ++k) {
     const double after = moment(rng);
     std::printf(" %.2f", after);
     RunCommand("timeout -s KILL " + std::to_string(after) + " " + Quote(FACEMVS_BINARY) + " " +

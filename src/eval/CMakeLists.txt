@@ -4,4 +4,5 @@ facemvs_add_library(eval
   PRIVATE_DEPS CGAL::CGAL OpenMP::OpenMP_CXX)
 
 facemvs_add_test(eval image_metrics SOURCES image_metrics_test.cc DEPS facemvs_eval)
-facemvs_add_test(eval geometry_metrics SOURCES geometry_metrics_test.cc DEPS facemvs_eval facemvs_synth)
+facemvs_add_test(eval geometry_metrics SOURCES geometry_metrics_test.cc DEPS facemvs_eval facemvs_synth
+                 COST 57)

@@ -4,7 +4,7 @@ facemvs_add_library(face
   DEPS facemvs_core
   PRIVATE_DEPS facemvs_morph facemvs_render dlib::dlib Ceres::ceres)
 
-facemvs_add_test(face face SOURCES face_test.cc DEPS facemvs_face facemvs_synth LABELS slow COST 95)
+facemvs_add_test(face face SOURCES face_test.cc DEPS facemvs_face facemvs_synth LABELS slow COST 82)
 
 if(FACEMVS_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)

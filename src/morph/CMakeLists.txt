@@ -9,7 +9,7 @@ target_compile_definitions(facemvs_morph PRIVATE
   FACEMVS_INSTALLED_MODEL="${CMAKE_INSTALL_DATADIR}/facemvs/ict_face_light.h5")
 
 facemvs_add_test(morph morphable_model SOURCES morphable_model_test.cc DEPS facemvs_morph)
-facemvs_add_test(morph fit SOURCES fit_test.cc DEPS facemvs_morph Ceres::ceres CGAL::CGAL COST 103)
+facemvs_add_test(morph fit SOURCES fit_test.cc DEPS facemvs_morph Ceres::ceres CGAL::CGAL COST 95)
 facemvs_add_test(morph fit_capture SOURCES fit_capture_test.cc
                  DEPS facemvs_morph facemvs_face facemvs_mvs facemvs_synth facemvs_eval
                  LABELS slow regression TIMEOUT 900)

@@ -7,14 +7,15 @@ facemvs_add_library(mvs
 # file: Eigen's fixed-size vectorisable types (Quaterniond) must have one alignment across
 # the translation units that share them, and this file passes none of them around.
 set_source_files_properties(sweep_kernel.cc patch_match_kernel.cc PROPERTIES COMPILE_OPTIONS
-  "-O3;-fno-math-errno;-fno-trapping-math;$<$<BOOL:${FACEMVS_NATIVE}>:-march=native>")
+  "-O3;-fno-math-errno;-fno-trapping-math;$<$<BOOL:${FACEMVS_NATIVE}>:-march=native>"
+  SKIP_PRECOMPILE_HEADERS ON)  # the library's header is built for the generic target
 
 facemvs_add_test(mvs plane_sweep SOURCES plane_sweep_test.cc DEPS facemvs_mvs facemvs_render facemvs_synth)
 facemvs_add_test(mvs patch_match SOURCES patch_match_test.cc DEPS facemvs_mvs facemvs_render)
 facemvs_add_test(mvs photometric_refinement SOURCES photometric_refinement_test.cc
   DEPS facemvs_mvs facemvs_render)
 facemvs_add_test(mvs depth_stage SOURCES depth_stage_test.cc DEPS facemvs_mvs facemvs_synth facemvs_eval
-                 LABELS slow)
+                 LABELS slow COST 44)
 # Regression runs (label "regression"): outside the default test command, `ctest -L regression`.
 facemvs_add_test(mvs dense_scan SOURCES dense_scan_test.cc DEPS facemvs_mvs facemvs_synth facemvs_eval
                  LABELS slow regression TIMEOUT 900)

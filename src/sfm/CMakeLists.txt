@@ -4,12 +4,12 @@ facemvs_add_library(sfm
   PRIVATE_DEPS facemvs_morph Ceres::ceres)
 
 facemvs_add_test(sfm sfm SOURCES sfm_test.cc DEPS facemvs_sfm facemvs_synth facemvs_eval
-                 FILTER -CleanAndNoisy/SfmScan.*:Sfm.BuiltinHeadWithoutShared LABELS slow COST 101
+                 FILTER -CleanAndNoisy/SfmScan.*:Sfm.BuiltinHeadWithoutShared LABELS slow COST 180
                  TIMEOUT 1200)
 facemvs_add_test(sfm face_sfm SOURCES face_sfm_test.cc
                  DEPS facemvs_sfm facemvs_face facemvs_mvs facemvs_synth facemvs_eval
                  FILTER -FaceSfm.*WhereColmapFails:FaceSfm.PerturbedLandmarks:FaceSfm.Realistic*
-                 LABELS slow TIMEOUT 1200)
+                 LABELS slow TIMEOUT 1200 COST 115)
 # COLMAP's accuracy on 24-view captures (the scan clean and noisy, the built-in head), and the
 # face-aware recovery on whole captures (a 3DMM identity, the scan, perturbed detections, 24
 # realistic photos of the scan): 5 and 12 minutes, with the regression runs, so that the

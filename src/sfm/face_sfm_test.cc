@@ -292,6 +292,9 @@ TEST(FaceSfm, KeepsColmapWhereItSucceeds) {
   o.workspace = (c.dir / "auto").string();
   o.face.model_path = ModelPath();
   o.face_first_min_step_deg = 0;
+  // Half COLMAP's default features: its CPU matching costs their square, and what is checked
+  // here is which method's result is kept.
+  o.max_features = 4096;
   const SfmSummary s = RunSfm(o);
   EXPECT_EQ(s.method, "colmap");
   EXPECT_EQ(s.registered, 10);

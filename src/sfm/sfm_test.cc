@@ -119,9 +119,14 @@ TEST(Sfm, PhotosOfTwoSizes) {
   SfmOptions so;
   so.images_dir = (c.dir / "images").string();
   so.workspace = (c.dir / "ws").string();
-  // COLMAP's default features. With fewer the test ran faster but COLMAP misplaced views: at
-  // 2,048 one 46-850 times the capture's size away in 3 runs of 3, at 4,096 two (of 16) in one
-  // run of 3; dropped, the affine rerun placed all within 0.05 degrees, at 2-3 times the cost.
+  // 4,096 features instead of the default 8,192 (10,500 found): exhaustive matching on the CPU
+  // costs the square of it (173 s of the test's 323 s, and 110 s of mapping, at the default;
+  // 4,096 keep 6,400 and took 252 s). 12 views over the same arc once came out 122 degrees
+  // off with all registered.
+  // At 2,048 COLMAP misplaced one view 46-850 times the capture's size away in 3 runs of 3; at
+  // 4,096 two (of 16) in one run of 3, which were dropped and placed again within 0.05
+  // degrees by the affine rerun: that is part of what this test checks.
+  so.max_features = 4096;
   const SfmSummary s = RunSfm(so);
   const SparseModel estimated = ReadSparseModelText((c.dir / "ws/sparse").string());
   const CameraErrors e = CompareCameras(estimated, c.truth);

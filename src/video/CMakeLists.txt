@@ -7,4 +7,4 @@ facemvs_add_library(video
 
 facemvs_add_test(video video_io SOURCES video_io_test.cc DEPS facemvs_video LABELS robustness)
 facemvs_add_test(video keyframes SOURCES keyframes_test.cc
-                 DEPS facemvs_video facemvs_synth LABELS slow TIMEOUT 1200 COST 93)
+                 DEPS facemvs_video facemvs_synth LABELS slow TIMEOUT 1200 COST 78)

@@ -1,11 +1,14 @@
 // libFuzzer targets for every reader of outside files. Each feeds the bytes to one reader;
 // facemvs::Error is the expected answer to bad input, anything else (a crash, another
-// exception, a sanitizer report) is a bug. FACEMVS_FUZZ_TARGET selects the reader at compile
-// time, so that one source builds every target.
+// exception, a sanitizer report) is a bug. Compiled once for every target: fuzz_entry.cc names
+// the reader.
+#include "fuzz_targets.h"
+
 #include <cstddef>
 #include <cstdint>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -26,8 +29,9 @@ std::istringstream Stream(const std::string& bytes) {
   return in;
 }
 
-void Feed(const std::string& bytes) {
-  const std::string target = FACEMVS_FUZZ_TARGET;
+}  // namespace
+
+void FeedFuzzInput(const std::string& target, const std::string& bytes) {
   if (target == "colmap_text") {
     SparseModel model;
     auto cameras = Stream(bytes);
@@ -61,17 +65,9 @@ void Feed(const std::string& bytes) {
   } else if (target == "dense") {
     auto in = Stream(bytes);
     ReadDenseMap(in, "fuzz.bin");
+  } else {
+    throw std::logic_error("unknown fuzz target " + target);
   }
 }
 
-}  // namespace
 }  // namespace facemvs
-
-extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
-  try {
-    facemvs::Feed(std::string(reinterpret_cast<const char*>(data), size));
-  } catch (const facemvs::Error&) {
-    // Refused with a message: the right answer.
-  }
-  return 0;
-}
