@@ -532,14 +532,15 @@ std::string ReportHtml(const nlohmann::json& report) {
            << HtmlEscape(source.is_string() ? source.get<std::string>() : source.dump())
            << "</td></tr>\n";
     }
-    const nlohmann::json misplaced = Member(sources, "misplaced");
+    // Why each photo has no pose (older workspaces recorded only the misplaced ones').
+    nlohmann::json whys = Member(sources, "why_unregistered");
+    if (whys.empty()) whys = Member(sources, "misplaced");
     for (const auto& u : sources.value("unregistered", nlohmann::json::array())) {
       const std::string name = u.is_string() ? u.get<std::string>() : u.dump();
-      const auto why = misplaced.find(name);
+      const auto why = whys.find(name);
       html << "<tr><td>" << HtmlEscape(name) << "</td><td>not registered"
-           << (why != misplaced.end() && why->is_string()
-                   ? ": " + HtmlEscape(why->get<std::string>())
-                   : std::string())
+           << (why != whys.end() && why->is_string() ? ": " + HtmlEscape(why->get<std::string>())
+                                                     : std::string())
            << "</td></tr>\n";
     }
     for (const auto& [name, why] : Member(sources, "left_out").items()) {

@@ -329,6 +329,7 @@ std::string RunCameras(RunContext& c) {
                                     {"exif_focal", r.exif_note},
                                     {"views", r.source},
                                     {"unregistered", r.unregistered},
+                                    {"why_unregistered", r.why_unregistered},
                                     {"left_out", r.left_out},
                                     {"misplaced", r.misplaced},
                                     {"turned_deg", r.turned_deg}};

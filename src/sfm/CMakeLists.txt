@@ -9,7 +9,7 @@ facemvs_add_test(sfm sfm SOURCES sfm_test.cc DEPS facemvs_sfm facemvs_synth face
 facemvs_add_test(sfm face_sfm SOURCES face_sfm_test.cc
                  DEPS facemvs_sfm facemvs_face facemvs_mvs facemvs_synth facemvs_eval
                  FILTER -FaceSfm.*WhereColmapFails:FaceSfm.PerturbedLandmarks:FaceSfm.Realistic*
-                 LABELS slow TIMEOUT 1200 COST 115)
+                 LABELS slow TIMEOUT 1200 COST 135)
 # COLMAP's accuracy on 24-view captures (the scan clean and noisy, the built-in head), and the
 # face-aware recovery on whole captures (a 3DMM identity, the scan, perturbed detections, 24
 # realistic photos of the scan): 5 and 12 minutes, with the regression runs, so that the

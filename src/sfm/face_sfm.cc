@@ -715,6 +715,7 @@ class FaceSfm {
       const View& v = views_[i];
       if (!v.registered) {
         s->unregistered.push_back(v.name);
+        s->why_unregistered[v.name] = WhyUnregistered(static_cast<int>(i));
         continue;
       }
       (v.source == "landmarks" ? s->from_landmarks : s->from_features).push_back(v.name);
@@ -800,6 +801,28 @@ class FaceSfm {
             kept ? "kept" : StrCat("not kept (below ", 100 * o_.min_expression_gain, " %)"));
     if (!kept) Restore(rigid);
     expression_gain_ = gain, expression_kept_ = kept;
+  }
+
+  // What view I lacked to be placed: a face pose, and enough of its features on points the
+  // placed views triangulated (min_pnp_inliers).
+  std::string WhyUnregistered(int i) const {
+    const View& v = views_[i];
+    int matched = 0;
+    for (const Track& t : tracks_) {
+      if (!t.triangulated) continue;
+      matched += std::any_of(t.observations.begin(), t.observations.end(),
+                             [i](const std::pair<int, int>& ob) { return ob.first == i; });
+    }
+    // (A view deferred from its landmarks always registers by them in the end.)
+    const std::string face =
+        v.has_landmarks ? "its landmarks give no consistent pose" : "no face was found in it";
+    if (matched < o_.min_pnp_inliers) {
+      return StrCat(face, ", and ", matched == 0 ? std::string("none") : StrCat("only ", matched),
+                    " of its feature points match the placed photos' points, of ",
+                    o_.min_pnp_inliers, " needed");
+    }
+    return StrCat(face, ", and its ", matched,
+                  " feature points matched to the placed photos' points give no consistent pose");
   }
 
   int NumRegistered() const {

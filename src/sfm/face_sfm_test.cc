@@ -371,6 +371,51 @@ TEST(FaceSfm, PhotosOfTwoSizes) {
   fs::remove_all(c.dir);
 }
 
+// A photo of something else among the face's (a room's corner, no face): the other nine
+// register, and it is named with what it lacked and what to do, in the summary and in the one
+// warning.
+TEST(FaceSfm, NamesThePhotoItCannotPlace) {
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
+  const Capture c = Synthesize("stray", ModelSubject(2));
+  const std::string stray = std::next(c.truth.images.begin(), 5)->second.name;
+  // Sharp shapes, so that the intake does not leave it out as blurred before the cameras.
+  cv::Mat other(600, 800, CV_8UC3, cv::Scalar(90, 110, 130));
+  cv::RNG rng(7);
+  for (int k = 0; k < 300; ++k) {
+    const cv::Point a(rng.uniform(0, 800), rng.uniform(0, 600));
+    const cv::Point b = a + cv::Point(rng.uniform(5, 80), rng.uniform(5, 80));
+    cv::rectangle(other, a, b,
+                  cv::Scalar(rng.uniform(0, 255), rng.uniform(0, 255), rng.uniform(0, 255)),
+                  cv::FILLED);
+  }
+  WriteImage((c.dir / "images" / stray).string(), other);
+  SfmOptions o;
+  o.images_dir = (c.dir / "images").string();
+  o.workspace = (c.dir / "ws").string();
+  o.face.model_path = ModelPath();
+  o.init = "landmarks";
+  testing::internal::CaptureStderr();
+  const SfmSummary s = RunSfm(o);
+  const std::string log = testing::internal::GetCapturedStderr();
+  EXPECT_TRUE(s.left_out.empty()) << s.left_out.begin()->second;
+  EXPECT_EQ(s.registered, 9);
+  ASSERT_EQ(s.unregistered, std::vector<std::string>{stray});
+  const std::string why = s.why_unregistered.at(stray);
+  std::printf("%s: %s\n", stray.c_str(), why.c_str());
+  EXPECT_NE(why.find("no face was found in it"), std::string::npos) << why;
+  EXPECT_NE(why.find("of its feature points match the placed photos' points"), std::string::npos)
+      << why;
+  const size_t at = log.find("did not register");
+  ASSERT_NE(at, std::string::npos) << log;
+  const std::string line =
+      log.substr(log.rfind('\n', at) + 1, log.find('\n', at) - log.rfind('\n', at) - 1);
+  std::printf("%s\n", line.c_str());
+  EXPECT_NE(line.find(stray + " (" + why + ")"), std::string::npos) << line;
+  EXPECT_NE(line.find("add photos between it and its neighbouring viewpoints"), std::string::npos)
+      << line;
+  fs::remove_all(c.dir);
+}
+
 TEST(FaceSfm, ClearErrors) {
   const fs::path dir = fs::temp_directory_path() / "facemvs_face_sfm_errors";
   SynthOptions o;

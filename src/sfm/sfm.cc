@@ -651,7 +651,9 @@ SfmSummary RunSfm(const SfmOptions& o) {
   };
   const bool face_possible = !o.face.model_path.empty();
   SparseModel best;
+  bool face_ran = false;
   const auto register_faces = [&]() {
+    face_ran = true;
     FaceSfmOptions face = o.face;
     face.threads = o.num_threads;
     if (exif.Known()) {
@@ -806,11 +808,34 @@ SfmSummary RunSfm(const SfmOptions& o) {
   }
   WriteSparseModelText(best, JoinPath(o.workspace, "sparse"));
   if (!summary.unregistered.empty()) {
+    // Each photo with what it lacked, from the last method that tried it, then what to do.
     std::string names;
-    for (const auto& n : summary.unregistered) names += (names.empty() ? "" : ", ") + n;
+    for (const std::string& n : summary.unregistered) {
+      std::string why;
+      if (const auto m = summary.misplaced.find(n); m != summary.misplaced.end()) {
+        why = m->second;
+      } else if (const auto f = summary.face.why_unregistered.find(n);
+                 f != summary.face.why_unregistered.end()) {
+        why = colmap_ran ? StrCat("COLMAP could not place it; ", f->second) : f->second;
+      } else if (face_ran && summary.method == "colmap") {
+        why = summary.face.seconds > 0
+                  ? "COLMAP could not place it, and the face-aware recovery's poses were not kept"
+                  : "COLMAP could not place it, nor could the face-aware recovery";
+      } else {
+        why = face_possible ? "COLMAP could not place it"
+                            : "COLMAP could not place it (no face model to try its landmarks)";
+      }
+      summary.why_unregistered[n] = why;
+      names += StrCat(names.empty() ? "" : "; ", n, " (", why, ")");
+    }
     LogWarning("sfm: ", summary.unregistered.size(), " of ", photos.size(),
-               " images did not register: ", names,
-               mapper_log.empty() ? std::string() : StrCat(" (log: ", mapper_log, ")"));
+               " photos did not register: ", names,
+               mapper_log.empty() ? std::string() : StrCat(" (COLMAP's log: ", mapper_log, ")"),
+               summary.unregistered.size() == 1
+                   ? "; add photos between it and its neighbouring viewpoints (10-15 degrees "
+                     "apart), retake it if it is blurred, or remove it from the folder."
+                   : "; add photos between each and its neighbouring viewpoints (10-15 degrees "
+                     "apart), retake any that is blurred, or remove them from the folder.");
   }
   summary.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

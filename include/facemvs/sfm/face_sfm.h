@@ -86,6 +86,8 @@ struct FaceSfmSummary {
   std::vector<std::string> from_landmarks;  // initialized from their landmarks
   std::vector<std::string> from_features;   // registered by SIFT points alone
   std::vector<std::string> unregistered;
+  // photo -> why it has no pose: what it lacked (a face, matched points), in one clause.
+  std::map<std::string, std::string> why_unregistered;
   int points = 0;
   double landmark_rms_px = 0;  // after the final adjustment
   double feature_rms_px = 0;

@@ -103,6 +103,8 @@ struct SfmSummary {
   std::string features;  // what COLMAP's kept model was made with: sift or affine
   int registered = 0;
   std::vector<std::string> unregistered;
+  // photo -> why it has no pose (one clause; what to do is in the warning)
+  std::map<std::string, std::string> why_unregistered;
   std::map<std::string, std::string> left_out;  // photo -> why it was not used (one sentence)
   std::map<std::string, int> turned_deg;        // photo -> clockwise turn applied to its copy
   // photo -> why COLMAP's pose of it was dropped (a centre far off all the others')
