@@ -1,5 +1,6 @@
 #include "facemvs/core/dense_io.h"
 
+#include <algorithm>
 #include <fstream>
 #include <locale>
 #include <vector>
@@ -22,10 +23,18 @@ cv::Mat ReadDenseMap(std::istream& in, const std::string& source) {
     ThrowError("'", source, "' has an invalid size ", width, "x", height, "x", channels, ".");
   }
   const size_t n = static_cast<size_t>(width) * height * channels;
-  std::vector<float> data(n);
-  if (!in.read(reinterpret_cast<char*>(data.data()), static_cast<std::streamsize>(n * 4))) {
-    ThrowError("'", source, "' is truncated: the header announces ", width, "x", height, "x",
-               channels, " values.");
+  // In chunks, so that a header announcing more than the file holds costs only what is there
+  // (the fuzzer's 40-byte files announced up to 3 GB, zeroed before the read failed: 67 runs/s).
+  std::vector<float> data;
+  constexpr size_t kChunk = size_t{1} << 20;
+  while (data.size() < n) {
+    const size_t have = data.size(), take = std::min(kChunk, n - have);
+    data.resize(have + take);
+    if (!in.read(reinterpret_cast<char*>(data.data() + have),
+                 static_cast<std::streamsize>(take * sizeof(float)))) {
+      ThrowError("'", source, "' is truncated: the header announces ", width, "x", height, "x",
+                 channels, " values.");
+    }
   }
   cv::Mat map(height, width, CV_32FC(channels));
   for (int c = 0; c < channels; ++c) {

@@ -1,3 +1,5 @@
+#include "facemvs/core/mesh_io.h"
+
 #include <gtest/gtest.h>
 
 #include <cstring>
@@ -6,12 +8,11 @@
 #include <opencv2/core.hpp>
 #include <sstream>
 
+#include "expect_error.h"
 #include "facemvs/core/dense_io.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/gltf_io.h"
-#include "facemvs/core/mesh_io.h"
-#include "expect_error.h"
 
 namespace facemvs {
 namespace {
@@ -136,6 +137,21 @@ TEST(DenseMap, RoundTripOneAndThreeChannels) {
     const cv::Mat back = ReadDenseMap(buffer, "m.bin");
     EXPECT_EQ(cv::norm(back, m, cv::NORM_INF), 0.0);
   }
+}
+
+TEST(DenseMap, TruncatedAndHugeHeadersRefused) {
+  cv::Mat depth(300, 500, CV_32F);
+  cv::randu(depth, 0.1, 2.0);
+  std::stringstream buffer;
+  WriteDenseMap(depth, buffer);
+  const std::string bytes = buffer.str();
+  std::stringstream truncated(bytes.substr(0, bytes.size() - 1));
+  ExpectErrorContaining([&] { ReadDenseMap(truncated, "m.bin"); }, "is truncated");
+  // 16384 x 16384 x 3 announced (3 GB), a few bytes there.
+  std::stringstream huge("16384&16384&3&abcdefgh");
+  ExpectErrorContaining([&] { ReadDenseMap(huge, "huge.bin"); }, "announces 16384x16384x3");
+  std::stringstream wrong("16384&16385&3&abcdefgh");
+  ExpectErrorContaining([&] { ReadDenseMap(wrong, "wrong.bin"); }, "invalid size");
 }
 
 TEST(Visibility, RoundTripAndTruncation) {
