@@ -121,8 +121,10 @@ TEST(Sfm, PhotosOfTwoSizes) {
   so.workspace = (c.dir / "ws").string();
   // 4,096 features instead of the default 8,192 (10,500 found): exhaustive matching on the CPU
   // costs the square of it (173 s of the test's 323 s, and 110 s of mapping, at the default;
-  // 4,096 keep 6,400 and took 252 s). 12 views over the same arc once came out 122 degrees
-  // off with all registered.
+  // 4,096 keep 6,400 and took 252 s). 12 views over the same arc (seed 3) all registered,
+  // but COLMAP put the three end views, 17 degrees apart, 1-6 degrees off, both focal lengths
+  // 2.4 % short, at 0.09 px reprojection error; aligned by the centres alone the whole set then
+  // read 80 degrees off (122 once in a test run), though the median relative rotation was 0.12.
   // At 2,048 COLMAP misplaced one view 46-850 times the capture's size away in 3 runs of 3; at
   // 4,096 two (of 16) in one run of 3, which were dropped and placed again within 0.05
   // degrees by the affine rerun: that is part of what this test checks.
