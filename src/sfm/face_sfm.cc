@@ -545,13 +545,7 @@ class FaceSfm {
   // the others wait for the points the new views triangulate (if none of those registers, all
   // are tried).
   int RegisterByFeatures() {
-    std::vector<std::vector<std::pair<int, Eigen::Vector3d>>> corr(views_.size());
-    for (const Track& t : tracks_) {
-      if (!t.triangulated) continue;
-      for (const auto& [v, f] : t.observations) {
-        if (!views_[v].registered) corr[v].emplace_back(f, t.point);
-      }
-    }
+    const auto corr = UnregisteredCorrespondences();
     size_t best = 0;
     for (size_t i = 0; i < views_.size(); ++i) {
       if (!views_[i].registered) best = std::max(best, corr[i].size());
@@ -562,6 +556,18 @@ class FaceSfm {
       added = RegisterFromCorrespondences(corr, o_.min_pnp_inliers);
     }
     return added;
+  }
+
+  // Each view without a pose: its features on triangulated tracks, with their points.
+  std::vector<std::vector<std::pair<int, Eigen::Vector3d>>> UnregisteredCorrespondences() const {
+    std::vector<std::vector<std::pair<int, Eigen::Vector3d>>> corr(views_.size());
+    for (const Track& t : tracks_) {
+      if (!t.triangulated) continue;
+      for (const auto& [v, f] : t.observations) {
+        if (!views_[v].registered) corr[v].emplace_back(f, t.point);
+      }
+    }
+    return corr;
   }
 
   int RegisterFromCorrespondences(
@@ -711,11 +717,12 @@ class FaceSfm {
     };
     int next = 1;
     std::vector<int> image_id(views_.size(), -1);
+    const auto corr = UnregisteredCorrespondences();
     for (size_t i = 0; i < views_.size(); ++i) {
       const View& v = views_[i];
       if (!v.registered) {
         s->unregistered.push_back(v.name);
-        s->why_unregistered[v.name] = WhyUnregistered(static_cast<int>(i));
+        s->why_unregistered[v.name] = WhyUnregistered(v, corr[i].size());
         continue;
       }
       (v.source == "landmarks" ? s->from_landmarks : s->from_features).push_back(v.name);
@@ -803,20 +810,13 @@ class FaceSfm {
     expression_gain_ = gain, expression_kept_ = kept;
   }
 
-  // What view I lacked to be placed: a face pose, and enough of its features on points the
-  // placed views triangulated (min_pnp_inliers).
-  std::string WhyUnregistered(int i) const {
-    const View& v = views_[i];
-    int matched = 0;
-    for (const Track& t : tracks_) {
-      if (!t.triangulated) continue;
-      matched += std::any_of(t.observations.begin(), t.observations.end(),
-                             [i](const std::pair<int, int>& ob) { return ob.first == i; });
-    }
+  // What view v lacked to be placed: a face pose, and enough features on points the placed
+  // views triangulated (`matched` of them; min_pnp_inliers, as RegisterByFeatures asks).
+  std::string WhyUnregistered(const View& v, size_t matched) const {
     // (A view deferred from its landmarks always registers by them in the end.)
     const std::string face =
         v.has_landmarks ? "its landmarks give no consistent pose" : "no face was found in it";
-    if (matched < o_.min_pnp_inliers) {
+    if (matched < static_cast<size_t>(o_.min_pnp_inliers)) {
       return StrCat(face, ", and ", matched == 0 ? std::string("none") : StrCat("only ", matched),
                     " of its feature points match the placed photos' points, of ",
                     o_.min_pnp_inliers, " needed");

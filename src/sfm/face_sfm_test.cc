@@ -371,7 +371,7 @@ TEST(FaceSfm, PhotosOfTwoSizes) {
   fs::remove_all(c.dir);
 }
 
-// A photo of something else among the face's (a room's corner, no face): the other nine
+// A photo of something else among the face's (sharp random shapes, no face): the other nine
 // register, and it is named with what it lacked and what to do, in the summary and in the one
 // warning.
 TEST(FaceSfm, NamesThePhotoItCannotPlace) {
