@@ -263,6 +263,7 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
     progress.Tick();
   }
   progress.Finish();
+  const auto align_start = std::chrono::steady_clock::now();
   ConsistencyOptions consistency = o.consistency;
   consistency.min_consistent = 1;
   std::map<int, ViewCloud> clouds;
@@ -287,9 +288,11 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
   for (auto& [id, image] : model->images) {
     image.cam_from_world = image.cam_from_world * corrections.at(id).Inverse();
   }
-  LogInfo("depth: views aligned to each other (", summary.aligned, " of ", summary.views,
-          "; corrections median ", summary.rotation_median_deg, " deg, ", summary.translation_median,
-          "; residual ", summary.residual_before, " -> ", summary.residual_after, ")");
+  LogInfo(
+      "depth: views aligned to each other (", summary.aligned, " of ", summary.views,
+      "; corrections median ", summary.rotation_median_deg, " deg, ", summary.translation_median,
+      "; residual ", summary.residual_before, " -> ", summary.residual_after, "; ",
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - align_start).count(), " s)");
   if (o.refine_poses) {
     for (auto& [id, image] : small.images) {
       image.cam_from_world = model->images.at(id).cam_from_world;

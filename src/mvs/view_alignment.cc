@@ -4,9 +4,9 @@
 #include <algorithm>
 #include <cmath>
 #include <opencv2/core.hpp>
-#include <opencv2/flann.hpp>
 
 #include "facemvs/core/error.h"
+#include "facemvs/core/kd_tree.h"
 #include "view_selection.h"
 
 namespace facemvs {
@@ -82,33 +82,25 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
         owner.push_back(v);
       }
     }
-    cv::Mat data(static_cast<int>(points.size()), 3, CV_32F);
-    for (size_t i = 0; i < points.size(); ++i) {
-      for (int k = 0; k < 3; ++k) data.at<float>(static_cast<int>(i), k) = static_cast<float>(points[i][k]);
-    }
-    // FLANN's randomized tree shuffles and splits with cv::theRNG(), whose state is whatever
-    // the process did before (GrabCut in the holdout stage, which a resumed run may skip):
-    // seeded here, the tree, and so which of two equally near points is found first, is the
-    // same in a fresh run and a resumed one.
-    cv::theRNG().state = 0x5eed;
-    cv::flann::Index index(data, cv::flann::KDTreeIndexParams(1));
+    const KdTree3 tree(points);
+    // Each point's nearest point of another view, among its 8 nearest.
     constexpr int kNeighbours = 8;
-    cv::Mat idx, dist;
-    // One batched query: the index is not safe to share between threads.
-    index.knnSearch(data, idx, dist, kNeighbours, cv::flann::SearchParams(-1));
-    // Each point's nearest point of another view.
     std::vector<int> partner(points.size(), -1);
     std::vector<double> distance(points.size(), 0);
-    for (int i = 0; i < data.rows; ++i) {
-      for (int k = 0; k < kNeighbours; ++k) {
-        const int j = idx.at<int>(i, k);
-        if (j >= 0 && j < data.rows && owner[j] != owner[i]) {
-          partner[i] = j;
-          distance[i] = std::sqrt(dist.at<float>(i, k));
-          break;
+    cv::parallel_for_(cv::Range(0, static_cast<int>(points.size())), [&](const cv::Range& range) {
+      std::vector<int> near;
+      std::vector<double> sq;
+      for (int i = range.start; i < range.end; ++i) {
+        tree.Nearest(points[i], kNeighbours, &near, &sq);
+        for (size_t k = 0; k < near.size(); ++k) {
+          if (owner[near[k]] != owner[i]) {
+            partner[i] = near[k];
+            distance[i] = std::sqrt(sq[k]);
+            break;
+          }
         }
       }
-    }
+    });
     if (it == 0) {
       std::vector<double> d;
       for (size_t i = 0; i < points.size(); ++i) {
@@ -118,10 +110,15 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
       if (!(spacing > 0)) break;
     }
     // Point-to-plane residuals against the partners' planes, per view.
+    const auto residual = [&](size_t i) {
+      return (points[i] - points[partner[i]]).dot(normals[partner[i]]);
+    };
+    const auto paired = [&](size_t i) {
+      return partner[i] >= 0 && distance[i] <= o.max_distance_spacings * spacing;
+    };
     std::vector<std::vector<double>> residuals(n);
     for (size_t i = 0; i < points.size(); ++i) {
-      if (partner[i] < 0 || distance[i] > o.max_distance_spacings * spacing) continue;
-      residuals[owner[i]].push_back((points[i] - points[partner[i]]).dot(normals[partner[i]]));
+      if (paired(i)) residuals[owner[i]].push_back(residual(i));
     }
     std::vector<double> all;
     for (const auto& r : residuals) all.insert(all.end(), r.begin(), r.end());
@@ -134,11 +131,10 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
     std::vector<Eigen::Matrix<double, 6, 6>> normal_matrix(n, Eigen::Matrix<double, 6, 6>::Zero());
     std::vector<Eigen::Matrix<double, 6, 1>> rhs(n, Eigen::Matrix<double, 6, 1>::Zero());
     for (size_t i = 0; i < points.size(); ++i) {
-      if (partner[i] < 0 || distance[i] > o.max_distance_spacings * spacing) continue;
-      const Eigen::Vector3d& q = points[partner[i]];
-      const Eigen::Vector3d& nq = normals[partner[i]];
-      const double r = (points[i] - q).dot(nq);
+      if (!paired(i)) continue;
+      const double r = residual(i);
       if (std::abs(r) > robust) continue;
+      const Eigen::Vector3d& nq = normals[partner[i]];
       Eigen::Matrix<double, 6, 1> j;
       j << (points[i] - center).cross(nq), nq;
       normal_matrix[owner[i]] += j * j.transpose();
