@@ -81,6 +81,18 @@ void AddModelOptions(CLI::App* cmd, std::string* model_path, const std::string& 
       ->excludes(model);
 }
 
+// The face-aware recovery's expression change between shots (sfm and run).
+void AddExpressionOptions(CLI::App* cmd, double* change, double* min_gain) {
+  cmd->add_option("--expression-change", *change,
+                  "Face-aware recovery: 1-sigma change of the model's expression between shots "
+                  "(standardised), given to each shot in a final adjustment (0: a rigid face)")
+      ->capture_default_str();
+  cmd->add_option("--min-expression-gain", *min_gain,
+                  "Keep the shots' expression changes only if they lower the adjustment's cost by "
+                  "this share (0 to 1)")
+      ->capture_default_str();
+}
+
 void AddLightingOptions(CLI::App* cmd, RenderOptions* render, std::string* light) {
   cmd->add_option("--ambient", render->ambient, "Ambient light term")->capture_default_str();
   cmd->add_option("--diffuse", render->diffuse, "Lambertian light term")->capture_default_str();
@@ -476,14 +488,7 @@ void AddSfm(CLI::App& app) {
   cmd->add_flag("--guided-matching", o->face.guided_matching,
                 "Face-aware recovery: match again under the recovered epipolar geometry (very "
                 "noisy or blurred photos)");
-  cmd->add_option("--expression-change", o->face.expression_change,
-                  "Face-aware recovery: 1-sigma change of the model's expression between shots "
-                  "(standardised), given to each shot in a final adjustment (0: a rigid face)")
-      ->capture_default_str();
-  cmd->add_option("--min-expression-gain", o->face.min_expression_gain,
-                  "Keep the shots' expression changes only if they lower the adjustment's cost by "
-                  "this share (0 to 1)")
-      ->capture_default_str();
+  AddExpressionOptions(cmd, &o->face.expression_change, &o->face.min_expression_gain);
   cmd->add_option("--focal-guess", o->face.focal_guess,
                   "Face-aware recovery without --camera: focal length / longer image side")
       ->capture_default_str();
@@ -930,6 +935,7 @@ void AddRun(CLI::App& app) {
                   "auto (COLMAP, then the face when COLMAP registers too few), colmap or "
                   "landmarks")
       ->capture_default_str();
+  AddExpressionOptions(cmd, &o->expression_change, &o->min_expression_gain);
   cmd->add_option("--holdout", o->holdout, "Keep every K-th view for evaluation only")
       ->capture_default_str();
   cmd->add_option("--from", o->from_stage, "First stage to run");

@@ -309,6 +309,8 @@ std::string RunCameras(RunContext& c) {
     s.max_image_size = o.max_image_size;
     s.face.model_path = c.model_path;
     s.init = o.sfm_init;
+    s.face.expression_change = o.expression_change;
+    s.face.min_expression_gain = o.min_expression_gain;
     const SfmSummary r = RunSfm(s);
     if (r.registered < 3) {
       ThrowError("run: structure from motion registered ", r.registered, " of ", r.images,
@@ -602,8 +604,14 @@ const std::vector<StageSpec>& Stages() {
        RunCalibrate},
       {"cameras", "structure from motion (or --import) -> sparse/, eval/cameras_holdout/",
        [](const RunContext& c) -> nlohmann::json {
-         return {{"from", c.o.cameras_from}, {"import", c.o.import_path}, {"camera", c.camera_json},
-                 {"holdout", c.o.holdout},   {"model", c.model_path},     {"init", c.o.sfm_init}};
+         return {{"from", c.o.cameras_from},
+                 {"import", c.o.import_path},
+                 {"camera", c.camera_json},
+                 {"holdout", c.o.holdout},
+                 {"model", c.model_path},
+                 {"init", c.o.sfm_init},
+                 {"expression_change", c.o.expression_change},
+                 {"min_expression_gain", c.o.min_expression_gain}};
        },
        [](const RunContext& c) -> Paths {
          if (c.o.IsRig()) return {c.o.PhotosDir(), c.o.cameras_from};
@@ -752,6 +760,10 @@ void RunOptions::Check() const {
     ThrowError("--cameras-from import needs --import (a COLMAP model folder or transforms.json).");
   }
   if (holdout < 0 || holdout == 1) ThrowError("--holdout must be 0 (none) or at least 2.");
+  FaceSfmOptions face;
+  face.expression_change = expression_change;
+  face.min_expression_gain = min_expression_gain;
+  face.CheckExpression();
   if (!IsModelRegionName(depth_mask_region)) {
     ThrowError("--depth-mask-region must be face, face_narrow or head_and_neck, not '",
                depth_mask_region, "'.");

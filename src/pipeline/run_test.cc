@@ -178,6 +178,12 @@ TEST(Run, BadOptions) {
   o.holdout = 1;
   ExpectErrorContaining([&] { RunPipeline(o); }, "--holdout");
   o.holdout = 0;
+  o.min_expression_gain = 2;
+  ExpectErrorContaining([&] { RunPipeline(o); }, "--min-expression-gain must be 0 to 1");
+  o.min_expression_gain = 0.12;
+  o.expression_change = -1;
+  ExpectErrorContaining([&] { RunPipeline(o); }, "--expression-change must be 0 to 1");
+  o.expression_change = 0.1;
   o.from_stage = "paint";
   ExpectErrorContaining([&] { RunPipeline(o); }, "Unknown stage");
 }

@@ -56,6 +56,10 @@ void FaceSfmOptions::Check() const {
   if (!(landmark_check_max_deg > 0 && landmark_check_max_deg <= 180)) {
     ThrowError("The landmark poses' agreement with the features must be 0 to 180 degrees.");
   }
+  CheckExpression();
+}
+
+void FaceSfmOptions::CheckExpression() const {
   if (!(expression_change >= 0 && expression_change <= 1)) {
     ThrowError("--expression-change must be 0 to 1 (model standard deviations between shots), not ",
                expression_change, ".");

@@ -7,6 +7,8 @@
 #include <string>
 #include <vector>
 
+#include "facemvs/sfm/face_sfm.h"
+
 namespace facemvs {
 
 struct RunOptions {
@@ -25,6 +27,10 @@ struct RunOptions {
   // With colmap: auto (face-aware recovery when COLMAP registers too few photos and a model
   // is given), colmap, or landmarks (face-aware recovery only); see SfmOptions::init.
   std::string sfm_init = "auto";
+  // The face-aware recovery's change of expression between shots, and the share by which it
+  // must lower the adjustment's cost to be kept (see FaceSfmOptions).
+  double expression_change = FaceSfmOptions().expression_change;
+  double min_expression_gain = FaceSfmOptions().min_expression_gain;
   int holdout = 0;              // every K-th view (by name) only for evaluation; 0: none
   std::string from_stage, to_stage;  // run only this range (earlier outputs must exist)
   bool force = false;           // rerun stages even when their outputs are up to date

@@ -80,6 +80,7 @@ struct FaceSfmOptions {
   double landmark_check_max_deg = 20;
   int threads = -1;
   void Check() const;
+  void CheckExpression() const;  // expression_change and min_expression_gain only
 };
 
 struct FaceSfmSummary {
