@@ -1035,6 +1035,7 @@ void AddBatch(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--frames", o->run.video_frames, "Captures that are a video: keyframes to take")
       ->capture_default_str();
+  AddExpressionOptions(cmd, &o->run.expression_change, &o->run.min_expression_gain);
   cmd->callback([=]() {
     if (!collect->empty()) {
       if (!o->captures_dir.empty() || o->resume) {

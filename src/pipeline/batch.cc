@@ -44,9 +44,14 @@ std::string EntryPath(const BatchPlan& plan, const std::string& name) {
 
 // The shared run options a task needs (what `batch` lets a user set).
 nlohmann::json RunOptionsJson(const RunOptions& o) {
-  return {{"model", o.model_path},     {"holdout", o.holdout},
-          {"camera", o.camera_json},   {"max_image_size", o.max_image_size},
-          {"frames", o.video_frames},  {"cameras_from", o.cameras_from},
+  return {{"model", o.model_path},
+          {"holdout", o.holdout},
+          {"camera", o.camera_json},
+          {"max_image_size", o.max_image_size},
+          {"frames", o.video_frames},
+          {"cameras_from", o.cameras_from},
+          {"expression_change", o.expression_change},
+          {"min_expression_gain", o.min_expression_gain},
           {"executable", o.executable}};
 }
 
@@ -58,6 +63,8 @@ RunOptions RunOptionsFromJson(const nlohmann::json& j) {
   o.max_image_size = j.value("max_image_size", o.max_image_size);
   o.video_frames = j.value("frames", o.video_frames);
   o.cameras_from = j.value("cameras_from", o.cameras_from);
+  o.expression_change = j.value("expression_change", o.expression_change);
+  o.min_expression_gain = j.value("min_expression_gain", o.min_expression_gain);
   o.executable = j.value("executable", o.executable);
   return o;
 }
@@ -320,6 +327,7 @@ void BatchOptions::Check() const {
   }
   if (slurm.max_parallel < 0) ThrowError("--max-parallel must be 0 (no limit) or more.");
   if (slurm.cpus_per_task < 1) ThrowError("--cpus-per-task must be at least 1.");
+  run.CheckExpression();
   if (run.IsRig() && !DirExists(run.cameras_from)) {
     ThrowError("batch: --cameras-from '", run.cameras_from,
                "' is neither colmap nor a workspace or COLMAP model folder of the rig.");

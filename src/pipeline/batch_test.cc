@@ -81,12 +81,16 @@ TEST(Batch, PlanAndEntryRoundTrip) {
   plan.run.model_path = "none";
   plan.run.cameras_from = "/rig/ws";
   plan.run.max_image_size = 1200;
+  plan.run.expression_change = 0;
+  plan.run.min_expression_gain = 0.3;
   plan.jobs = {{"7", {0, 1}}, {"9", {1}}};
   const BatchPlan back = BatchPlan::FromJson(plan.ToJson());
   EXPECT_EQ(back.names, plan.names);
   EXPECT_EQ(back.run.holdout, 4);
   EXPECT_EQ(back.run.cameras_from, "/rig/ws");
   EXPECT_EQ(back.run.max_image_size, 1200);
+  EXPECT_EQ(back.run.expression_change, 0);
+  EXPECT_EQ(back.run.min_expression_gain, 0.3);
   ASSERT_NE(back.JobOf(1), nullptr);
   EXPECT_EQ(back.JobOf(1)->id, "9");  // the latest job of a resumed capture
   EXPECT_EQ(back.JobOf(0)->id, "7");
@@ -117,6 +121,9 @@ TEST(Batch, BadOptions) {
   o.wait = false;
   ExpectErrorContaining([&] { RunBatch(o); }, "--no-wait");
   o.wait = true;
+  o.run.min_expression_gain = -0.5;
+  ExpectErrorContaining([&] { RunBatch(o); }, "--min-expression-gain must be 0 to 1");
+  o.run.min_expression_gain = 0.12;
   o.run.cameras_from = "/no/such/rig";
   ExpectErrorContaining([&] { RunBatch(o); }, "rig");
   ExpectErrorContaining([&] { CollectBatch("/no/such/out"); }, "holds no batch");

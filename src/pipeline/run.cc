@@ -729,6 +729,13 @@ std::string PipelineStagesHelp() {
   return help;
 }
 
+void RunOptions::CheckExpression() const {
+  FaceSfmOptions face;
+  face.expression_change = expression_change;
+  face.min_expression_gain = min_expression_gain;
+  face.CheckExpression();
+}
+
 void RunOptions::Check() const {
   if (workspace.empty()) ThrowError("run needs --workspace.");
   if (images_dir.empty()) ThrowError("run needs the folder of photos (or a video).");
@@ -760,10 +767,7 @@ void RunOptions::Check() const {
     ThrowError("--cameras-from import needs --import (a COLMAP model folder or transforms.json).");
   }
   if (holdout < 0 || holdout == 1) ThrowError("--holdout must be 0 (none) or at least 2.");
-  FaceSfmOptions face;
-  face.expression_change = expression_change;
-  face.min_expression_gain = min_expression_gain;
-  face.CheckExpression();
+  CheckExpression();
   if (!IsModelRegionName(depth_mask_region)) {
     ThrowError("--depth-mask-region must be face, face_narrow or head_and_neck, not '",
                depth_mask_region, "'.");

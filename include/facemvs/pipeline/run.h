@@ -54,6 +54,7 @@ struct RunOptions {
   // identical to an uninterrupted one's, wherever the workspace lives.
   std::string executable;
   void Check() const;
+  void CheckExpression() const;  // the two expression options only (batch checks them too)
   bool IsVideo() const;
   bool IsRig() const;
   // The folder of photos the cameras stage reads: images_dir, or WS/frames for a video.
