@@ -71,14 +71,15 @@ void KdTree3::Nearest(const Eigen::Vector3d& p, int k, std::vector<int>* indices
       for (int i = node.begin; i < node.end; ++i) {
         const double sq = (sorted_[i] - p).squaredNorm();
         const int index = order_[i];
+        // Whether the j-th best comes after the candidate.
+        const auto after = [&](int j) {
+          return best_sq[j] > sq || (best_sq[j] == sq && best[j] > index);
+        };
         const int n = static_cast<int>(best.size());
-        if (n == k && (sq > best_sq[n - 1] || (sq == best_sq[n - 1] && index > best[n - 1]))) {
-          continue;
-        }
+        if (n == k && !after(n - 1)) continue;
         if (n < k) best.push_back(0), best_sq.push_back(0);
         int j = static_cast<int>(best.size()) - 1;
-        for (; j > 0 && (best_sq[j - 1] > sq || (best_sq[j - 1] == sq && best[j - 1] > index));
-             --j) {
+        for (; j > 0 && after(j - 1); --j) {
           best[j] = best[j - 1];
           best_sq[j] = best_sq[j - 1];
         }
