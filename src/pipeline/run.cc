@@ -1,9 +1,11 @@
 #include "facemvs/pipeline/run.h"
 
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <functional>
+#include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 #include <set>
 
@@ -23,6 +25,7 @@
 #include "facemvs/eval/report.h"
 #include "facemvs/face/face_stage.h"
 #include "facemvs/face/masks.h"
+#include "facemvs/face/visual_hull.h"
 #include "facemvs/mesh/reconstruct.h"
 #include "facemvs/morph/fit_stage.h"
 #include "facemvs/morph/morphable_model.h"
@@ -71,9 +74,13 @@ std::vector<std::string> HoldoutNames(const SparseModel& model, int k) {
   return out;
 }
 
+// The visual hull cuts at most this share of a held-out view's mask (the Buddha: 0-7 %).
+constexpr double kMaxHullCut = 0.3;
+
 // GrabCut subject masks of the held-out photos (cameras in `holdout`, photos in `images`),
 // seeded by the subject's sparse points of `sparse` (the subject as all cameras frame it, off
-// the board it stands on); a view where none can be made gets no file.
+// the board it stands on), then cut to the visual hull of the other photos' masks, made the
+// same way; a view where none can be made gets no file.
 void WriteSubjectMasks(const SparseModel& all_cameras, const SparseModel& holdout,
                        const SparseModel& sparse, const std::string& images,
                        const std::string& out_dir) {
@@ -86,17 +93,52 @@ void WriteSubjectMasks(const SparseModel& all_cameras, const SparseModel& holdou
   const std::vector<int64_t> ids = SubjectPointIds(scene, subject);
   LogInfo("holdout: ", ids.size(), " of ", scene.points3D.size(), " sparse points are the subject");
   if (ids.size() < 20) return;
-  CreateDirs(out_dir);
-  for (const auto& [id, image] : holdout.images) {
-    const Camera& camera = holdout.CameraOf(image);
+  Eigen::AlignedBox3d box;
+  for (int64_t pid : ids) box.extend(scene.points3D.at(pid).xyz);
+  // The subject reaches past its features (a smooth crown holds none): a generous box.
+  const Eigen::Vector3d pad = 0.15 * box.sizes();
+  box = Eigen::AlignedBox3d(box.min() - pad, box.max() + pad);
+  const auto mask_of = [&](const SparseModel& model, const Image& image,
+                           const SubjectMaskOptions& options) {
+    const Camera& camera = model.CameraOf(image);
     std::vector<Eigen::Vector2d> pixels;
     for (int64_t pid : ids) {
       const Eigen::Vector3d p = image.cam_from_world * scene.points3D.at(pid).xyz;
       if (p.z() > 0) pixels.push_back(camera.Project(p));
     }
-    const cv::Mat mask =
-        SubjectMask(ReadImage(JoinPath(images, image.name)), pixels, SubjectMaskOptions());
-    if (!mask.empty()) WriteImage(JoinPath(out_dir, FileStem(image.name) + ".png"), mask);
+    cv::Mat mask = SubjectMask(ReadImage(JoinPath(images, image.name)), pixels, options);
+    return MaskedView{camera, image.cam_from_world, mask};
+  };
+  std::vector<const Image*> used;
+  std::set<std::string> held;
+  for (const auto& [id, image] : holdout.images) held.insert(image.name);
+  for (const auto& [id, image] : scene.images) {
+    if (!held.count(image.name) && FileExists(JoinPath(images, image.name))) used.push_back(&image);
+  }
+  std::vector<MaskedView> others(used.size());
+  // The other views' masks bound the hull to within a pixel or two: at 512 px instead of the
+  // Buddha photos' 800 the held-out masks differed by at most 0.3 %, in 32 s instead of 81.
+  SubjectMaskOptions coarse;
+  coarse.max_size = 512;
+  const auto t0 = std::chrono::steady_clock::now();
+  cv::parallel_for_(cv::Range(0, static_cast<int>(used.size())), [&](const cv::Range& range) {
+    for (int i = range.start; i < range.end; ++i) others[i] = mask_of(scene, *used[i], coarse);
+  });
+  LogInfo("holdout: masks of the ", others.size(), " other views for their visual hull in ",
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), " s");
+  CreateDirs(out_dir);
+  for (const auto& [id, image] : holdout.images) {
+    MaskedView view = mask_of(holdout, image, SubjectMaskOptions());
+    if (view.mask.empty()) continue;
+    VisualHullSummary s;
+    const cv::Mat cut = CutToVisualHull(view, others, box, VisualHullOptions(), &s);
+    // A hull that takes most of the mask means the sparse points are not the whole subject
+    // (the box or the other masks hold a part of it): the photo's own mask is kept.
+    const bool trusted = s.pixels_cut <= kMaxHullCut * s.pixels_in;
+    LogInfo("holdout: ", image.name, ": the visual hull of ", s.views, " views cuts ", s.pixels_cut,
+            " of the mask's ", s.pixels_in, " pixels (", s.seconds, " s)",
+            trusted ? "" : "; too many: the photo's own mask is kept");
+    WriteImage(JoinPath(out_dir, FileStem(image.name) + ".png"), trusted ? cut : view.mask);
   }
 }
 
@@ -636,7 +678,10 @@ const std::vector<StageSpec>& Stages() {
        [](const RunContext& c) -> Paths { return {c.at("masks")}; }, NeedsLandmarks, RunMask},
       {"holdout", "evaluation masks of the held-out photos -> eval/masks/",
        [](const RunContext& c) -> nlohmann::json {
-         return {{"model", c.model_path}, {"masks", c.o.eval_masks_dir}};
+         // "subject": how masks without a face are made (a change remakes them).
+         return {{"model", c.model_path},
+                 {"masks", c.o.eval_masks_dir},
+                 {"subject", "grabcut, visual hull"}};
        },
        [](const RunContext& c) -> Paths {
          return {c.at("eval/cameras_holdout"), c.at("landmarks3d.txt"), c.at("sparse")};
