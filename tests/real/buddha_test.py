@@ -22,17 +22,16 @@ import sys
 import time
 
 SKIP = 77
-# Floors from this set at these settings. Measured 2026-12-17 with the photos and cameras
-# resized by `run` to 800x450 and scored at that size: coverage 0.954, 0.987 and 0.938 per
-# view, PSNR mean 19.43 dB over the subject masks with misses counted, 26.3 dB on the covered
-# pixels, 373,985 fused points. Most of the 13,383 pixels of 00053's mask (of 217,231) that
-# the mesh misses are the grey wall above the crown, which its GrabCut mask takes in. Earlier
-# the photos were halved by this script to 1368x770, stereo ran at 480 px and the views were
-# scored at 1368 px: coverage 0.967-0.988, 20.5 dB. The issue's own floor (26 dB with every
-# view) is not met yet and is reported, not asserted.
-MIN_COVERAGE = 0.92
-MIN_PSNR_MEAN = 18.5
-MIN_FUSED_POINTS = 20000
+# Floors from this set at these settings. Measured 2026-12-21 with the photos and cameras
+# resized by `run` to 800x450 and scored at that size, the held-out masks GrabCut cut to the
+# visual hull of the other views' masks: coverage 0.983, 0.995 and 0.982 per view, PSNR mean
+# 22.67 dB over the subject masks with misses counted, 26.6 dB on the covered pixels, 564,282
+# fused points. On 2026-12-17, before the visual hull and with an earlier depth stage: coverage
+# 0.938-0.987, 19.43 dB, 373,985 points. The issue's own floor (26 dB with every view) is not
+# met yet and is reported, not asserted.
+MIN_COVERAGE = 0.96
+MIN_PSNR_MEAN = 21.5
+MIN_FUSED_POINTS = 300000
 
 
 def main():
