@@ -123,7 +123,7 @@ TEST(Batch, BadOptions) {
   o.wait = true;
   o.run.min_expression_gain = -0.5;
   ExpectErrorContaining([&] { RunBatch(o); }, "--min-expression-gain must be 0 to 1");
-  o.run.min_expression_gain = 0.12;
+  o.run.min_expression_gain = RunOptions().min_expression_gain;
   o.run.cameras_from = "/no/such/rig";
   ExpectErrorContaining([&] { RunBatch(o); }, "rig");
   ExpectErrorContaining([&] { CollectBatch("/no/such/out"); }, "holds no batch");
