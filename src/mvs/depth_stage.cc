@@ -231,14 +231,46 @@ struct PlanInput {
   cv::Mat mask;
 };
 
+// A view's planes from the quick pass moved into its corrected camera frame, each kept on its
+// pixel's ray (where the moved plane meets it): where the full-size matching starts.
+PatchMatchResult PlanesInCorrectedFrame(const Camera& small_camera, const PatchMatchResult& r,
+                                        const Rigid3d& new_from_old) {
+  PatchMatchResult out;
+  out.raw_depth = cv::Mat(r.raw_depth.size(), CV_32F, cv::Scalar(0));
+  out.raw_normal = cv::Mat(r.raw_depth.size(), CV_32FC3, cv::Scalar::all(0));
+  const Eigen::Matrix3d k_inv = small_camera.CalibrationMatrix().inverse();
+  const Eigen::Matrix3d rotation = new_from_old.rotation.toRotationMatrix();
+  for (int y = 0; y < r.raw_depth.rows; ++y) {
+    for (int x = 0; x < r.raw_depth.cols; ++x) {
+      const float d = r.raw_depth.at<float>(y, x);
+      if (!(d > 0)) continue;
+      const cv::Vec3f nv = r.raw_normal.at<cv::Vec3f>(y, x);
+      const Eigen::Vector3d ray = k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1);
+      const Eigen::Vector3d n = rotation * Eigen::Vector3d(nv[0], nv[1], nv[2]);
+      const double denominator = n.dot(ray);
+      if (!(denominator < -1e-6)) continue;
+      const double depth = n.dot(new_from_old * Eigen::Vector3d(d * ray)) / denominator;
+      if (!(depth > 0)) continue;
+      out.raw_depth.at<float>(y, x) = static_cast<float>(depth);
+      out.raw_normal.at<cv::Vec3f>(y, x) = cv::Vec3f(
+          static_cast<float>(n.x()), static_cast<float>(n.y()), static_cast<float>(n.z()));
+    }
+  }
+  return out;
+}
+
 // A quick photometric pass on small copies, its confident points per view, and the rigid
 // corrections that align the views' points with each other: the subject's sway between shots
-// and small camera errors, taken out before the full-size matching.
+// and small camera errors, taken out before the full-size matching. `starts` gets each view's
+// quick-pass planes in its corrected frame, for the full-size matching to start from.
 ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
                                          const std::map<int, cv::Mat>& images,
                                          const std::map<int, PlanInput>& plans, SparseModel* model,
-                                         PhotometricRefinementSummary* refinement) {
+                                         PhotometricRefinementSummary* refinement,
+                                         std::map<int, PatchMatchResult>* starts) {
   SparseModel small = *model;
+  std::map<int, Rigid3d> quick_pass_poses;
+  for (const auto& [id, image] : small.images) quick_pass_poses[id] = image.cam_from_world;
   std::map<int, cv::Mat> small_images;
   for (auto& [id, camera] : small.cameras) camera = UndistortedCamera(camera, o.align_max_size);
   for (const auto& [id, image] : model->images) {
@@ -256,10 +288,12 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
       const Camera& c = small.CameraOf(small.images.at(id));
       cv::resize(plan.mask, mask, cv::Size(c.width, c.height), 0, 0, cv::INTER_NEAREST);
     }
-    const PatchMatchResult r =
+    PatchMatchResult r =
         ComputePatchMatchDepth(small, small_images, id, plan.sources, plan.range, pm, mask);
     depths[id] = r.depth;
     normals[id] = r.normal;
+    (*starts)[id].raw_depth = std::move(r.raw_depth);
+    (*starts)[id].raw_normal = std::move(r.raw_normal);
     progress.Tick();
   }
   progress.Finish();
@@ -309,6 +343,11 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
             refinement->rotation_median_deg, " deg, ", refinement->translation_median, "; ",
             refinement->match_seconds, " s matching, ", refinement->adjust_seconds,
             " s adjusting)");
+  }
+  for (auto& [id, start] : *starts) {
+    const Rigid3d new_from_old =
+        model->images.at(id).cam_from_world * quick_pass_poses.at(id).Inverse();
+    start = PlanesInCorrectedFrame(small.CameraOf(small.images.at(id)), start, new_from_old);
   }
   return summary;
 }
@@ -397,10 +436,12 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
                " degrees; the capture needs overlapping views.");
   }
 
+  std::map<int, PatchMatchResult> starts;  // the alignment pass's planes, by view
   if (patch_match && o.align_views) {
     std::map<int, PlanInput> inputs;
     for (const auto& [id, plan] : plans) inputs[id] = {plan.sources, plan.range, plan.mask};
-    summary.alignment = AlignBeforeMatching(o, images, inputs, &model, &summary.refinement);
+    summary.alignment =
+        AlignBeforeMatching(o, images, inputs, &model, &summary.refinement, &starts);
   }
   std::map<int, cv::Mat> photometric, normals, confidence;
   std::map<int, std::vector<int>> sources;
@@ -413,8 +454,11 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
     const auto t0 = std::chrono::steady_clock::now();
     cv::Mat depth, cost;
     if (patch_match) {
+      const auto start = starts.find(id);
       PatchMatchResult r = ComputePatchMatchDepth(model, images, id, plan.sources, plan.range,
-                                                  o.patch_match, plan.mask);
+                                                  o.patch_match, plan.mask, nullptr,
+                                                  start == starts.end() ? nullptr : &start->second);
+      if (start != starts.end()) starts.erase(start);
       evaluations += r.evaluations;
       depth = r.depth;
       cost = r.cost;

@@ -19,6 +19,7 @@ namespace {
 using mvs_internal::ToGrayFloat;
 
 using internal::kPmLanes;
+using internal::kPmMinVariance;
 using internal::kPmNoMatch;
 using internal::PmImage;
 using internal::PmPatch;
@@ -169,9 +170,16 @@ class LevelSolver {
     *evaluations += static_cast<double>(active_lanes) * n;
     for (int l = 0; l < patch.lanes; ++l) {
       if (!use[l]) continue;
-      std::array<float, 16> c;
-      for (int s = 0; s < n; ++s) c[s] = per_source[s][l];
-      std::partial_sort(c.begin(), c.begin() + best_k_, c.begin() + n);
+      // The best_k_ smallest in ascending order, by insertion (n is at most 16).
+      float c[16];
+      int kept = 0;
+      for (int s = 0; s < n; ++s) {
+        const float v = per_source[s][l];
+        if (kept == best_k_ && !(v < c[kept - 1])) continue;
+        int i = kept < best_k_ ? kept++ : kept - 1;
+        for (; i > 0 && v < c[i - 1]; --i) c[i] = c[i - 1];
+        c[i] = v;
+      }
       float sum = 0;
       for (int q = 0; q < best_k_; ++q) sum += c[q];
       cost[l] = sum / best_k_;
@@ -348,6 +356,36 @@ class LevelSolver {
   int best_k_ = 1;
 };
 
+// The pixels of `active` (all where empty) whose own patch has texture. The others score
+// kPmNoMatch under every plane (a flat background, a clipped highlight), so sweeping
+// hypotheses over them costs time and cannot give a depth.
+cv::Mat TexturedPixels(const cv::Mat& image, const cv::Mat& active, const PatchMatchOptions& o) {
+  const PmImage view = View(image);
+  const PmWindow window(o.window_radius, o.window_step);
+  cv::Mat textured(image.size(), CV_8U, cv::Scalar(0));
+  cv::parallel_for_(cv::Range(0, image.rows), [&](const cv::Range& range) {
+    PmPatch patch;
+    int xs[kPmLanes];
+    for (int y = range.start; y < range.end; ++y) {
+      const uchar* a = active.empty() ? nullptr : active.ptr<uchar>(y);
+      uchar* t = textured.ptr<uchar>(y);
+      int lanes = 0;
+      const auto flush = [&] {
+        internal::BuildPatch(view, window, static_cast<float>(o.sigma_color), y, xs, lanes, &patch);
+        for (int l = 0; l < lanes; ++l) t[xs[l]] = patch.var_r[l] > kPmMinVariance ? 255 : 0;
+        lanes = 0;
+      };
+      for (int x = 0; x < image.cols; ++x) {
+        if (a && !a[x]) continue;
+        xs[lanes++] = x;
+        if (lanes == kPmLanes) flush();
+      }
+      if (lanes > 0) flush();
+    }
+  });
+  return textured;
+}
+
 }  // namespace
 
 void PatchMatchOptions::Check() const {
@@ -407,6 +445,7 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
     ThrowError("The depth range [", range.min_depth, ", ", range.max_depth, "] is invalid.");
   }
   const bool geometric = source_depths != nullptr && init != nullptr;
+  const bool from_coarse = !geometric && init != nullptr && !init->raw_depth.empty();
   const Image& ref = model.images.at(ref_image_id);
   const Camera& ref_camera = model.CameraOf(ref);
   const int levels = geometric ? 1 : o.levels;
@@ -426,7 +465,15 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
   }
   PatchMatchResult result;
   State state;
-  for (int level = levels - 1; level >= 0; --level) {
+  int top = levels - 1;
+  if (from_coarse) {
+    // Levels no larger than the earlier result add nothing to it: start above them.
+    FACEMVS_CHECK(init->raw_normal.size() == init->raw_depth.size());
+    while (top > 0 && pyramid[0][top].cols <= init->raw_depth.cols) --top;
+    state.depth = init->raw_depth;
+    state.normal = init->raw_normal;
+  }
+  for (int level = top; level >= 0; --level) {
     const cv::Mat& ref_image = pyramid[0][level];
     const cv::Size size = ref_image.size();
     const Eigen::Matrix3d k_ref = IndexCalibration(ref_camera, size);
@@ -461,6 +508,7 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
       cv::resize(mask, m, size, 0, 0, cv::INTER_AREA);
       active = m > 0;
     }
+    active = TexturedPixels(ref_image, active, o);
     const uint32_t seed = o.seed * 7919u + static_cast<uint32_t>(ref_image_id) * 131u +
                           static_cast<uint32_t>(level) * 17u + (geometric ? 1000003u : 0u);
     const LevelSolver solver(ref_image, k_ref, level_sources, active, range, o, seed);
@@ -470,8 +518,11 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
     next.normal = cv::Mat(size, CV_32FC3, cv::Scalar::all(0));
     next.cost = cv::Mat(size, CV_32F, cv::Scalar(kPmNoMatch));
     Eigen::Matrix3f k_coarse_inv = Eigen::Matrix3f::Identity();
+    float to_coarse_x = 0, to_coarse_y = 0;
     if (!state.depth.empty()) {
       k_coarse_inv = IndexCalibration(ref_camera, state.depth.size()).inverse().cast<float>();
+      to_coarse_x = static_cast<float>(state.depth.cols) / size.width;
+      to_coarse_y = static_cast<float>(state.depth.rows) / size.height;
     }
     for (int y = 0; y < size.height; ++y) {
       for (int x = 0; x < size.width; ++x) {
@@ -483,7 +534,13 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
           h.normal = Eigen::Vector3f(n[0], n[1], n[2]);
           set = true;
         } else if (!state.depth.empty()) {
-          const int cx = std::min(x / 2, state.depth.cols - 1), cy = std::min(y / 2, state.depth.rows - 1);
+          // x / 2 between pyramid levels (pyrDown centres coarse pixel i on fine pixel 2i);
+          // from an earlier result, the coarse pixel whose area holds this pixel's centre.
+          const bool from_init = from_coarse && level == top;
+          const int cx = std::min(from_init ? static_cast<int>((x + 0.5f) * to_coarse_x) : x / 2,
+                                  state.depth.cols - 1);
+          const int cy = std::min(from_init ? static_cast<int>((y + 0.5f) * to_coarse_y) : y / 2,
+                                  state.depth.rows - 1);
           const Hypothesis c = state.At(cx, cy);
           const Eigen::Vector3f coarse_ray = k_coarse_inv * Eigen::Vector3f(cx, cy, 1);
           const float rho = c.depth * c.normal.dot(coarse_ray);
@@ -501,7 +558,7 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
     }
     state = next;
     solver.Score(&state, &result.evaluations);
-    const bool coarsest = level == levels - 1 && !geometric;
+    const bool coarsest = level == levels - 1 && !geometric && !from_coarse;
     const int iterations =
         geometric ? o.geometric_iterations : (coarsest ? o.coarse_iterations : o.fine_iterations);
     for (int it = 0; it < iterations; ++it) {

@@ -13,8 +13,6 @@
 namespace facemvs::internal {
 namespace {
 
-// Variances below this (intensity std 0.001, a tenth of an 8-bit step) carry no texture.
-constexpr float kMinVariance = 1e-6f;
 // A plane seen far more obliquely from one view than from the other squeezes the patch into
 // a sliver of the source: its two axes' lengths differ more than 4 times. With e1, e2 the
 // patch's axes in the source, 2 |e1 x e2| / (|e1|^2 + |e2|^2) = 2k / (1 + k^2) for the axis
@@ -24,7 +22,7 @@ constexpr float kMinAxisMeasure = 2 * kMinSqueeze / (1 + kMinSqueeze * kMinSquee
 
 inline float CostFromSums(float var_r, float sum_s, float sum_ss, float sum_rs) {
   const float var_s = sum_ss - sum_s * sum_s;
-  if (!(var_r > kMinVariance) || !(var_s > kMinVariance)) return kPmNoMatch;
+  if (!(var_r > kPmMinVariance) || !(var_s > kPmMinVariance)) return kPmNoMatch;
   const float ncc = sum_rs / std::sqrt(var_r * var_s);
   return std::clamp(1.0f - ncc, 0.0f, 2.0f);
 }
@@ -60,8 +58,8 @@ PmWindow::PmWindow(int radius_px, int step) : radius(static_cast<float>(radius_p
   FACEMVS_CHECK(size() <= kPmMaxSamples);
 }
 
-void BuildPatch(const PmImage& ref, const PmWindow& window, float sigma_color, int y,
-                const int* x, int lanes, PmPatch* p) {
+void BuildPatchScalar(const PmImage& ref, const PmWindow& window, float sigma_color, int y,
+                      const int* x, int lanes, PmPatch* p) {
   FACEMVS_CHECK(lanes >= 1 && lanes <= kPmLanes);
   p->y = static_cast<float>(y);
   p->lanes = lanes;
@@ -95,6 +93,86 @@ void BuildPatch(const PmImage& ref, const PmWindow& window, float sigma_color, i
     p->var_r[l] = var;
   }
 }
+
+#ifdef FACEMVS_PM_AVX2
+namespace {
+
+// e^x for x <= 0 (the bilateral weights): 2^n e^r with |r| <= ln 2 / 2 and a degree-6
+// polynomial (relative error about 2e-7); below -87 it gives 0.
+inline __m256 ExpNonPositive(__m256 x) {
+  const __m256 lo = _mm256_set1_ps(-87.0f);
+  const __m256 under = _mm256_cmp_ps(x, lo, _CMP_LT_OQ);
+  x = _mm256_max_ps(x, lo);
+  const __m256 n = _mm256_round_ps(_mm256_mul_ps(x, _mm256_set1_ps(1.44269504f)),
+                                   _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  // r = x - n ln 2, with ln 2 split so that n ln2_hi is exact.
+  __m256 r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693359375f), x);
+  r = _mm256_fnmadd_ps(n, _mm256_set1_ps(-2.12194440e-4f), r);
+  __m256 p = _mm256_set1_ps(1.0f / 720);
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 120));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 24));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 6));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(0.5f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f));
+  const __m256i e =
+      _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23);
+  return _mm256_andnot_ps(under, _mm256_mul_ps(p, _mm256_castsi256_ps(e)));
+}
+
+}  // namespace
+
+void BuildPatch(const PmImage& ref, const PmWindow& window, float sigma_color, int y, const int* x,
+                int lanes, PmPatch* p) {
+  FACEMVS_CHECK(lanes >= 1 && lanes <= kPmLanes);
+  p->y = static_cast<float>(y);
+  p->lanes = lanes;
+  p->samples = window.size();
+  alignas(32) int xs[kPmLanes];
+  for (int l = 0; l < kPmLanes; ++l) {
+    xs[l] = x[std::min(l, lanes - 1)];
+    p->x[l] = static_cast<float>(xs[l]);
+  }
+  const __m256i vx = _mm256_load_si256(reinterpret_cast<const __m256i*>(xs));
+  const __m256i x_max = _mm256_set1_epi32(ref.width - 1), zero_i = _mm256_setzero_si256();
+  const __m256 center = _mm256_i32gather_ps(ref.data + static_cast<size_t>(y) * ref.stride, vx, 4);
+  const __m256 neg_inv = _mm256_set1_ps(-1.0f / (2 * sigma_color * sigma_color));
+  __m256 sum_w = _mm256_setzero_ps();
+  for (int k = 0; k < p->samples; ++k) {
+    const int qy = std::clamp(y + static_cast<int>(window.dy[k]), 0, ref.height - 1);
+    const __m256i qx = _mm256_min_epi32(
+        _mm256_max_epi32(_mm256_add_epi32(vx, _mm256_set1_epi32(static_cast<int>(window.dx[k]))),
+                         zero_i),
+        x_max);
+    const __m256 v = _mm256_i32gather_ps(ref.data + static_cast<size_t>(qy) * ref.stride, qx, 4);
+    const __m256 d = _mm256_sub_ps(v, center);
+    const __m256 w = _mm256_mul_ps(_mm256_set1_ps(window.spatial[k]),
+                                   ExpNonPositive(_mm256_mul_ps(_mm256_mul_ps(d, d), neg_inv)));
+    _mm256_store_ps(p->w[k], w);
+    _mm256_store_ps(p->r[k], v);
+    sum_w = _mm256_add_ps(sum_w, w);
+  }
+  const __m256 inv_sum = _mm256_div_ps(_mm256_set1_ps(1.0f), sum_w);
+  __m256 mean = _mm256_setzero_ps();
+  for (int k = 0; k < p->samples; ++k) {
+    const __m256 w = _mm256_mul_ps(_mm256_load_ps(p->w[k]), inv_sum);
+    _mm256_store_ps(p->w[k], w);
+    mean = _mm256_fmadd_ps(w, _mm256_load_ps(p->r[k]), mean);
+  }
+  __m256 var = _mm256_setzero_ps();
+  for (int k = 0; k < p->samples; ++k) {
+    const __m256 r = _mm256_sub_ps(_mm256_load_ps(p->r[k]), mean);
+    _mm256_store_ps(p->r[k], r);
+    var = _mm256_fmadd_ps(_mm256_mul_ps(_mm256_load_ps(p->w[k]), r), r, var);
+  }
+  _mm256_store_ps(p->var_r, var);
+}
+#else
+void BuildPatch(const PmImage& ref, const PmWindow& window, float sigma_color, int y, const int* x,
+                int lanes, PmPatch* p) {
+  BuildPatchScalar(ref, window, sigma_color, y, x, lanes, p);
+}
+#endif
 
 void EvaluatePatchScalar(const PmPatch& p, const PmWindow& window, const PmQuadImage& src,
                          const PmSourceGeometry& g, const float* m0, const float* m1,

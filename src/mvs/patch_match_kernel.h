@@ -11,6 +11,8 @@ namespace facemvs::internal {
 constexpr int kPmLanes = 8;
 constexpr int kPmMaxSamples = 121;  // an 11 x 11 patch at step 1
 constexpr float kPmNoMatch = 2.0f;  // cost of a hypothesis that cannot be compared
+// Patch variances below this (intensity std 0.001, a tenth of an 8-bit step) carry no texture.
+constexpr float kPmMinVariance = 1e-6f;
 
 struct PmImage {
   const float* data = nullptr;  // row-major float intensities in [0, 1]
@@ -47,6 +49,9 @@ struct alignas(32) PmPatch {
 
 void BuildPatch(const PmImage& ref, const PmWindow& window, float sigma_color, int y,
                 const int* x, int lanes, PmPatch* patch);
+// The same in plain C++ (what the vectorised version is tested against).
+void BuildPatchScalar(const PmImage& ref, const PmWindow& window, float sigma_color, int y,
+                      const int* x, int lanes, PmPatch* patch);
 
 // Source pixel index of reference pixel index q on the plane of a lane: the dehomogenised
 // A q + b (m . q), A = K_s R K_r^-1 and b = K_s t in index coordinates, m = K_r^-T n / (n . X)

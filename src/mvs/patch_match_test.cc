@@ -8,6 +8,7 @@
 #include <random>
 
 #include "facemvs/core/error.h"
+#include "facemvs/core/undistort.h"
 #include "patch_match_kernel.h"
 #include "test_scenes.h"
 
@@ -65,6 +66,45 @@ TEST(PatchMatchKernel, VectorisedAgreesWithScalar) {
   // Both branches were exercised.
   EXPECT_GT(no_match, 10);
   EXPECT_LT(no_match, compared - 100);
+}
+
+// The vectorised patch set-up (weights, centred intensities, variance) against the plain one,
+// at the borders, with fewer than eight lanes, and on a flat patch that has no texture.
+TEST(PatchMatchKernel, VectorisedPatchAgreesWithScalar) {
+  cv::Mat ref(60, 90, CV_32F);
+  cv::RNG rng(5);
+  rng.fill(ref, cv::RNG::UNIFORM, 0.0, 1.0);
+  cv::GaussianBlur(ref, ref, cv::Size(0, 0), 1.0);
+  ref(cv::Rect(60, 30, 30, 30)).setTo(0.4);  // flat corner
+  const internal::PmImage view{ref.ptr<float>(), ref.cols, ref.rows, static_cast<int>(ref.step1())};
+  int compared = 0, flat = 0;
+  for (const auto& [radius, step] : {std::pair{5, 2}, std::pair{3, 1}, std::pair{10, 3}}) {
+    const internal::PmWindow window(radius, step);
+    for (int trial = 0; trial < 60; ++trial) {
+      const int y = trial % ref.rows, lanes = 1 + trial % internal::kPmLanes;
+      int xs[internal::kPmLanes];
+      for (int l = 0; l < lanes; ++l) xs[l] = (trial * 7 + 11 * l) % ref.cols;
+      internal::PmPatch fast, plain;
+      internal::BuildPatch(view, window, 0.1f, y, xs, lanes, &fast);
+      internal::BuildPatchScalar(view, window, 0.1f, y, xs, lanes, &plain);
+      ASSERT_EQ(fast.samples, plain.samples);
+      ASSERT_EQ(fast.lanes, plain.lanes);
+      for (int l = 0; l < lanes; ++l) {
+        ASSERT_EQ(fast.x[l], plain.x[l]);
+        ASSERT_NEAR(fast.var_r[l], plain.var_r[l], 1e-6 * plain.var_r[l] + 1e-9);
+        EXPECT_EQ(fast.var_r[l] > internal::kPmMinVariance,
+                  plain.var_r[l] > internal::kPmMinVariance);
+        flat += !(plain.var_r[l] > internal::kPmMinVariance);
+        for (int k = 0; k < plain.samples; ++k) {
+          ASSERT_NEAR(fast.w[k][l], plain.w[k][l], 1e-6) << "sample " << k << " lane " << l;
+          ASSERT_NEAR(fast.r[k][l], plain.r[k][l], 1e-6) << "sample " << k << " lane " << l;
+        }
+        ++compared;
+      }
+    }
+  }
+  EXPECT_GT(flat, 3);
+  EXPECT_GT(compared - flat, 300);
 }
 
 // The identity warp of a patch onto itself has cost 0; a shifted one does not.
@@ -149,6 +189,64 @@ TEST_P(PatchMatchScene, WideBaselineDepthAndNormals) {
 
 INSTANTIATE_TEST_SUITE_P(PlaneAndSphere, PatchMatchScene, ::testing::Bool(),
                          [](const auto& info) { return info.param ? "plane" : "sphere"; });
+
+// Pixels whose own patch is flat match under no plane: they are left out from the start
+// (no evaluations, no depth) and the textured rest is as accurate as before.
+TEST(PatchMatch, FlatPixelsAreLeftOut) {
+  Scene s = Render(MakeSurface(true), {0.0, -25.0, 25.0, 50.0});
+  PatchMatchOptions o;
+  const std::vector<int> sources = SelectPatchMatchSources(s.model, 1, 0.6, o);
+  const PatchMatchResult full =
+      ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o);
+  cv::Mat& ref = s.images.at(1);
+  const cv::Rect band(0, 0, ref.cols / 3, ref.rows);
+  ref(band).setTo(cv::Scalar::all(128));
+  const PatchMatchResult cut = ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o);
+  const cv::Rect inner(0, 0, band.width - o.window_radius - 1, ref.rows);
+  EXPECT_GT(cv::countNonZero(full.depth(inner) > 0), inner.area() / 2);
+  EXPECT_EQ(cv::countNonZero(cut.depth(inner) > 0), 0);
+  std::printf("a third of the view flat: %.1f M evaluations, against %.1f M\n",
+              cut.evaluations / 1e6, full.evaluations / 1e6);
+  EXPECT_LT(cut.evaluations, 0.8 * full.evaluations);
+  s.depths.at(1)(band).setTo(0);
+  const DepthErrors e = Measure(s, cut, 1);
+  EXPECT_LE(e.median_relative, 5e-4);
+  EXPECT_GE(e.coverage, 0.85);
+}
+
+// Full-size matching that starts from a quick pass on smaller copies (what the depth stage's
+// alignment pass leaves) skips the levels no larger than it and is as accurate.
+TEST(PatchMatch, StartsFromAnEarlierSmallerResult) {
+  const Scene s = Render(MakeSurface(false), {0.0, -25.0, 25.0, 50.0});
+  PatchMatchOptions o;
+  const std::vector<int> sources = SelectPatchMatchSources(s.model, 1, 0.6, o);
+  const PatchMatchResult full =
+      ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o);
+  SparseModel small = s.model;
+  std::map<int, cv::Mat> small_images;
+  for (auto& [id, camera] : small.cameras) camera = UndistortedCamera(camera, 384);
+  for (const auto& [id, image] : s.images) {
+    const Camera& c = small.CameraOf(small.images.at(id));
+    cv::resize(image, small_images[id], cv::Size(c.width, c.height), 0, 0, cv::INTER_AREA);
+  }
+  PatchMatchOptions quick = o;
+  quick.levels = 2;
+  const PatchMatchResult start =
+      ComputePatchMatchDepth(small, small_images, 1, sources, {0.3, 1.2}, quick);
+  const PatchMatchResult r = ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o,
+                                                    cv::Mat(), nullptr, &start);
+  const DepthErrors e_full = Measure(s, full, 1), e = Measure(s, r, 1);
+  std::printf(
+      "from a 384 px pass: %.1f M evaluations (full pyramid %.1f M), coverage %.3f (%.3f), "
+      "median relative error %.2e (%.2e)\n",
+      r.evaluations / 1e6, full.evaluations / 1e6, e.coverage, e_full.coverage, e.median_relative,
+      e_full.median_relative);
+  // 640 -> 320 -> 160 without it; only the 640 level with it.
+  EXPECT_LT(r.evaluations, 0.9 * full.evaluations);
+  EXPECT_LE(e.median_relative, std::max(5e-4, 1.1 * e_full.median_relative));
+  EXPECT_GE(e.coverage, e_full.coverage - 0.01);
+  EXPECT_LE(e.median_normal_deg, 3.0);
+}
 
 // Same seed, same result, whatever the number of threads.
 TEST(PatchMatch, DeterministicAcrossThreads) {

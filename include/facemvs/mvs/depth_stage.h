@@ -32,7 +32,8 @@ struct DepthStageOptions {
   bool use_subject = true;
   // patchmatch: before the full-size matching, a quick pass at align_max_size and the views
   // aligned to each other (the subject's sway between shots, small camera errors); the dense
-  // model (WS/dense/sparse) carries the corrected poses.
+  // model (WS/dense/sparse) carries the corrected poses, and the full-size matching starts
+  // from that pass's planes instead of coarser pyramid levels.
   bool align_views = true;
   int align_max_size = 480;
   ViewAlignmentOptions alignment;

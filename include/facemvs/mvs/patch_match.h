@@ -61,7 +61,10 @@ struct PatchMatchResult {
 // One reference view. `images` are undistorted 8-bit or float grey images keyed by image id,
 // with pinhole cameras in `model`. With `source_depths` (the sources' earlier depth maps, by
 // image id) and `init` (this view's earlier result), it runs the geometric pass at full size
-// starting from `init`. Depth is computed only where `mask` (CV_8U, optional) is non-zero.
+// starting from `init`. With `init` alone (an earlier result of this view at a smaller size,
+// its raw planes in this camera's frame), the pyramid levels no larger than it are skipped and
+// the next finer one starts from its planes. Depth is computed only where `mask` (CV_8U,
+// optional) is non-zero.
 PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
                                         const std::map<int, cv::Mat>& images, int ref_image_id,
                                         const std::vector<int>& sources, const DepthRange& range,
