@@ -76,6 +76,25 @@ struct State {
   }
 };
 
+// Calls f(xs, lanes) for the pixels of row y (of `cols`) that `active` holds (all where
+// empty), of one checkerboard colour (-1: both), eight at a time.
+template <typename F>
+void ForActiveGroups(const cv::Mat& active, int cols, int y, int colour, F f) {
+  int xs[kPmLanes];
+  int lanes = 0;
+  const uchar* a = active.empty() ? nullptr : active.ptr<uchar>(y);
+  const int start = colour < 0 ? 0 : (y + colour) % 2, step = colour < 0 ? 1 : 2;
+  for (int x = start; x < cols; x += step) {
+    if (a && !a[x]) continue;
+    xs[lanes++] = x;
+    if (lanes == kPmLanes) {
+      f(xs, lanes);
+      lanes = 0;
+    }
+  }
+  if (lanes > 0) f(xs, lanes);
+}
+
 class LevelSolver {
  public:
   LevelSolver(const cv::Mat& ref, const Eigen::Matrix3d& k_ref, std::vector<LevelSource> sources,
@@ -244,22 +263,9 @@ class LevelSolver {
   }
 
  private:
-  // Calls f(xs, lanes) for the active pixels of row y of one colour (-1: both), eight at a time.
   template <typename F>
   void ForGroups(int y, int colour, F f) const {
-    int xs[kPmLanes];
-    int lanes = 0;
-    const uchar* a = active_.empty() ? nullptr : active_.ptr<uchar>(y);
-    const int start = colour < 0 ? 0 : (y + colour) % 2, step = colour < 0 ? 1 : 2;
-    for (int x = start; x < ref_.cols; x += step) {
-      if (a && !a[x]) continue;
-      xs[lanes++] = x;
-      if (lanes == kPmLanes) {
-        f(xs, lanes);
-        lanes = 0;
-      }
-    }
-    if (lanes > 0) f(xs, lanes);
+    ForActiveGroups(active_, ref_.cols, y, colour, f);
   }
 
   bool Active(int x, int y) const {
@@ -365,22 +371,12 @@ cv::Mat TexturedPixels(const cv::Mat& image, const cv::Mat& active, const PatchM
   cv::Mat textured(image.size(), CV_8U, cv::Scalar(0));
   cv::parallel_for_(cv::Range(0, image.rows), [&](const cv::Range& range) {
     PmPatch patch;
-    int xs[kPmLanes];
     for (int y = range.start; y < range.end; ++y) {
-      const uchar* a = active.empty() ? nullptr : active.ptr<uchar>(y);
       uchar* t = textured.ptr<uchar>(y);
-      int lanes = 0;
-      const auto flush = [&] {
+      ForActiveGroups(active, image.cols, y, -1, [&](const int* xs, int lanes) {
         internal::BuildPatch(view, window, static_cast<float>(o.sigma_color), y, xs, lanes, &patch);
         for (int l = 0; l < lanes; ++l) t[xs[l]] = patch.var_r[l] > kPmMinVariance ? 255 : 0;
-        lanes = 0;
-      };
-      for (int x = 0; x < image.cols; ++x) {
-        if (a && !a[x]) continue;
-        xs[lanes++] = x;
-        if (lanes == kPmLanes) flush();
-      }
-      if (lanes > 0) flush();
+      });
     }
   });
   return textured;
