@@ -317,16 +317,20 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
       }
     }
   }
+  const double consistency_seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - align_start).count();
   ViewAlignmentSummary summary;
   const std::map<int, Rigid3d> corrections = AlignViews(*model, clouds, o.alignment, &summary);
   for (auto& [id, image] : model->images) {
     image.cam_from_world = image.cam_from_world * corrections.at(id).Inverse();
   }
-  LogInfo(
-      "depth: views aligned to each other (", summary.aligned, " of ", summary.views,
-      "; corrections median ", summary.rotation_median_deg, " deg, ", summary.translation_median,
-      "; residual ", summary.residual_before, " -> ", summary.residual_after, "; ",
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - align_start).count(), " s)");
+  LogInfo("depth: views aligned to each other (", summary.aligned, " of ", summary.views, " by ",
+          summary.points, " points; corrections median ", summary.rotation_median_deg, " deg, ",
+          summary.translation_median, "; residual ", summary.residual_before, " -> ",
+          summary.residual_after, "; ", consistency_seconds, " s consistency, ",
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - align_start).count() -
+              consistency_seconds,
+          " s alignment)");
   if (o.refine_poses) {
     for (auto& [id, image] : small.images) {
       image.cam_from_world = model->images.at(id).cam_from_world;

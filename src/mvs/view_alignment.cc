@@ -25,7 +25,7 @@ Rigid3d SmallMotion(const Eigen::Vector3d& w, const Eigen::Vector3d& t, const Ei
 
 void ViewAlignmentOptions::Check() const {
   if (iterations < 1 || !(max_distance_spacings > 0) || !(max_rotation_deg > 0) ||
-      !(max_translation_fraction > 0)) {
+      !(max_translation_fraction > 0) || max_points_per_view < 0) {
     ThrowError("View alignment options must be positive.");
   }
 }
@@ -46,6 +46,15 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
     return corrections;
   }
   const int n = static_cast<int>(ids.size());
+  // Each view's queries: all its points, or every k-th of a large cloud. Every point stays a
+  // partner, so a query's nearest one is as close as at full density (a far partner's plane
+  // misses a curved surface by d^2 / 2R, the same sign all over a convex face).
+  std::vector<size_t> every(n, 1);
+  for (int v = 0; v < n; ++v) {
+    const size_t m = clouds.at(ids[v]).points.size(), cap = o.max_points_per_view;
+    if (cap > 0 && m > cap) every[v] = (m + cap - 1) / cap;
+    s.points += (m + every[v] - 1) / every[v];
+  }
   // Camera-to-world of every view, and the scene centre (the motions turn about it).
   std::vector<Rigid3d> world_from_cam(n);
   Eigen::Vector3d center = Eigen::Vector3d::Zero();
@@ -72,25 +81,28 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
     // All views' points and normals in the world, as the corrections so far place them.
     std::vector<Eigen::Vector3d> points, normals;
     std::vector<int> owner;
+    std::vector<size_t> queries;
     for (int v = 0; v < n; ++v) {
       const Rigid3d to_world = current(v) * world_from_cam[v];
       const Eigen::Matrix3d r = to_world.rotation.toRotationMatrix();
       const ViewCloud& c = clouds.at(ids[v]);
       for (size_t i = 0; i < c.points.size(); ++i) {
+        if (i % every[v] == 0) queries.push_back(points.size());
         points.push_back(to_world * c.points[i]);
         normals.push_back(r * c.normals[i]);
         owner.push_back(v);
       }
     }
     const KdTree3 tree(points);
-    // Each point's nearest point of another view, among its 8 nearest.
+    // Each query's nearest point of another view, among its 8 nearest.
     constexpr int kNeighbours = 8;
     std::vector<int> partner(points.size(), -1);
     std::vector<double> distance(points.size(), 0);
-    cv::parallel_for_(cv::Range(0, static_cast<int>(points.size())), [&](const cv::Range& range) {
+    cv::parallel_for_(cv::Range(0, static_cast<int>(queries.size())), [&](const cv::Range& range) {
       std::vector<int> near;
       std::vector<double> sq;
-      for (int i = range.start; i < range.end; ++i) {
+      for (int q = range.start; q < range.end; ++q) {
+        const size_t i = queries[q];
         tree.Nearest(points[i], kNeighbours, &near, &sq);
         for (size_t k = 0; k < near.size(); ++k) {
           if (owner[near[k]] != owner[i]) {
@@ -103,7 +115,7 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
     });
     if (it == 0) {
       std::vector<double> d;
-      for (size_t i = 0; i < points.size(); ++i) {
+      for (const size_t i : queries) {
         if (partner[i] >= 0) d.push_back(distance[i]);
       }
       spacing = Median(d);
@@ -117,7 +129,7 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
       return partner[i] >= 0 && distance[i] <= o.max_distance_spacings * spacing;
     };
     std::vector<std::vector<double>> residuals(n);
-    for (size_t i = 0; i < points.size(); ++i) {
+    for (const size_t i : queries) {
       if (paired(i)) residuals[owner[i]].push_back(residual(i));
     }
     std::vector<double> all;
@@ -130,7 +142,7 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
     std::vector<Eigen::Matrix<double, 6, 1>> step(n, Eigen::Matrix<double, 6, 1>::Zero());
     std::vector<Eigen::Matrix<double, 6, 6>> normal_matrix(n, Eigen::Matrix<double, 6, 6>::Zero());
     std::vector<Eigen::Matrix<double, 6, 1>> rhs(n, Eigen::Matrix<double, 6, 1>::Zero());
-    for (size_t i = 0; i < points.size(); ++i) {
+    for (const size_t i : queries) {
       if (!paired(i)) continue;
       const double r = residual(i);
       if (std::abs(r) > robust) continue;

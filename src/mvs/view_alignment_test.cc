@@ -79,12 +79,29 @@ std::pair<double, double> RelativeError(const SparseModel& truth, const SparseMo
   return {Eigen::AngleAxisd(d.rotation).angle() * 180 / M_PI, d.translation.norm()};
 }
 
-TEST(ViewAlignment, TakesOutOneViewsPoseError) {
-  // 0.5 degrees about a slanted axis through the subject and 1.4 mm: a subject's sway.
+// 40,000 points per view, view 3's pose off by 0.5 degrees about a slanted axis through the
+// subject and 1.4 mm: a subject's sway.
+Capture SwayCapture() {
   const Rigid3d error(Eigen::Quaterniond(Eigen::AngleAxisd(
                           0.5 * M_PI / 180, Eigen::Vector3d(0.3, 1, 0.2).normalized())),
                       Eigen::Vector3d(1e-3, -5e-4, 8e-4));
-  Capture c = MakeCapture(40000, 3, error);
+  return MakeCapture(40000, 3, error);
+}
+
+// Applies the corrections; every view must then sit where it belongs relative to view 1.
+void ExpectSwayTakenOut(const std::map<int, Rigid3d>& corrections, Capture* c) {
+  for (auto& [id, image] : c->model.images) {
+    image.cam_from_world = image.cam_from_world * corrections.at(id).Inverse();
+  }
+  for (int v = 2; v <= 6; ++v) {
+    const auto [deg, metres] = RelativeError(c->truth, c->model, v);
+    EXPECT_LT(deg, 0.03) << "view " << v;
+    EXPECT_LT(metres, 1e-4) << "view " << v;
+  }
+}
+
+TEST(ViewAlignment, TakesOutOneViewsPoseError) {
+  Capture c = SwayCapture();
   EXPECT_GT(RelativeError(c.truth, c.model, 4).first, 0.45);
   ViewAlignmentSummary s;
   const std::map<int, Rigid3d> corrections = AlignViews(c.model, c.clouds, {}, &s);
@@ -94,14 +111,24 @@ TEST(ViewAlignment, TakesOutOneViewsPoseError) {
   // depth noise sets its floor.
   EXPECT_LT(s.residual_after, 0.9 * s.residual_before);
   EXPECT_LT(s.residual_after, 1e-4);
-  for (auto& [id, image] : c.model.images) {
-    image.cam_from_world = image.cam_from_world * corrections.at(id).Inverse();
-  }
-  for (int v = 2; v <= 6; ++v) {
-    const auto [deg, metres] = RelativeError(c.truth, c.model, v);
-    EXPECT_LT(deg, 0.03) << "view " << v;
-    EXPECT_LT(metres, 1e-4) << "view " << v;
-  }
+  ExpectSwayTakenOut(corrections, &c);
+}
+
+// Partners for every 4th point of 40,000 per view: the same sway comes out as well.
+TEST(ViewAlignment, EveryKthPointOfLargeClouds) {
+  Capture c = SwayCapture();
+  ViewAlignmentOptions o;
+  o.max_points_per_view = 10000;
+  ViewAlignmentSummary s;
+  const std::map<int, Rigid3d> corrections = AlignViews(c.model, c.clouds, o, &s);
+  EXPECT_EQ(s.aligned, 6);
+  EXPECT_EQ(s.points, 6u * 10000);
+  ExpectSwayTakenOut(corrections, &c);
+  o.max_points_per_view = 0;
+  AlignViews(c.model, c.clouds, o, &s);
+  EXPECT_EQ(s.points, 6u * 40000);
+  o.max_points_per_view = -1;
+  EXPECT_THROW(AlignViews(c.model, c.clouds, o), Error);
 }
 
 TEST(ViewAlignment, RightPosesStayPut) {

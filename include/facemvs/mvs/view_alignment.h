@@ -27,11 +27,18 @@ struct ViewAlignmentOptions {
   // applied: the view keeps its pose.
   double max_rotation_deg = 3;
   double max_translation_fraction = 0.05;  // of the view's median depth
+  // A view with more points asks for the partners of every k-th only, k the least that keeps
+  // it within this (0: all); all stay partners. The search is the cost. At 20,000 the shared
+  // scan's fused accuracy stayed 0.068 mm (0.069) in 4.2 s against 7.2, and a swaying
+  // realistic capture's 0.32 mm (0.33); in the unit test's six views 4,000 left 0.13 mm of
+  // error, 10,000 0.05.
+  int max_points_per_view = 20000;
   void Check() const;
 };
 
 struct ViewAlignmentSummary {
   int views = 0, aligned = 0;
+  size_t points = 0;  // all views' points whose partners were sought
   double rotation_median_deg = 0, translation_median = 0;  // of the corrections applied
   double residual_before = 0, residual_after = 0;          // median point-to-plane distance
 };
