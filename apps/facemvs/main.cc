@@ -772,6 +772,12 @@ void AddFuse(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--min-views", o->min_views, "Views that must agree on a point")
       ->capture_default_str();
+  cmd->add_option("--min-view-share", o->min_view_share,
+                  "And this share of the views facing it (0: the count alone)")
+      ->capture_default_str();
+  cmd->add_option("--facing-angle", o->facing_deg,
+                  "A view faces a point within this angle of its normal, degrees")
+      ->capture_default_str();
   cmd->add_option("--max-reprojection", o->max_reprojection_px, "Pixels")->capture_default_str();
   cmd->add_option("--max-relative-depth", o->max_relative_depth, "Fraction of the depth")
       ->capture_default_str();
@@ -779,8 +785,12 @@ void AddFuse(CLI::App& app) {
   cmd->callback([=]() {
     StageTimer timer("fuse");
     const FusionSummary s = RunFusion(*o);
-    Record(o->workspace, {{"depth_type", o->depth_type}, {"min_views", o->min_views},
-                          {"points", s.points}},
+    Record(o->workspace,
+           {{"depth_type", o->depth_type},
+            {"min_views", o->min_views},
+            {"min_view_share", o->min_view_share},
+            {"facing_deg", o->facing_deg},
+            {"points", s.points}},
            timer);
     std::printf("fuse: %ld points from %d depth maps (%ld outside the subject dropped) in %.1f s "
                 "-> %s/fused.ply\n",

@@ -13,6 +13,7 @@ set_source_files_properties(sweep_kernel.cc patch_match_kernel.cc PROPERTIES COM
 facemvs_add_test(mvs plane_sweep SOURCES plane_sweep_test.cc DEPS facemvs_mvs facemvs_render facemvs_synth)
 facemvs_add_test(mvs patch_match SOURCES patch_match_test.cc DEPS facemvs_mvs facemvs_render)
 facemvs_add_test(mvs view_alignment SOURCES view_alignment_test.cc DEPS facemvs_mvs)
+facemvs_add_test(mvs fusion SOURCES fusion_test.cc DEPS facemvs_mvs facemvs_render)
 facemvs_add_test(mvs photometric_refinement SOURCES photometric_refinement_test.cc
   DEPS facemvs_mvs facemvs_render)
 facemvs_add_test(mvs depth_stage SOURCES depth_stage_test.cc DEPS facemvs_mvs facemvs_synth facemvs_eval

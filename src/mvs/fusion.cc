@@ -20,7 +20,7 @@ struct View {
   const Image* image;
   uint32_t index;  // in the dense model's images file, as COLMAP's .vis files count
   Eigen::Matrix3d k, k_inv, r;  // r: cam_from_world rotation
-  Eigen::Vector3d t;
+  Eigen::Vector3d t, center;
   cv::Mat depth, normals, color;
   cv::Mat used;  // CV_8U: pixel already merged into a point
 };
@@ -35,6 +35,12 @@ void FusionOptions::Check() const {
   if (min_views < 1 || min_points < 1 || !(max_reprojection_px > 0) || !(max_relative_depth > 0) ||
       !(max_normal_deg > 0)) {
     ThrowError("Fusion tolerances must be positive.");
+  }
+  if (!(min_view_share >= 0 && min_view_share <= 1)) {
+    ThrowError("--min-view-share must be in [0, 1].");
+  }
+  if (!(facing_deg > 0 && facing_deg < 90)) {
+    ThrowError("--facing-angle must be in (0, 90) degrees.");
   }
   if (!(min_frustum_fraction >= 0 && min_frustum_fraction <= 1)) {
     ThrowError("--min-frustum-fraction must be in [0, 1].");
@@ -63,6 +69,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
     v.k_inv = v.k.inverse();
     v.r = image.cam_from_world.rotation.toRotationMatrix();
     v.t = image.cam_from_world.translation;
+    v.center = -(v.r.transpose() * v.t);
     v.depth = ReadDenseMapFile(depth_path);
     const std::string normal_path =
         JoinPath(dense, "stereo/normal_maps/" + image.name + "." + o.depth_type + ".bin");
@@ -79,6 +86,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
                "'; run 'facemvs depth' first.");
   }
   const double cos_normal = std::cos(o.max_normal_deg * M_PI / 180);
+  const double cos_facing = std::cos(o.facing_deg * M_PI / 180);
   // Every camera of the model, with or without a depth map, counts for the subject test.
   const Frusta frusta(model);
   const auto in_subject = [&](const Eigen::Vector3d& p) {
@@ -104,7 +112,9 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
         Eigen::Vector3d sum_p = p, sum_n = n, sum_c = Eigen::Vector3d::Zero();
         const cv::Vec3b c0 = ref.color.at<cv::Vec3b>(y, x);
         sum_c += Eigen::Vector3d(c0[2], c0[1], c0[0]);
-        int count = 1;
+        // The views that face the point, itself included, for min_view_share.
+        int count = 1, facing = 1;
+        const Eigen::Vector3d n_unit = n.norm() > 0 ? n.normalized() : Eigen::Vector3d::Zero();
         std::vector<std::pair<size_t, cv::Point>> members = {{vi, cv::Point(x, y)}};
         for (size_t vj = 0; vj < views.size(); ++vj) {
           if (vj == vi) continue;
@@ -114,8 +124,11 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
           const Eigen::Vector3d px = other.k * q / q.z();
           const int ox = static_cast<int>(std::floor(px.x())), oy = static_cast<int>(std::floor(px.y()));
           if (ox < 0 || oy < 0 || ox >= other.depth.cols || oy >= other.depth.rows) continue;
-          if (other.used.at<uint8_t>(oy, ox)) continue;
           const float od = other.depth.at<float>(oy, ox);
+          // A view whose depth there lies in front of the point sees something else.
+          const bool occluded = od > 0 && od < (1 - o.max_relative_depth) * q.z();
+          if (!occluded && n_unit.dot((other.center - p).normalized()) >= cos_facing) ++facing;
+          if (other.used.at<uint8_t>(oy, ox)) continue;
           if (od <= 0 || std::abs(od - q.z()) > o.max_relative_depth * q.z()) continue;
           const Eigen::Vector3d oq = od * (other.k_inv * Eigen::Vector3d(ox + 0.5, oy + 0.5, 1));
           const Eigen::Vector3d op = other.r.transpose() * (oq - other.t);
@@ -137,7 +150,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
           ++count;
           members.emplace_back(vj, cv::Point(ox, oy));
         }
-        if (count < o.min_views) continue;
+        if (count < o.min_views || count < std::ceil(o.min_view_share * facing - 1e-9)) continue;
         std::vector<uint32_t> seen;
         for (const auto& [v, pt] : members) {
           views[v].used.at<uint8_t>(pt) = 1;
@@ -163,7 +176,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
                o.min_views,
                " views, so the photos show no common surface from these cameras; check that the "
                "photos and cameras belong together (WS/dense/stereo/depth_maps), or lower "
-               "--min-views.");
+               "--min-views or --min-view-share.");
   }
   // The visibility list first: a fused.ply on disk always has its .vis beside it.
   WriteVisibilityFile(visibility, JoinPath(o.workspace, "fused.ply.vis"));

@@ -14,6 +14,16 @@ struct FusionOptions {
   std::string workspace;
   std::string depth_type = "geometric";  // which depth maps: geometric | photometric
   int min_views = 3;
+  // And at least this share of the views that face the point: its normal within facing_deg
+  // of the direction to the camera, the point inside the image, and no depth of that view in
+  // front of it. Points few of many views agree on are the noisy ones. On 24 realistic
+  // 1600x1200 photos of the scan and of two 3DMM identities (cameras from COLMAP) the fused
+  // accuracy medians went 0.150, 0.160, 0.135 -> 0.132, 0.138, 0.121 mm (recall at 1 mm
+  // -0.004 at most); on the real Buddha (67 views) the held-out PSNR on covered pixels 26.12 ->
+  // 26.42 dB, SSIM 0.827 -> 0.838, but a rim a pixel wide more along the outlines is missed
+  // (PSNR 23.35 -> 23.19 dB). With 10 photos over 180 degrees min_views is the bound.
+  double min_view_share = 0.25;
+  double facing_deg = 75;
   int min_points = 100;  // fewer: the photos show no common surface (the mesh needs 100)
   double max_reprojection_px = 2.0;
   double max_relative_depth = 0.01;
