@@ -2,7 +2,8 @@
 # Dense-stage benchmark: depth and fuse seconds (from each workspace's run.json) and the depth
 # kernel's pixel x hypothesis x view evaluations per second, on the shared scan (24 views
 # 800x600, `synth --seed 4`, true cameras, no masks) and, with --buddha, on the real Buddha
-# photos with their reference cameras (67 views, --buddha-size px; about 10 min at 800).
+# photos with their reference cameras (67 views, --buddha-size px; about 10 min at 800), with
+# the 5 x 5 PatchMatch window `run` gives a capture without a face.
 # usage: scripts/bench_dense.sh [--method patchmatch|sweep] [--buddha] [--buddha-size PX]
 # Work goes to $FACEMVS_BENCH_DIR (default /tmp/facemvs_bench_dense), kept for a look.
 set -euo pipefail
@@ -22,10 +23,11 @@ done
 [ -x "$facemvs" ] || { echo "bench_dense: $facemvs is missing; run scripts/setup.sh first" >&2; exit 1; }
 mkdir -p "$work"
 
-# depth then fuse on workspace $2, printed as one line named $1.
+# depth (with any further arguments) then fuse on workspace $2, printed as one line named $1.
 measure() {
   local name=$1 ws=$2 bench
-  bench=$("$facemvs" depth --workspace "$ws" --method "$method" --bench 2>"$ws.depth.log" |
+  shift 2
+  bench=$("$facemvs" depth --workspace "$ws" --method "$method" --bench "$@" 2>"$ws.depth.log" |
           grep -o '[0-9.]* M pixel x hypothesis x view evaluations per second')
   "$facemvs" fuse --workspace "$ws" > /dev/null 2>"$ws.fuse.log"
   /usr/bin/env python3 - "$ws/run.json" "$name" "$method" "$bench" <<'EOF'
@@ -58,7 +60,10 @@ if [ "$buddha" = 1 ]; then
     rm -rf "$work/buddha_ws"
     "$facemvs" import --workspace "$work/buddha_ws" --colmap "$root/reference_sparse" \
       --images "$root/images" --max-image-size "$buddha_size" > /dev/null 2>"$work/buddha.log"
-    measure "Buddha, 67 real photos at ${buddha_size} px" "$work/buddha_ws"
+    # The window `run` gives a capture without a face (the sweep has its own).
+    object_window=()
+    [ "$method" = patchmatch ] && object_window=(--window-radius 2 --window-step 1)
+    measure "Buddha, 67 real photos at ${buddha_size} px" "$work/buddha_ws" "${object_window[@]}"
   else
     echo "bench_dense: skipped the Buddha photos: $root is absent"
   fi

@@ -877,6 +877,12 @@ void AddMesh(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--max-hole-edges", o->mesh.max_hole_edges, "Fill holes up to this many edges")
       ->capture_default_str();
+  cmd->add_option("--outliers", o->mesh.outlier_fraction,
+                  "Fraction of points, the farthest from their neighbours, removed before meshing")
+      ->capture_default_str();
+  cmd->add_option("--jet-neighbours", o->mesh.smooth_neighbours,
+                  "Points smoothed onto jets over this many neighbours (0: no smoothing)")
+      ->capture_default_str();
   cmd->add_option("--smooth", o->mesh.taubin_iterations, "Taubin smoothing iterations")
       ->capture_default_str();
   cmd->add_option("--faces", o->mesh.target_faces, "Decimate to this many faces (0: keep all)")

@@ -180,6 +180,23 @@ std::string Applies(const RunContext&) { return ""; }
 // PatchMatch sources per reference view for a video's closely spaced keyframes (see RunDepth).
 constexpr int kVideoDepthSources = 6;
 
+// The PatchMatch window of an object capture (no face found): 5 x 5 pixels, every pixel,
+// instead of the 11 x 11 every second pixel smooth skin needs. On the real Buddha photos
+// (reference cameras, 800 px, every 8th held out) the wide window rounds off the curls of
+// the hair, and the mesh's outline then falls a pixel short of the photos' along them:
+// held-out PSNR 23.31 -> 24.71 dB, SSIM 0.840 -> 0.879, 26.44 -> 27.27 dB on the covered
+// pixels, depth 233 -> 169 s (7 x 7: 24.42 dB, 252 s; with the cost limit below: 24.69 dB).
+// On 24 realistic renders of the scan's skin the small window loses what the wide one finds:
+// recall at 1 mm 0.979 -> 0.862.
+// Fewer samples match noise by chance more often, so the window asks a closer match: on four
+// photos of random noise 120 points then fused where the wide window fused 46 (0.65: 22;
+// 0.6: 8).
+constexpr int kObjectWindowRadius = 2;
+constexpr int kObjectWindowStep = 1;
+constexpr double kObjectMaxCost = 0.6;
+
+bool IsObjectCapture(const RunContext& c) { return !FileExists(c.at("landmarks3d.txt")); }
+
 std::string RunFrames(RunContext& c) {
   FramesStageOptions f;
   f.video_path = c.o.images_dir;
@@ -503,6 +520,11 @@ std::string RunDepth(RunContext& c) {
   DepthStageOptions d;
   d.workspace = c.o.workspace;
   d.max_image_size = c.o.max_image_size;
+  if (IsObjectCapture(c)) {
+    d.patch_match.window_radius = kObjectWindowRadius;
+    d.patch_match.window_step = kObjectWindowStep;
+    d.patch_match.max_cost = kObjectMaxCost;
+  }
   if (c.o.IsVideo()) {
     // A video's keyframes lie a few degrees apart: 6 sources reach as far as 4 do in a
     // photo capture (40 keyframes over 180 degrees: the fused error median 0.33 -> 0.28 mm).
@@ -692,10 +714,15 @@ const std::vector<StageSpec>& Stages() {
        [](const RunContext& c) -> nlohmann::json {
          nlohmann::json j = {{"max_image_size", c.o.max_image_size}};
          if (c.o.IsVideo()) j["sources"] = kVideoDepthSources;
+         if (IsObjectCapture(c)) {
+           j["window_radius"] = kObjectWindowRadius;
+           j["window_step"] = kObjectWindowStep;
+           j["max_cost"] = kObjectMaxCost;
+         }
          return j;
        },
        [](const RunContext& c) -> Paths {
-         return {c.at("sparse"), c.at("masks")};
+         return {c.at("sparse"), c.at("masks"), c.at("landmarks3d.txt")};
        },
        [](const RunContext& c) -> Paths { return {c.at("dense/stereo/fusion.cfg")}; }, Applies,
        RunDepth},
