@@ -3,7 +3,7 @@
 # kernel's pixel x hypothesis x view evaluations per second, on the shared scan (24 views
 # 800x600, `synth --seed 4`, true cameras, no masks) and, with --buddha, on the real Buddha
 # photos with their reference cameras (67 views, --buddha-size px; about 10 min at 800), with
-# the 5 x 5 PatchMatch window `run` gives a capture without a face.
+# the 5 x 5 PatchMatch window and cost limit `run` gives a capture without a face.
 # usage: scripts/bench_dense.sh [--method patchmatch|sweep] [--buddha] [--buddha-size PX]
 # Work goes to $FACEMVS_BENCH_DIR (default /tmp/facemvs_bench_dense), kept for a look.
 set -euo pipefail
@@ -60,9 +60,10 @@ if [ "$buddha" = 1 ]; then
     rm -rf "$work/buddha_ws"
     "$facemvs" import --workspace "$work/buddha_ws" --colmap "$root/reference_sparse" \
       --images "$root/images" --max-image-size "$buddha_size" > /dev/null 2>"$work/buddha.log"
-    # The window `run` gives a capture without a face (the sweep has its own).
+    # The window and cost limit `run` gives a capture without a face (kObject* in
+    # src/pipeline/run.cc; the sweep has its own).
     object_window=()
-    [ "$method" = patchmatch ] && object_window=(--window-radius 2 --window-step 1)
+    [ "$method" = patchmatch ] && object_window=(--window-radius 2 --window-step 1 --max-cost 0.6)
     measure "Buddha, 67 real photos at ${buddha_size} px" "$work/buddha_ws" "${object_window[@]}"
   else
     echo "bench_dense: skipped the Buddha photos: $root is absent"

@@ -195,7 +195,31 @@ constexpr int kObjectWindowRadius = 2;
 constexpr int kObjectWindowStep = 1;
 constexpr double kObjectMaxCost = 0.6;
 
-bool IsObjectCapture(const RunContext& c) { return !FileExists(c.at("landmarks3d.txt")); }
+// The depth stage's settings for this capture; `record` (optional) gets those that differ
+// from the stage's defaults, for run.json and the stage's up-to-date check.
+DepthStageOptions CaptureDepthOptions(const RunContext& c, nlohmann::json* record = nullptr) {
+  nlohmann::json j = {{"max_image_size", c.o.max_image_size}};
+  DepthStageOptions d;
+  d.workspace = c.o.workspace;
+  d.max_image_size = c.o.max_image_size;
+  if (!FileExists(c.at("landmarks3d.txt"))) {  // an object capture
+    d.patch_match.window_radius = kObjectWindowRadius;
+    d.patch_match.window_step = kObjectWindowStep;
+    d.patch_match.max_cost = kObjectMaxCost;
+    j["window_radius"] = kObjectWindowRadius;
+    j["window_step"] = kObjectWindowStep;
+    j["max_cost"] = kObjectMaxCost;
+  }
+  if (c.o.IsVideo()) {
+    // A video's keyframes lie a few degrees apart: 6 sources reach as far as 4 do in a
+    // photo capture (40 keyframes over 180 degrees: the fused error median 0.33 -> 0.28 mm).
+    d.patch_match.num_sources = kVideoDepthSources;
+    d.patch_match.best_k = 3;
+    j["sources"] = kVideoDepthSources;
+  }
+  if (record) *record = std::move(j);
+  return d;
+}
 
 std::string RunFrames(RunContext& c) {
   FramesStageOptions f;
@@ -517,21 +541,7 @@ std::string RunHoldout(RunContext& c) {
 }
 
 std::string RunDepth(RunContext& c) {
-  DepthStageOptions d;
-  d.workspace = c.o.workspace;
-  d.max_image_size = c.o.max_image_size;
-  if (IsObjectCapture(c)) {
-    d.patch_match.window_radius = kObjectWindowRadius;
-    d.patch_match.window_step = kObjectWindowStep;
-    d.patch_match.max_cost = kObjectMaxCost;
-  }
-  if (c.o.IsVideo()) {
-    // A video's keyframes lie a few degrees apart: 6 sources reach as far as 4 do in a
-    // photo capture (40 keyframes over 180 degrees: the fused error median 0.33 -> 0.28 mm).
-    d.patch_match.num_sources = kVideoDepthSources;
-    d.patch_match.best_k = 3;
-  }
-  RunDepthStage(d);
+  RunDepthStage(CaptureDepthOptions(c));
   return "";
 }
 
@@ -712,13 +722,8 @@ const std::vector<StageSpec>& Stages() {
        RunHoldout},
       {"depth", "PatchMatch depth and normal maps -> dense/stereo/",
        [](const RunContext& c) -> nlohmann::json {
-         nlohmann::json j = {{"max_image_size", c.o.max_image_size}};
-         if (c.o.IsVideo()) j["sources"] = kVideoDepthSources;
-         if (IsObjectCapture(c)) {
-           j["window_radius"] = kObjectWindowRadius;
-           j["window_step"] = kObjectWindowStep;
-           j["max_cost"] = kObjectMaxCost;
-         }
+         nlohmann::json j;
+         CaptureDepthOptions(c, &j);
          return j;
        },
        [](const RunContext& c) -> Paths {

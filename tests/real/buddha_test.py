@@ -25,13 +25,13 @@ SKIP = 77
 # Floors from this set at these settings. Measured 2026-12-23, since `run` gives an object
 # capture a 5 x 5 PatchMatch window and a cost limit of 0.6 (11 x 11 at step 2 and 0.75 before):
 # coverage 0.983, 0.997 and 0.985 per view, PSNR mean 23.43 dB (22.64 before; worst view 22.14,
-# 21.52 before), SSIM 0.858, 446,805 fused points (552,900). Measured 2026-12-21 with the photos and cameras
-# resized by `run` to 800x450 and scored at that size, the held-out masks GrabCut cut to the
-# visual hull of the other views' masks: coverage 0.983, 0.995 and 0.982 per view, PSNR mean
-# 22.67 dB over the subject masks with misses counted, 26.6 dB on the covered pixels, 564,282
-# fused points. On 2026-12-17, before the visual hull and with an earlier depth stage: coverage
-# 0.938-0.987, 19.43 dB, 373,985 points. The issue's own floor (26 dB with every view) is not
-# met yet and is reported, not asserted.
+# 21.52 before), SSIM 0.858, 446,805 fused points (552,900). Measured 2026-12-21 with the photos
+# and cameras resized by `run` to 800x450 and scored at that size, the held-out masks GrabCut
+# cut to the visual hull of the other views' masks: coverage 0.983, 0.995 and 0.982 per view,
+# PSNR mean 22.67 dB over the subject masks with misses counted, 26.6 dB on the covered pixels,
+# 564,282 fused points. On 2026-12-17, before the visual hull and with an earlier depth stage:
+# coverage 0.938-0.987, 19.43 dB, 373,985 points. The issue's own floor (26 dB with every view)
+# is not met yet and is reported, not asserted.
 MIN_COVERAGE = 0.96
 MIN_PSNR_MEAN = 22.8
 MIN_FUSED_POINTS = 300000
