@@ -410,6 +410,7 @@ std::string RunCameras(RunContext& c) {
                                     {"face_step_deg", r.face_step_deg},
                                     {"face_expression_gain", r.face.expression_gain},
                                     {"face_expression_kept", r.face.expression_kept},
+                                    {"face_landmarks_only", r.face.landmarks_only},
                                     {"colmap_skipped", r.colmap_skipped},
                                     {"exif_focal", r.exif_note},
                                     {"views", r.source},

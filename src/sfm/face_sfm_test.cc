@@ -152,7 +152,8 @@ TEST(FaceSfm, SharedScanWhereColmapFails) {
 // from the face alone; the views' rotation errors, sorted, each under the frame rotation most
 // views agree with (one misplaced view does not move the others' figures).
 std::vector<double> RealisticRotationErrors(const fs::path& dir, int views, uint32_t seed,
-                                            const SynthSubject& subject, SfmSummary* summary) {
+                                            const SynthSubject& subject, SfmSummary* summary,
+                                            const std::string& init = "landmarks") {
   SynthOptions o;
   o.out_dir = dir.string();
   o.views = views;
@@ -164,7 +165,7 @@ std::vector<double> RealisticRotationErrors(const fs::path& dir, int views, uint
   SfmOptions so;
   so.images_dir = (dir / "images").string();
   so.workspace = (dir / "ws").string();
-  so.init = "landmarks";
+  so.init = init;
   so.face.model_path = ModelPath();
   *summary = RunSfm(so);
   std::vector<double> errors;
@@ -201,6 +202,32 @@ TEST(FaceSfm, RealisticTwentyFourViews) {
   // A head the model does not span, deformed off its modes: the shots' expressions explained
   // 7 % of the residuals, and are not kept.
   EXPECT_FALSE(s.face.expression_kept);
+  if (!HasFailure()) fs::remove_all(dir);
+}
+
+// 10 realistic photos of the scan (seed 5) by the default route: the faces stand 16 degrees
+// apart, so the face-aware recovery runs first. It registers all 10, but four turned views
+// only by their landmarks (their features place none of them): 0.63 degrees (median) when
+// that was kept. COLMAP then runs too, with SIFT and then affine features, and its poses of
+// all 10 are kept.
+TEST(FaceSfm, RealisticScanTenViewsByLandmarksAlone) {
+  ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
+  if (!FileExists(ScanPath())) GTEST_SKIP() << "shared scan not found at " << ScanPath();
+  const fs::path dir = fs::temp_directory_path() / "facemvs_face_sfm_realistic10_scan";
+  SfmSummary s;
+  const std::vector<double> errors =
+      RealisticRotationErrors(dir, 10, 5, LoadMeshSubject(ScanPath()), &s, "auto");
+  EXPECT_EQ(s.registered, 10);
+  ASSERT_EQ(errors.size(), 10u);
+  std::printf("realistic scan 10: %zu by landmarks alone in the face's model; kept %s (%s); "
+              "rotation median %.3f deg, max %.3f\n",
+              s.face.landmarks_only.size(), s.method.c_str(), s.features.c_str(), errors[5],
+              errors[9]);
+  EXPECT_FALSE(s.face.landmarks_only.empty());
+  EXPECT_TRUE(s.colmap_skipped.empty());
+  EXPECT_EQ(s.method, "colmap");
+  EXPECT_LE(errors[5], 0.2);
+  EXPECT_LE(errors[9], 1.0);
   if (!HasFailure()) fs::remove_all(dir);
 }
 

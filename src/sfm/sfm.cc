@@ -702,11 +702,19 @@ SfmSummary RunSfm(const SfmOptions& o) {
         face_error = e.what();
         LogWarning(face_error, "; COLMAP next");
       }
-      if (recovered.images.size() == photos.size()) {
+      // Views that only their landmarks place are a degree or more off (10 realistic photos
+      // of the scan, four so: 0.80 degrees median), so COLMAP still gets its try.
+      const auto& landmarks_only = summary.face.landmarks_only;
+      if (recovered.images.size() == photos.size() && landmarks_only.empty()) {
         summary.colmap_skipped =
             StrCat("the faces put neighbouring photos ", std::round(summary.face_step_deg),
                    " degrees apart and the face-aware recovery registered every photo");
         keep_faces(recovered);
+      } else if (recovered.images.size() == photos.size()) {
+        LogInfo("sfm: the face-aware recovery registered every photo, but ",
+                landmarks_only.size(), " (", landmarks_only.front(),
+                landmarks_only.size() > 1 ? ", ..." : "",
+                ") only by their landmarks, which their features could not confirm; COLMAP next");
       }
     }
   }
@@ -761,18 +769,23 @@ SfmSummary RunSfm(const SfmOptions& o) {
       }
     }
   }
+  // The face's poses of every photo, some by landmarks alone: COLMAP's of as many are better.
+  const bool face_weak = summary.method == "landmarks" && !summary.face.landmarks_only.empty();
   if (colmap_ran && o.features == "auto" && summary.features != "affine" &&
-      best.images.size() < photos.size()) {
-    LogInfo("sfm: ", best.images.size(), " of ", photos.size(),
-            " photos registered; COLMAP again with affine-adapted DSP-SIFT");
+      (best.images.size() < photos.size() || face_weak)) {
+    LogInfo("sfm: ", best.images.size(), " of ", photos.size(), " photos registered",
+            face_weak ? StrCat(", ", summary.face.landmarks_only.size(), " by landmarks alone")
+                      : std::string(),
+            "; COLMAP again with affine-adapted DSP-SIFT");
     summary.models = 0;
     try {
       SparseModel second = run_colmap(true);
       // Checked against the face's poses, or COLMAP's own when those were not kept.
       const double disagreement =
           RelativeRotationDisagreementDeg(second, summary.face_rejected.empty() ? recovered : best);
-      if (second.images.size() > best.images.size() &&
-          disagreement <= o.max_view_disagreement_deg) {
+      const bool more = second.images.size() > best.images.size() ||
+                        (face_weak && second.images.size() == best.images.size());
+      if (more && disagreement <= o.max_view_disagreement_deg) {
         best = std::move(second);
         summary.features = "affine";
         summary.method = "colmap";
@@ -789,6 +802,16 @@ SfmSummary RunSfm(const SfmOptions& o) {
   }
   if (best.images.empty()) {
     ThrowError(failure.empty() ? std::string("sfm: no photo could be registered") : failure);
+  }
+  if (summary.method == "landmarks" && !summary.face.landmarks_only.empty()) {
+    std::string views;
+    for (const auto& n : summary.face.landmarks_only) views += (views.empty() ? "" : ", ") + n;
+    const bool one = summary.face.landmarks_only.size() == 1;
+    LogWarning("sfm: ", views, one ? " has a pose" : " have poses",
+               " from the face's landmarks alone (a degree or so off): no other photo shares "
+               "enough features with ", one ? "it" : "them", "; add photos between the "
+               "neighbours (every 10-15 degrees) to place ", one ? "it" : "them",
+               " by features.");
   }
   std::map<std::string, bool> registered;
   for (const auto& [id, image] : best.images) registered[image.name] = true;

@@ -86,6 +86,9 @@ struct FaceSfmOptions {
 struct FaceSfmSummary {
   std::vector<std::string> from_landmarks;  // initialized from their landmarks
   std::vector<std::string> from_features;   // registered by SIFT points alone
+  // Of from_landmarks: turned views that their features could not place (their landmark
+  // poses, a degree or more off: the jaw line follows the silhouette).
+  std::vector<std::string> landmarks_only;
   std::vector<std::string> unregistered;
   // photo -> why it has no pose: what it lacked (a face, matched points), in one clause.
   std::map<std::string, std::string> why_unregistered;
