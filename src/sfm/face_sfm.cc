@@ -102,7 +102,6 @@ struct View {
   // A turned view's pose from its landmarks, used only if its features cannot place it.
   bool landmark_pose_deferred = false;
   double landmark_pose[6] = {0, 0, 0, 0, 0, 0};
-  bool placed_by_landmarks_only = false;  // deferred, and its features could not place it
 
   Rigid3d CamFromWorld() const {
     const Eigen::Vector3d aa(pose[0], pose[1], pose[2]);
@@ -457,7 +456,6 @@ class FaceSfm {
       std::copy(v.landmark_pose, v.landmark_pose + 6, v.pose);
       v.registered = true;
       v.source = "landmarks";
-      v.placed_by_landmarks_only = true;
       ++added;
       LogInfo("face sfm: ", v.name, " registered by its landmarks (its features could not)");
     }
@@ -732,7 +730,8 @@ class FaceSfm {
         continue;
       }
       (v.source == "landmarks" ? s->from_landmarks : s->from_features).push_back(v.name);
-      if (v.placed_by_landmarks_only) s->landmarks_only.push_back(v.name);
+      // Deferred views get "landmarks" only from RegisterDeferredByLandmarks.
+      if (v.source == "landmarks" && v.landmark_pose_deferred) s->landmarks_only.push_back(v.name);
       Image image;
       image.image_id = image_id[i] = next++;
       image.camera_id = camera_id(v);

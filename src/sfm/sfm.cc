@@ -769,8 +769,11 @@ SfmSummary RunSfm(const SfmOptions& o) {
       }
     }
   }
-  // The face's poses of every photo, some by landmarks alone: COLMAP's of as many are better.
-  const bool face_weak = summary.method == "landmarks" && !summary.face.landmarks_only.empty();
+  // The face's poses are kept with some by landmarks alone: COLMAP's of as many are better.
+  const auto face_kept_weak = [&]() {
+    return summary.method == "landmarks" && !summary.face.landmarks_only.empty();
+  };
+  const bool face_weak = face_kept_weak();
   if (colmap_ran && o.features == "auto" && summary.features != "affine" &&
       (best.images.size() < photos.size() || face_weak)) {
     LogInfo("sfm: ", best.images.size(), " of ", photos.size(), " photos registered",
@@ -803,7 +806,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
   if (best.images.empty()) {
     ThrowError(failure.empty() ? std::string("sfm: no photo could be registered") : failure);
   }
-  if (summary.method == "landmarks" && !summary.face.landmarks_only.empty()) {
+  if (face_kept_weak()) {
     std::string views;
     for (const auto& n : summary.face.landmarks_only) views += (views.empty() ? "" : ", ") + n;
     const bool one = summary.face.landmarks_only.size() == 1;
