@@ -880,6 +880,9 @@ void AddMesh(CLI::App& app) {
   cmd->add_option("--outliers", o->mesh.outlier_fraction,
                   "Fraction of points, the farthest from their neighbours, removed before meshing")
       ->capture_default_str();
+  cmd->add_option("--outlier-spacings", o->mesh.outlier_spacings,
+                  "... only those farther than this many average spacings from them")
+      ->capture_default_str();
   cmd->add_option("--jet-neighbours", o->mesh.smooth_neighbours,
                   "Points smoothed onto jets over this many neighbours (0: no smoothing)")
       ->capture_default_str();

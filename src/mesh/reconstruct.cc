@@ -20,6 +20,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <functional>
 #include <map>
 #include <numeric>
 #include <queue>
@@ -31,6 +32,9 @@
 
 namespace facemvs {
 namespace {
+
+// Neighbours over which a point's distance from the others is judged.
+constexpr int kOutlierNeighbours = 24;
 
 using Kernel = CGAL::Exact_predicates_inexact_constructions_kernel;
 using Point = Kernel::Point_3;
@@ -100,6 +104,54 @@ TriangleMesh FromOpenMesh(const OMesh& om) {
     out.faces.emplace_back(ids[0], ids[1], ids[2]);
   }
   return out;
+}
+
+// Gives each fan of faces around a vertex its own copy of the vertex (two surfaces touching at
+// one point, which removing faces can leave): the surface stays and every vertex is manifold.
+int64_t SplitNonManifoldVertices(TriangleMesh* mesh) {
+  std::vector<std::vector<int>> faces_of(mesh->vertices.size());
+  for (size_t f = 0; f < mesh->faces.size(); ++f) {
+    for (int k = 0; k < 3; ++k) faces_of[mesh->faces[f][k]].push_back(static_cast<int>(f));
+  }
+  int64_t added = 0;
+  for (size_t v = 0; v < faces_of.size(); ++v) {
+    const std::vector<int>& around = faces_of[v];
+    if (around.size() < 2) continue;
+    // Faces around v are in one fan when linked by edges from v.
+    std::vector<int> fan(around.size());
+    std::iota(fan.begin(), fan.end(), 0);
+    const std::function<int(int)> root = [&](int i) {
+      return fan[i] == i ? i : fan[i] = root(fan[i]);
+    };
+    for (size_t i = 0; i < around.size(); ++i) {
+      for (size_t j = i + 1; j < around.size(); ++j) {
+        int shared = 0;
+        for (int a = 0; a < 3; ++a) {
+          for (int b = 0; b < 3; ++b) {
+            const int x = mesh->faces[around[i]][a];
+            shared += x != static_cast<int>(v) && x == mesh->faces[around[j]][b];
+          }
+        }
+        if (shared > 0) fan[root(static_cast<int>(i))] = root(static_cast<int>(j));
+      }
+    }
+    std::map<int, int> copy_of_fan;  // fan root -> vertex index
+    for (size_t i = 0; i < around.size(); ++i) {
+      const int r = root(static_cast<int>(i));
+      if (copy_of_fan.empty()) copy_of_fan[r] = static_cast<int>(v);
+      auto it = copy_of_fan.find(r);
+      if (it == copy_of_fan.end()) {
+        it = copy_of_fan.emplace(r, static_cast<int>(mesh->vertices.size())).first;
+        mesh->vertices.push_back(mesh->vertices[v]);
+        ++added;
+      }
+      Eigen::Vector3i& face = mesh->faces[around[i]];
+      for (int k = 0; k < 3; ++k) {
+        if (face[k] == static_cast<int>(v)) face[k] = it->second;
+      }
+    }
+  }
+  return added;
 }
 
 int64_t RemoveSmallComponents(OMesh* om, double min_fraction) {
@@ -225,7 +277,7 @@ void MeshOptions::Check() const {
   }
   if (!(grid_spacings > 0) || max_points < 100 || !(trim_spacings > 0) ||
       !(max_edge_spacings > 0) || min_component_fraction < 0 || max_hole_edges < 0 ||
-      taubin_iterations < 0 || target_faces < 0) {
+      taubin_iterations < 0 || target_faces < 0 || outlier_spacings < 0) {
     ThrowError("Mesh options must not be negative.");
   }
 }
@@ -320,11 +372,13 @@ TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& o,
     std::iota(order.begin(), order.end(), 0);
     const auto map = CGAL::make_property_map(xyz);
     if (o.outlier_fraction > 0) {
+      const double spacing = CGAL::compute_average_spacing<CGAL::Sequential_tag>(
+          order, kOutlierNeighbours, CGAL::parameters::point_map(map));
       order.erase(CGAL::remove_outliers<CGAL::Sequential_tag>(
-                      order, 24,
+                      order, kOutlierNeighbours,
                       CGAL::parameters::point_map(map)
                           .threshold_percent(100.0 * o.outlier_fraction)
-                          .threshold_distance(0.0)),
+                          .threshold_distance(o.outlier_spacings * spacing)),
                   order.end());
       s.outliers_removed = static_cast<int64_t>(points.size() - order.size());
     }
@@ -425,6 +479,15 @@ TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& o,
     decimater.initialize();
     decimater.decimate_to_faces(0, o.target_faces);
     om.garbage_collection();
+  }
+  {
+    TriangleMesh split = FromOpenMesh(om);
+    if (const int64_t copies = SplitNonManifoldVertices(&split); copies > 0) {
+      rejected = 0;
+      om = ToOpenMesh(split, &rejected);
+      LogDebug("mesh: ", copies, " vertex copies for surfaces touching at a point (", rejected,
+               " faces skipped)");
+    }
   }
   // Remove vertices no face uses (trimmed away).
   om.request_vertex_status();

@@ -89,6 +89,65 @@ TEST(Reconstruct, DecimationReachesTheTarget) {
   EXPECT_TRUE(s.manifold);
 }
 
+// Fused clouds are sparser where the photos match poorly (smooth skin, where the face model's
+// fill points lie wider apart too) and carry a few stray points: the strays go, the sparse
+// surface stays.
+TEST(Reconstruct, SparsePatchKeptStrayPointsRemoved) {
+  TriangleMesh cloud;
+  std::mt19937 rng(2);
+  std::normal_distribution<float> g;
+  std::uniform_real_distribution<float> u(0, 1);
+  const auto in_patch = [](const Eigen::Vector3f& d) { return d.x() > 0.5f && d.z() > 0.3f; };
+  for (int i = 0; i < 60000; ++i) {
+    Eigen::Vector3f d(g(rng), g(rng), g(rng));
+    d.normalize();
+    if (d.z() < 0) d.z() = -d.z();
+    if (in_patch(d) && u(rng) > 0.4f) continue;  // about 1.6x the spacing there
+    cloud.vertices.push_back(0.1f * d + 0.0001f * Eigen::Vector3f(g(rng), g(rng), g(rng)));
+    cloud.normals.push_back(d);
+  }
+  for (int i = 0; i < 100; ++i) {
+    Eigen::Vector3f d(g(rng), g(rng), std::abs(g(rng)));
+    d.normalize();
+    cloud.vertices.push_back((0.1f + 0.015f + 0.015f * u(rng)) * d);
+    cloud.normals.push_back(d);
+  }
+  // Directions in the patch, away from its edges.
+  std::vector<Eigen::Vector3f> probes;
+  while (probes.size() < 500) {
+    Eigen::Vector3f d(g(rng), g(rng), std::abs(g(rng)));
+    d.normalize();
+    if (d.x() > 0.6f && d.z() > 0.4f) probes.push_back(0.1f * d);
+  }
+  const auto patch_covered = [&](const TriangleMesh& mesh) {
+    int covered = 0;
+    for (const auto& p : probes) {
+      float best = 1;
+      for (const auto& v : mesh.vertices) best = std::min(best, (v - p).squaredNorm());
+      covered += best < 0.002f * 0.002f;
+    }
+    return covered / static_cast<double>(probes.size());
+  };
+  MeshOptions o;
+  o.grid = 0;
+  MeshSummary s;
+  const TriangleMesh mesh = ReconstructSurface(cloud, o, &s);
+  MeshOptions fraction = o;  // the farthest 2 % whatever their distance
+  fraction.outlier_spacings = 0;
+  const double by_fraction = patch_covered(ReconstructSurface(cloud, fraction));
+  double farthest = 0;
+  for (const auto& v : mesh.vertices) farthest = std::max(farthest, std::abs(v.norm() - 0.1));
+  const double covered = patch_covered(mesh);
+  std::printf("%ld outliers removed; patch covered %.3f (by a fixed fraction: %.3f); farthest "
+              "vertex %.2f mm off the sphere\n",
+              long(s.outliers_removed), covered, by_fraction, 1000 * farthest);
+  EXPECT_GE(covered, 0.995);
+  EXPECT_LT(by_fraction, covered);  // the patch is sparse enough to tell the two apart
+  EXPECT_LE(farthest, 0.002);
+  EXPECT_GE(s.outliers_removed, 90);  // the 100 strays, not the patch
+  EXPECT_LE(s.outliers_removed, 200);
+}
+
 TEST(Reconstruct, BadInput) {
   TriangleMesh few;
   few.vertices.resize(10);

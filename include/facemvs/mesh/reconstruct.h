@@ -23,9 +23,16 @@ struct MeshOptions {
   double grid = -1;
   double grid_spacings = 0.9;
   int64_t max_points = 250000;  // about 0.35 mm apart over a face
-  // After thinning: this fraction of points, the farthest from their 24 neighbours, removed;
-  // the rest smoothed onto jets over this many neighbours (0: neither).
+  // After thinning: at most this fraction of points, the farthest from their 24 neighbours,
+  // removed, and of those only the ones farther than outlier_spacings x the cloud's average
+  // spacing over the same neighbours; the rest smoothed onto jets over smooth_neighbours (0:
+  // neither). The fraction alone took the sparse points of smooth skin, on which the surface
+  // hangs there, and the face model's fill: mesh recall at 1 mm on 10 realistic photos of the
+  // scan (seeds 5, 6, 7) 0.828, 0.819, 0.892 -> 0.932, 0.871, 0.965; the real Buddha's
+  // held-out PSNR 24.69 -> 24.84 dB (3 spacings: 0.857 on seed 6, 24.81 dB; none removed:
+  // 0.875, 24.83 dB).
   double outlier_fraction = 0.02;
+  double outlier_spacings = 4.0;
   int smooth_neighbours = 24;
   // Poisson surface mesher: largest facet radius and surface distance, in average spacings
   // (CGAL's defaults, 30 and 0.375, are for coarse overviews, not 0.1 mm faces).
