@@ -20,7 +20,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <functional>
 #include <map>
 #include <numeric>
 #include <queue>
@@ -120,8 +119,9 @@ int64_t SplitNonManifoldVertices(TriangleMesh* mesh) {
     // Faces around v are in one fan when linked by edges from v.
     std::vector<int> fan(around.size());
     std::iota(fan.begin(), fan.end(), 0);
-    const std::function<int(int)> root = [&](int i) {
-      return fan[i] == i ? i : fan[i] = root(fan[i]);
+    const auto root = [&](int i) {
+      while (fan[i] != i) i = fan[i];
+      return i;
     };
     for (size_t i = 0; i < around.size(); ++i) {
       for (size_t j = i + 1; j < around.size(); ++j) {
@@ -480,14 +480,14 @@ TriangleMesh ReconstructSurface(const TriangleMesh& cloud, const MeshOptions& o,
     decimater.decimate_to_faces(0, o.target_faces);
     om.garbage_collection();
   }
-  {
+  if (std::any_of(om.vertices().begin(), om.vertices().end(),
+                  [&](OMesh::VertexHandle v) { return !om.is_manifold(v); })) {
     TriangleMesh split = FromOpenMesh(om);
-    if (const int64_t copies = SplitNonManifoldVertices(&split); copies > 0) {
-      rejected = 0;
-      om = ToOpenMesh(split, &rejected);
-      LogDebug("mesh: ", copies, " vertex copies for surfaces touching at a point (", rejected,
-               " faces skipped)");
-    }
+    const int64_t copies = SplitNonManifoldVertices(&split);
+    rejected = 0;
+    om = ToOpenMesh(split, &rejected);
+    LogDebug("mesh: ", copies, " vertex copies for surfaces touching at a point (", rejected,
+             " faces skipped)");
   }
   // Remove vertices no face uses (trimmed away).
   om.request_vertex_status();
