@@ -3,6 +3,8 @@
 #include <Eigen/Dense>
 #include <chrono>
 #include <cmath>
+#include <opencv2/core/utility.hpp>
+#include <vector>
 
 #include "facemvs/core/dense_io.h"
 #include "facemvs/core/error.h"
@@ -95,62 +97,110 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   int64_t outside_subject = 0;
   TriangleMesh cloud;
   PointVisibility visibility;
+  // A pixel of another view that matches a reference pixel's point (before the test of
+  // whether that pixel is merged already).
+  struct Candidate {
+    uint32_t view;
+    int x, y;
+  };
+  // A reference pixel's point and the other views' pixels that match it.
+  struct Seed {
+    int x;
+    int facing;  // views that face the point, itself included, for min_view_share
+    Eigen::Vector3d p, n;
+    size_t begin, end;  // in the row's candidates
+  };
+  struct Row {
+    std::vector<Seed> seeds;
+    std::vector<Candidate> candidates;
+  };
+  const auto point_of = [](const View& v, int x, int y) {
+    const Eigen::Vector3d q =
+        v.depth.at<float>(y, x) * (v.k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1));
+    return Eigen::Vector3d(v.r.transpose() * (q - v.t));
+  };
+  const auto normal_of = [](const View& v, int x, int y) {
+    if (v.normals.empty()) return Eigen::Vector3d(Eigen::Vector3d::Zero());
+    const cv::Vec3f nc = v.normals.at<cv::Vec3f>(y, x);
+    return Eigen::Vector3d(v.r.transpose() * Eigen::Vector3d(nc[0], nc[1], nc[2]));
+  };
   Progress progress("fuse", views.size());
   for (size_t vi = 0; vi < views.size(); ++vi) {
     View& ref = views[vi];
-    for (int y = 0; y < ref.depth.rows; ++y) {
-      for (int x = 0; x < ref.depth.cols; ++x) {
-        const float d = ref.depth.at<float>(y, x);
-        if (d <= 0 || ref.used.at<uint8_t>(y, x)) continue;
-        const Eigen::Vector3d p_cam = d * (ref.k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1));
-        const Eigen::Vector3d p = ref.r.transpose() * (p_cam - ref.t);
-        Eigen::Vector3d n = Eigen::Vector3d::Zero();
-        if (!ref.normals.empty()) {
-          const cv::Vec3f nc = ref.normals.at<cv::Vec3f>(y, x);
-          n = ref.r.transpose() * Eigen::Vector3d(nc[0], nc[1], nc[2]);
+    // Each pixel's matches in the other views, in parallel: `used` only grows, and it is
+    // read here as it stood before this view, so the pass below, in pixel order, gives the
+    // points a single pass would.
+    std::vector<Row> rows(ref.depth.rows);
+    cv::parallel_for_(cv::Range(0, ref.depth.rows), [&](const cv::Range& range) {
+      for (int y = range.start; y < range.end; ++y) {
+        Row& row = rows[y];
+        for (int x = 0; x < ref.depth.cols; ++x) {
+          const float d = ref.depth.at<float>(y, x);
+          if (d <= 0 || ref.used.at<uint8_t>(y, x)) continue;
+          Seed seed;
+          seed.x = x;
+          seed.facing = 1;
+          seed.p = point_of(ref, x, y);
+          seed.n = normal_of(ref, x, y);
+          seed.begin = row.candidates.size();
+          const Eigen::Vector3d& p = seed.p;
+          const Eigen::Vector3d& n = seed.n;
+          const Eigen::Vector3d n_unit = n.norm() > 0 ? n.normalized() : Eigen::Vector3d::Zero();
+          for (size_t vj = 0; vj < views.size(); ++vj) {
+            if (vj == vi) continue;
+            const View& other = views[vj];
+            const Eigen::Vector3d q = other.r * p + other.t;
+            if (q.z() <= 0) continue;
+            const Eigen::Vector3d px = other.k * q / q.z();
+            const int ox = static_cast<int>(std::floor(px.x()));
+            const int oy = static_cast<int>(std::floor(px.y()));
+            if (ox < 0 || oy < 0 || ox >= other.depth.cols || oy >= other.depth.rows) continue;
+            const float od = other.depth.at<float>(oy, ox);
+            // A view whose depth there lies in front of the point sees something else.
+            const bool occluded = od > 0 && od < (1 - o.max_relative_depth) * q.z();
+            if (!occluded && n_unit.dot((other.center - p).normalized()) >= cos_facing) {
+              ++seed.facing;
+            }
+            if (other.used.at<uint8_t>(oy, ox)) continue;
+            if (od <= 0 || std::abs(od - q.z()) > o.max_relative_depth * q.z()) continue;
+            const Eigen::Vector3d op = point_of(other, ox, oy);
+            const Eigen::Vector3d back = ref.k * (ref.r * op + ref.t);
+            if ((back.head<2>() / back.z() - Eigen::Vector2d(x + 0.5, y + 0.5)).norm() >
+                o.max_reprojection_px) {
+              continue;
+            }
+            const Eigen::Vector3d on = normal_of(other, ox, oy);
+            if (n.norm() > 0 && on.norm() > 0 && n.dot(on) < cos_normal) continue;
+            row.candidates.push_back({static_cast<uint32_t>(vj), ox, oy});
+          }
+          seed.end = row.candidates.size();
+          row.seeds.push_back(seed);
         }
-        Eigen::Vector3d sum_p = p, sum_n = n, sum_c = Eigen::Vector3d::Zero();
+      }
+    });
+    for (int y = 0; y < ref.depth.rows; ++y) {
+      const Row& row = rows[y];
+      for (const Seed& seed : row.seeds) {
+        const int x = seed.x;
+        Eigen::Vector3d sum_p = seed.p, sum_n = seed.n, sum_c = Eigen::Vector3d::Zero();
         const cv::Vec3b c0 = ref.color.at<cv::Vec3b>(y, x);
         sum_c += Eigen::Vector3d(c0[2], c0[1], c0[0]);
-        // The views that face the point, itself included, for min_view_share.
-        int count = 1, facing = 1;
-        const Eigen::Vector3d n_unit = n.norm() > 0 ? n.normalized() : Eigen::Vector3d::Zero();
+        int count = 1;
         std::vector<std::pair<size_t, cv::Point>> members = {{vi, cv::Point(x, y)}};
-        for (size_t vj = 0; vj < views.size(); ++vj) {
-          if (vj == vi) continue;
-          View& other = views[vj];
-          const Eigen::Vector3d q = other.r * p + other.t;
-          if (q.z() <= 0) continue;
-          const Eigen::Vector3d px = other.k * q / q.z();
-          const int ox = static_cast<int>(std::floor(px.x())), oy = static_cast<int>(std::floor(px.y()));
-          if (ox < 0 || oy < 0 || ox >= other.depth.cols || oy >= other.depth.rows) continue;
-          const float od = other.depth.at<float>(oy, ox);
-          // A view whose depth there lies in front of the point sees something else.
-          const bool occluded = od > 0 && od < (1 - o.max_relative_depth) * q.z();
-          if (!occluded && n_unit.dot((other.center - p).normalized()) >= cos_facing) ++facing;
-          if (other.used.at<uint8_t>(oy, ox)) continue;
-          if (od <= 0 || std::abs(od - q.z()) > o.max_relative_depth * q.z()) continue;
-          const Eigen::Vector3d oq = od * (other.k_inv * Eigen::Vector3d(ox + 0.5, oy + 0.5, 1));
-          const Eigen::Vector3d op = other.r.transpose() * (oq - other.t);
-          const Eigen::Vector3d back = ref.k * (ref.r * op + ref.t);
-          if ((back.head<2>() / back.z() - Eigen::Vector2d(x + 0.5, y + 0.5)).norm() >
-              o.max_reprojection_px) {
-            continue;
-          }
-          Eigen::Vector3d on = Eigen::Vector3d::Zero();
-          if (!other.normals.empty()) {
-            const cv::Vec3f nc = other.normals.at<cv::Vec3f>(oy, ox);
-            on = other.r.transpose() * Eigen::Vector3d(nc[0], nc[1], nc[2]);
-            if (n.norm() > 0 && on.norm() > 0 && n.dot(on) < cos_normal) continue;
-          }
-          sum_p += op;
-          sum_n += on;
-          const cv::Vec3b c = other.color.at<cv::Vec3b>(oy, ox);
+        for (size_t i = seed.begin; i < seed.end; ++i) {
+          const Candidate& m = row.candidates[i];
+          View& other = views[m.view];
+          if (other.used.at<uint8_t>(m.y, m.x)) continue;  // merged by an earlier pixel here
+          sum_p += point_of(other, m.x, m.y);
+          sum_n += normal_of(other, m.x, m.y);
+          const cv::Vec3b c = other.color.at<cv::Vec3b>(m.y, m.x);
           sum_c += Eigen::Vector3d(c[2], c[1], c[0]);
           ++count;
-          members.emplace_back(vj, cv::Point(ox, oy));
+          members.emplace_back(m.view, cv::Point(m.x, m.y));
         }
-        if (count < o.min_views || count < std::ceil(o.min_view_share * facing - 1e-9)) continue;
+        if (count < o.min_views || count < std::ceil(o.min_view_share * seed.facing - 1e-9)) {
+          continue;
+        }
         std::vector<uint32_t> seen;
         for (const auto& [v, pt] : members) {
           views[v].used.at<uint8_t>(pt) = 1;
