@@ -327,6 +327,10 @@ void AddRender(CLI::App& app) {
   cmd->add_option("--out", o->out_dir, "Output folder")->required();
   cmd->add_option("--only", o->only, "Render only these image names");
   cmd->add_flag("--unlit", o->render.unlit, "Albedo only (for texture-baked reconstructions)");
+  cmd->add_option("--supersample", o->supersample,
+                  "Samples per pixel along each side, averaged as a camera pixel integrates "
+                  "(1: the pixel centre)")
+      ->capture_default_str();
   AddLightingOptions(cmd, &o->render, light.get());
   cmd->callback([=]() {
     StageTimer timer("render");
@@ -335,7 +339,7 @@ void AddRender(CLI::App& app) {
     const int n = RunRender(*o);
     Record(o->workspace.empty() ? o->out_dir : o->workspace,
            {{"mesh", o->mesh_path}, {"renderer", *renderer}, {"out", o->out_dir},
-            {"unlit", o->render.unlit}},
+            {"unlit", o->render.unlit}, {"supersample", o->supersample}},
            timer);
     std::printf("render: %d views with %s -> %s\n", n, renderer->c_str(), o->out_dir.c_str());
   });
