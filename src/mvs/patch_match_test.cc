@@ -301,6 +301,53 @@ TEST(PatchMatch, GeometricPassKeepsGoodMatchesWhereASourceHasAHole) {
   }
 }
 
+// The cost the geometric pass reports (and judges max_cost on) is what its kept planes score
+// photometrically: kept beside each plane as the sweep chose it, not scored again.
+TEST(PatchMatch, GeometricPassCostIsThePhotometricCostOfItsPlanes) {
+  const Scene s = Render(MakeSurface(false), {0.0, -20.0, 20.0, 40.0});
+  PatchMatchOptions o;
+  const std::vector<int> sources = SelectPatchMatchSources(s.model, 1, 0.6, o);
+  ASSERT_GE(sources.size(), 2u);
+  const PatchMatchResult first =
+      ComputePatchMatchDepth(s.model, s.images, 1, sources, {0.3, 1.2}, o);
+  std::map<int, cv::Mat> source_depths;
+  for (int id : sources) source_depths[id] = s.depths.at(id) * 1.002;  // a little off: a cost
+  const PatchMatchResult geometric = ComputePatchMatchDepth(
+      s.model, s.images, 1, sources, {0.3, 1.2}, o, cv::Mat(), &source_depths, &first);
+  PatchMatchOptions score_only = o;  // the geometric pass's planes, scored and kept as they are
+  score_only.levels = 1;
+  score_only.fine_iterations = 0;
+  const PatchMatchResult scored = ComputePatchMatchDepth(
+      s.model, s.images, 1, sources, {0.3, 1.2}, score_only, cv::Mat(), nullptr, &geometric);
+  PatchMatchOptions total = o;  // judged on the whole cost: that cost, geometric part included
+  total.geometric_photometric_limit = false;
+  const PatchMatchResult whole = ComputePatchMatchDepth(
+      s.model, s.images, 1, sources, {0.3, 1.2}, total, cv::Mat(), &source_depths, &first);
+  // The largest difference from the photometric score of the same planes, over the pixels
+  // with a plane, and how many those are.
+  const auto largest_difference = [&](const PatchMatchResult& r, int* compared) {
+    double largest = 0;
+    *compared = 0;
+    for (int y = 0; y < r.depth.rows; ++y) {
+      for (int x = 0; x < r.depth.cols; ++x) {
+        if (!(r.raw_depth.at<float>(y, x) > 0)) continue;
+        ++*compared;
+        const float d = r.cost.at<float>(y, x) - scored.cost.at<float>(y, x);
+        largest = std::max(largest, static_cast<double>(std::abs(d)));
+      }
+    }
+    return largest;
+  };
+  int compared = 0, whole_compared = 0;
+  const double largest = largest_difference(geometric, &compared);
+  const double whole_largest = largest_difference(whole, &whole_compared);
+  std::printf("%d pixels, largest difference %.2e (the whole cost: %.2e)\n", compared, largest,
+              whole_largest);
+  EXPECT_GT(compared, 20000);
+  EXPECT_LE(largest, 1e-4);
+  EXPECT_GT(whole_largest, 0.01);
+}
+
 TEST(PatchMatch, BadOptions) {
   PatchMatchOptions o;
   o.window_radius = 0;
