@@ -253,8 +253,19 @@ TEST_F(BadInput, ColmapRegistersNothing) {
     WritePng(dir / ("noise_" + std::to_string(k) + ".png"), noise);
   }
   const fs::path ws = root_ / "ws_unmatchable";
-  ExpectOneSentence(Facemvs("-q sfm --images " + Quote(dir.string()) + " --workspace " + Quote(ws.string())),
-                    "registered");
+  const Result r =
+      Facemvs("-q sfm --images " + Quote(dir.string()) + " --workspace " + Quote(ws.string()));
+  ExpectOneSentence(r, "registered");
+  // COLMAP's reason and the face-aware recovery's, joined under one stage name (in the
+  // warning too).
+  EXPECT_NE(r.err.find("nor could the face-aware recovery: a face was found in 0 of 5"),
+            std::string::npos)
+      << r.err;
+  std::istringstream lines(r.err);
+  for (std::string line; std::getline(lines, line);) {
+    EXPECT_EQ(line.find("sfm: "), line.rfind("sfm: ")) << line;
+    EXPECT_EQ(line.find(".)"), std::string::npos) << line;
+  }
   ExpectClean(ws, false);
 }
 

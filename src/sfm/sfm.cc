@@ -30,6 +30,14 @@ namespace facemvs {
 namespace fs = std::filesystem;
 namespace {
 
+// A stage's error message as a clause of another sentence: without its "sfm: " and its full
+// stop.
+std::string AsClause(std::string message) {
+  if (message.rfind("sfm: ", 0) == 0) message.erase(0, 5);
+  while (!message.empty() && (message.back() == '.' || message.back() == ' ')) message.pop_back();
+  return message;
+}
+
 std::string Join(const std::vector<double>& values) {
   std::ostringstream s;
   s.imbue(std::locale::classic());
@@ -736,7 +744,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
       (colmap_ran && o.init == "auto" && face_possible && best.images.size() < photos.size())) {
     if (!failure.empty()) {
       summary.colmap_failure = failure;
-      LogWarning("sfm: COLMAP registered no photo (", failure,
+      LogWarning("sfm: COLMAP registered no photo (", AsClause(failure),
                  recovered_tried ? "); the face-aware recovery's photos are kept"
                                  : "); recovering the cameras from the face instead");
     }
@@ -744,7 +752,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
     const auto neither = [&](const std::string& face) {
       std::string first = failure;
       while (!first.empty() && (first.back() == '.' || first.back() == ' ')) first.pop_back();
-      ThrowError(first, "; nor could the face-aware recovery: ", face);
+      ThrowError(first, "; nor could the face-aware recovery: ", AsClause(face), ".");
     };
     if (!recovered_tried) {
       try {
