@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 #include <set>
 #include <sstream>
+#include <utility>
 
 #include "facemvs/core/camera_json.h"
 #include "facemvs/core/error.h"
@@ -30,12 +31,17 @@ namespace facemvs {
 namespace fs = std::filesystem;
 namespace {
 
+// An error message that another clause will follow: without its full stop.
+std::string WithoutFullStop(std::string message) {
+  while (!message.empty() && (message.back() == '.' || message.back() == ' ')) message.pop_back();
+  return message;
+}
+
 // A stage's error message as a clause of another sentence: without its "sfm: " and its full
 // stop.
 std::string AsClause(std::string message) {
   if (message.rfind("sfm: ", 0) == 0) message.erase(0, 5);
-  while (!message.empty() && (message.back() == '.' || message.back() == ' ')) message.pop_back();
-  return message;
+  return WithoutFullStop(std::move(message));
 }
 
 std::string Join(const std::vector<double>& values) {
@@ -750,9 +756,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
     }
     // Both ways failed: say why COLMAP did, then why the face could not help.
     const auto neither = [&](const std::string& face) {
-      std::string first = failure;
-      while (!first.empty() && (first.back() == '.' || first.back() == ' ')) first.pop_back();
-      ThrowError(first, "; nor could the face-aware recovery: ", AsClause(face), ".");
+      ThrowError(WithoutFullStop(failure), "; nor could the face-aware recovery: ", AsClause(face),
+                 ".");
     };
     if (!recovered_tried) {
       try {
