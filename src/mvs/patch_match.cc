@@ -52,9 +52,7 @@ PmImage View(const cv::Mat& m) {
 struct LevelSource {
   std::shared_ptr<const internal::PmQuadImage> image;
   PmSourceGeometry geometry;
-  Eigen::Matrix3f k, k_inv, r;  // index calibration, rotation source_from_ref
-  Eigen::Vector3f t;
-  const cv::Mat* depth = nullptr;  // earlier depth map of the source (geometric pass)
+  internal::PmBackProjection back;  // with the source's earlier depth map (geometric pass)
 };
 
 struct Hypothesis {
@@ -181,11 +179,13 @@ class LevelSolver {
       internal::EvaluatePatch(patch, window_, *src.image, src.geometry, m0, m1, m2,
                               per_source[s].data());
       if (photometric) photometric_per_source[s] = per_source[s];
-      if (src.depth) {
+      if (src.back.depth) {
+        float depth[kPmLanes], error[kPmLanes];
+        for (int l = 0; l < kPmLanes; ++l) depth[l] = h[l].depth;
+        internal::ForwardBackwardErrors(src.geometry, src.back, patch.x, patch.y, depth,
+                                        static_cast<float>(o_.geometric_max_px), error);
         for (int l = 0; l < patch.lanes; ++l) {
-          if (!use[l]) continue;
-          per_source[s][l] += static_cast<float>(o_.geometric_weight) *
-                              ForwardBackwardError(src, patch.x[l], patch.y, h[l].depth);
+          if (use[l]) per_source[s][l] += static_cast<float>(o_.geometric_weight) * error[l];
         }
       }
     }
@@ -212,25 +212,6 @@ class LevelSolver {
       cost[l] = best_k_mean(per_source, l);
       if (photometric) photometric[l] = best_k_mean(photometric_per_source, l);
     }
-  }
-
-  // Reprojection error (px) of the pixel through the source's depth map and back, capped.
-  float ForwardBackwardError(const LevelSource& src, float x, float y, float depth) const {
-    const float cap = static_cast<float>(o_.geometric_max_px);
-    const Eigen::Vector3f point = depth * Ray(static_cast<int>(x), static_cast<int>(y));
-    const Eigen::Vector3f ps = src.r * point + src.t;
-    if (ps.z() <= 0) return cap;
-    const Eigen::Vector3f q = src.k * ps;
-    const float sx = q.x() / q.z(), sy = q.y() / q.z();
-    const int ix = static_cast<int>(std::lround(sx)), iy = static_cast<int>(std::lround(sy));
-    if (ix < 0 || iy < 0 || ix >= src.depth->cols || iy >= src.depth->rows) return cap;
-    const float ds = src.depth->at<float>(iy, ix);
-    if (ds <= 0) return cap;
-    const Eigen::Vector3f back = src.r.transpose() * (ds * (src.k_inv * Eigen::Vector3f(sx, sy, 1)) - src.t);
-    if (back.z() <= 0) return cap;
-    const Eigen::Vector3f pr = k_ * back;
-    const float ex = pr.x() / pr.z() - x, ey = pr.y() / pr.z() - y;
-    return std::min(cap, std::sqrt(ex * ex + ey * ey));
   }
 
   // Costs of the current hypotheses of every active pixel.
@@ -513,14 +494,17 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
       ls.image = std::make_shared<internal::PmQuadImage>(View(src_image));
       for (int i = 0; i < 9; ++i) ls.geometry.a[i] = static_cast<float>(a(i / 3, i % 3));
       for (int i = 0; i < 3; ++i) ls.geometry.b[i] = static_cast<float>(b(i));
-      ls.k = k_src.cast<float>();
-      ls.k_inv = k_src.inverse().cast<float>();
-      ls.r = r.cast<float>();
-      ls.t = src_from_ref.translation.cast<float>();
       if (geometric) {
         const auto it = source_depths->find(sources[s]);
         if (it != source_depths->end() && it->second.size() == src_image.size()) {
-          ls.depth = &it->second;
+          FACEMVS_CHECK(it->second.type() == CV_32F);
+          const Eigen::Matrix3d m = k_ref * r.transpose() * k_src.inverse();
+          const Eigen::Vector3d c = k_ref * r.transpose() * src_from_ref.translation;
+          for (int i = 0; i < 9; ++i) ls.back.m[i] = static_cast<float>(m(i / 3, i % 3));
+          for (int i = 0; i < 3; ++i) ls.back.c[i] = static_cast<float>(c(i));
+          ls.back.depth = it->second.ptr<float>();
+          ls.back.width = it->second.cols, ls.back.height = it->second.rows;
+          ls.back.stride = static_cast<int>(it->second.step1());
         }
       }
       level_sources.push_back(ls);

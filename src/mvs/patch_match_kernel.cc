@@ -332,4 +332,92 @@ void EvaluatePatch(const PmPatch& p, const PmWindow& window, const PmQuadImage& 
 }
 #endif
 
+void ForwardBackwardErrorsScalar(const PmSourceGeometry& g, const PmBackProjection& back,
+                                 const float* x, float y, const float* depth, float cap,
+                                 float* error) {
+  alignas(32) float sx[kPmLanes], sy[kPmLanes], ds[kPmLanes];
+  for (int l = 0; l < kPmLanes; ++l) {
+    const float qx = depth[l] * (g.a[0] * x[l] + g.a[1] * y + g.a[2]) + g.b[0];
+    const float qy = depth[l] * (g.a[3] * x[l] + g.a[4] * y + g.a[5]) + g.b[1];
+    const float qz = depth[l] * (g.a[6] * x[l] + g.a[7] * y + g.a[8]) + g.b[2];
+    // Behind the source: a position no look-up accepts.
+    const float inv = qz > 0 ? 1.0f / qz : 0.0f;
+    sx[l] = qz > 0 ? qx * inv : -1.0f;
+    sy[l] = qz > 0 ? qy * inv : -1.0f;
+  }
+  const float max_x = static_cast<float>(back.width) - 0.5f;
+  const float max_y = static_cast<float>(back.height) - 0.5f;
+  for (int l = 0; l < kPmLanes; ++l) {
+    ds[l] = 0;
+    if (!(sx[l] > -0.5f && sy[l] > -0.5f && sx[l] < max_x && sy[l] < max_y)) continue;
+    const int ix = static_cast<int>(sx[l] + 0.5f), iy = static_cast<int>(sy[l] + 0.5f);
+    ds[l] = back.depth[static_cast<size_t>(iy) * back.stride + ix];
+  }
+  const float* m = back.m;
+  for (int l = 0; l < kPmLanes; ++l) {
+    const float px = ds[l] * (m[0] * sx[l] + m[1] * sy[l] + m[2]) - back.c[0];
+    const float py = ds[l] * (m[3] * sx[l] + m[4] * sy[l] + m[5]) - back.c[1];
+    const float pz = ds[l] * (m[6] * sx[l] + m[7] * sy[l] + m[8]) - back.c[2];
+    const bool valid = ds[l] > 0 && pz > 0;
+    const float inv = valid ? 1.0f / pz : 0.0f;
+    const float ex = px * inv - x[l], ey = py * inv - y;
+    const float e = std::min(cap, std::sqrt(ex * ex + ey * ey));
+    error[l] = valid ? e : cap;
+  }
+}
+
+#ifdef FACEMVS_PM_AVX2
+void ForwardBackwardErrors(const PmSourceGeometry& g, const PmBackProjection& back,
+                           const float* x, float y, const float* depth, float cap, float* error) {
+  const __m256 xv = _mm256_loadu_ps(x), yv = _mm256_set1_ps(y), d = _mm256_loadu_ps(depth);
+  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
+  const __m256 half = _mm256_set1_ps(0.5f);
+  const auto forward = [&](const float* a, float b) {
+    const __m256 ray = _mm256_fmadd_ps(_mm256_set1_ps(a[0]), xv,
+                                       _mm256_fmadd_ps(_mm256_set1_ps(a[1]), yv,
+                                                       _mm256_set1_ps(a[2])));
+    return _mm256_fmadd_ps(d, ray, _mm256_set1_ps(b));
+  };
+  const __m256 qx = forward(g.a, g.b[0]), qy = forward(g.a + 3, g.b[1]);
+  const __m256 qz = forward(g.a + 6, g.b[2]);
+  const __m256 inv = _mm256_div_ps(one, qz);
+  const __m256 sx = _mm256_mul_ps(qx, inv), sy = _mm256_mul_ps(qy, inv);
+  // Ordered comparisons: a lane behind the source (inf or NaN) fails them all.
+  __m256 inside = _mm256_cmp_ps(qz, zero, _CMP_GT_OQ);
+  inside = _mm256_and_ps(inside, _mm256_cmp_ps(sx, _mm256_set1_ps(-0.5f), _CMP_GT_OQ));
+  inside = _mm256_and_ps(inside, _mm256_cmp_ps(sy, _mm256_set1_ps(-0.5f), _CMP_GT_OQ));
+  const __m256 max_x = _mm256_set1_ps(static_cast<float>(back.width) - 0.5f);
+  const __m256 max_y = _mm256_set1_ps(static_cast<float>(back.height) - 0.5f);
+  inside = _mm256_and_ps(inside, _mm256_cmp_ps(sx, max_x, _CMP_LT_OQ));
+  inside = _mm256_and_ps(inside, _mm256_cmp_ps(sy, max_y, _CMP_LT_OQ));
+  const __m256i ix = _mm256_cvttps_epi32(_mm256_add_ps(sx, half));
+  const __m256i iy = _mm256_cvttps_epi32(_mm256_add_ps(sy, half));
+  __m256i index = _mm256_add_epi32(_mm256_mullo_epi32(iy, _mm256_set1_epi32(back.stride)), ix);
+  index = _mm256_and_si256(index, _mm256_castps_si256(inside));
+  const __m256 ds = _mm256_mask_i32gather_ps(zero, back.depth, index, inside, 4);
+  const float* m = back.m;
+  const auto backward = [&](const float* row, float c) {
+    const __m256 ray = _mm256_fmadd_ps(_mm256_set1_ps(row[0]), sx,
+                                       _mm256_fmadd_ps(_mm256_set1_ps(row[1]), sy,
+                                                       _mm256_set1_ps(row[2])));
+    return _mm256_fmsub_ps(ds, ray, _mm256_set1_ps(c));
+  };
+  const __m256 px = backward(m, back.c[0]), py = backward(m + 3, back.c[1]);
+  const __m256 pz = backward(m + 6, back.c[2]);
+  const __m256 valid = _mm256_and_ps(_mm256_cmp_ps(ds, zero, _CMP_GT_OQ),
+                                     _mm256_cmp_ps(pz, zero, _CMP_GT_OQ));
+  const __m256 inv_z = _mm256_div_ps(one, pz);
+  const __m256 ex = _mm256_fmsub_ps(px, inv_z, xv), ey = _mm256_fmsub_ps(py, inv_z, yv);
+  const __m256 capv = _mm256_set1_ps(cap);
+  const __m256 squared = _mm256_fmadd_ps(ex, ex, _mm256_mul_ps(ey, ey));
+  const __m256 e = _mm256_min_ps(capv, _mm256_sqrt_ps(squared));
+  _mm256_storeu_ps(error, _mm256_blendv_ps(capv, e, valid));
+}
+#else
+void ForwardBackwardErrors(const PmSourceGeometry& g, const PmBackProjection& back,
+                           const float* x, float y, const float* depth, float cap, float* error) {
+  ForwardBackwardErrorsScalar(g, back, x, y, depth, cap, error);
+}
+#endif
+
 }  // namespace facemvs::internal

@@ -71,6 +71,27 @@ void EvaluatePatchScalar(const PmPatch& patch, const PmWindow& window, const PmQ
                          const PmSourceGeometry& geometry, const float* m0, const float* m1,
                          const float* m2, float* cost);
 
+// What the geometric pass needs of one source: the way back from a source pixel and its
+// depth to the reference, and the source's earlier depth map (metres along its axis, 0 = none).
+struct PmBackProjection {
+  float m[9];  // K_r R^T K_s^-1: a source pixel's ray in reference pixel terms
+  float c[3];  // K_r R^T t
+  const float* depth = nullptr;
+  int width = 0, height = 0, stride = 0;  // of the depth map, in floats
+};
+
+// Per lane, the reprojection error (px) of reference pixel (x[lane], y) at depth[lane] through
+// the source's depth map and back (Schoenberger et al., ECCV 2016), capped at `cap`; `cap`
+// where the point falls behind or outside the source or on a pixel without depth. The source
+// pixel is the one nearest the projection. The arithmetic runs on all lanes at once; only the
+// depth look-up is per lane.
+void ForwardBackwardErrors(const PmSourceGeometry& forward, const PmBackProjection& back,
+                           const float* x, float y, const float* depth, float cap, float* error);
+// The same in plain C++ (what the vectorised version is tested against).
+void ForwardBackwardErrorsScalar(const PmSourceGeometry& forward, const PmBackProjection& back,
+                                 const float* x, float y, const float* depth, float cap,
+                                 float* error);
+
 // Deterministic uniform numbers in [0, 1) from a pixel, an iteration and a draw index, so
 // that results do not depend on the thread schedule.
 inline float PmRandom(uint32_t seed, uint32_t x, uint32_t y, uint32_t k) {

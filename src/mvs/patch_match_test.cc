@@ -107,6 +107,100 @@ TEST(PatchMatchKernel, VectorisedPatchAgreesWithScalar) {
   EXPECT_GT(compared - flat, 300);
 }
 
+// The geometric term against a reprojection in double precision: a reference pixel at a
+// depth, into the source, the source's depth at the nearest pixel, and back. Lanes that fall
+// behind the source, outside it, or on a hole get the cap; the vectorised and the plain
+// kernels agree with the reference and with each other.
+TEST(PatchMatchKernel, ForwardBackwardErrorsAgreeWithAReprojection) {
+  Eigen::Matrix3d k;
+  k << 600, 0, 319.5, 0, 600, 239.5, 0, 0, 1;
+  const Eigen::Matrix3d k_inv = k.inverse();
+  // The source's depth map: a slanted plane z = 1 + 0.2 x (source coordinates), a hole.
+  cv::Mat map(480, 640, CV_32F);
+  for (int v = 0; v < map.rows; ++v) {
+    for (int u = 0; u < map.cols; ++u) {
+      const Eigen::Vector3d ray = k_inv * Eigen::Vector3d(u, v, 1);
+      map.at<float>(v, u) = static_cast<float>(1 / (1 - 0.2 * ray.x()));
+    }
+  }
+  map(cv::Rect(300, 200, 80, 60)).setTo(0);
+  std::mt19937 gen(11);
+  std::uniform_real_distribution<double> u(0, 1);
+  const double cap = 3;
+  int compared = 0, capped = 0, small = 0, behind = 0, outside = 0, hole = 0;
+  for (const double yaw_deg : {20.0, 150.0}) {
+    const double yaw = yaw_deg * M_PI / 180;
+    Eigen::Matrix3d r;  // source_from_ref
+    r << std::cos(yaw), 0, -std::sin(yaw), 0, 1, 0, std::sin(yaw), 0, std::cos(yaw);
+    const Eigen::Vector3d t(0.3, 0.01, 0.05);
+    internal::PmSourceGeometry g;
+    internal::PmBackProjection back;
+    const Eigen::Matrix3d a = k * r * k_inv, m = k * r.transpose() * k_inv;
+    const Eigen::Vector3d b = k * t, c = k * r.transpose() * t;
+    for (int i = 0; i < 9; ++i) g.a[i] = static_cast<float>(a(i / 3, i % 3));
+    for (int i = 0; i < 9; ++i) back.m[i] = static_cast<float>(m(i / 3, i % 3));
+    for (int i = 0; i < 3; ++i) g.b[i] = static_cast<float>(b(i));
+    for (int i = 0; i < 3; ++i) back.c[i] = static_cast<float>(c(i));
+    back.depth = map.ptr<float>();
+    back.width = map.cols, back.height = map.rows, back.stride = static_cast<int>(map.step1());
+    for (int trial = 0; trial < 300; ++trial) {
+      float x[internal::kPmLanes], depth[internal::kPmLanes];
+      const float y = static_cast<float>(static_cast<int>(u(gen) * 480));
+      for (int l = 0; l < internal::kPmLanes; ++l) {
+        x[l] = static_cast<float>(static_cast<int>(u(gen) * 640));
+        // Odd lanes near the plane's depth (n . (R d ray + t) = 1), even lanes anywhere.
+        const Eigen::Vector3d n(-0.2, 0, 1), ray = k_inv * Eigen::Vector3d(x[l], y, 1);
+        const double on_plane = (1 - n.dot(t)) / n.dot(r * ray);
+        const double jitter = 1 + 0.004 * (u(gen) - 0.5), anywhere = 0.3 + 1.5 * u(gen);
+        depth[l] = static_cast<float>(l % 2 && on_plane > 0 ? on_plane * jitter : anywhere);
+      }
+      float fast[internal::kPmLanes], plain[internal::kPmLanes];
+      internal::ForwardBackwardErrors(g, back, x, y, depth, static_cast<float>(cap), fast);
+      internal::ForwardBackwardErrorsScalar(g, back, x, y, depth, static_cast<float>(cap), plain);
+      for (int l = 0; l < internal::kPmLanes; ++l) {
+        const Eigen::Vector3d point = depth[l] * (k_inv * Eigen::Vector3d(x[l], y, 1));
+        const Eigen::Vector3d in_source = r * point + t;
+        double expected = cap;
+        const Eigen::Vector3d q = k * in_source;
+        const double sx = q.x() / q.z(), sy = q.y() / q.z();
+        if (in_source.z() <= 0) {
+          ++behind;
+        } else if (!(sx > -0.5 && sy > -0.5 && sx < 639.5 && sy < 479.5)) {
+          ++outside;
+        } else {
+          // A projection this close to a pixel's edge may take either pixel in float.
+          if (std::abs(sx - std::floor(sx) - 0.5) < 1e-3 ||
+              std::abs(sy - std::floor(sy) - 0.5) < 1e-3) {
+            continue;
+          }
+          const double ds = map.at<float>(static_cast<int>(std::lround(sy)),
+                                          static_cast<int>(std::lround(sx)));
+          if (ds <= 0) {
+            ++hole;
+          } else {
+            const Eigen::Vector3d p =
+                k * (r.transpose() * (ds * (k_inv * Eigen::Vector3d(sx, sy, 1)) - t));
+            if (p.z() > 0) {
+              expected = std::min(cap, std::hypot(p.x() / p.z() - x[l], p.y() / p.z() - y));
+            }
+          }
+        }
+        ASSERT_NEAR(plain[l], expected, 2e-3) << "yaw " << yaw_deg << " trial " << trial;
+        ASSERT_NEAR(fast[l], expected, 2e-3) << "yaw " << yaw_deg << " trial " << trial;
+        ++compared;
+        capped += expected == cap;
+        small += expected < 0.5;
+      }
+    }
+  }
+  // Every branch was exercised, and errors between 0 and the cap were measured.
+  EXPECT_GT(behind, 50);
+  EXPECT_GT(outside, 50);
+  EXPECT_GT(hole, 5);
+  EXPECT_GT(small, 20);
+  EXPECT_GT(compared - capped, 500);
+}
+
 // The identity warp of a patch onto itself has cost 0; a shifted one does not.
 TEST(PatchMatchKernel, SelfMatchIsPerfect) {
   cv::Mat image(64, 64, CV_32F);
