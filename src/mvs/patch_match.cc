@@ -5,6 +5,7 @@
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
@@ -190,27 +191,35 @@ class LevelSolver {
       }
     }
     *evaluations += static_cast<double>(active_lanes) * n;
-    // The mean of one lane's best_k_ smallest costs, summed in ascending order, found by
-    // insertion (n is at most 16).
+    // Each lane's mean of its best_k_ smallest costs, summed in ascending order: a sorted
+    // list per lane kept by compare-exchange, all lanes at once and without branches.
     const auto best_k_mean = [&](const std::array<std::array<float, kPmLanes>, 16>& costs,
-                                 int l) {
-      float c[16];
-      int kept = 0;
+                                 float* out) {
+      std::array<std::array<float, kPmLanes>, 16> sorted;
+      for (int q = 0; q < best_k_; ++q) sorted[q].fill(std::numeric_limits<float>::infinity());
       for (int s = 0; s < n; ++s) {
-        const float v = costs[s][l];
-        if (kept == best_k_ && !(v < c[kept - 1])) continue;
-        int i = kept < best_k_ ? kept++ : kept - 1;
-        for (; i > 0 && v < c[i - 1]; --i) c[i] = c[i - 1];
-        c[i] = v;
+        std::array<float, kPmLanes> v = costs[s];
+        for (int q = 0; q < best_k_; ++q) {
+          for (int l = 0; l < kPmLanes; ++l) {
+            const float low = std::min(sorted[q][l], v[l]);
+            v[l] = std::max(sorted[q][l], v[l]);
+            sorted[q][l] = low;
+          }
+        }
       }
-      float sum = 0;
-      for (int q = 0; q < best_k_; ++q) sum += c[q];
-      return sum / best_k_;
+      for (int l = 0; l < kPmLanes; ++l) {
+        float sum = 0;
+        for (int q = 0; q < best_k_; ++q) sum += sorted[q][l];
+        out[l] = sum / best_k_;
+      }
     };
+    float mean[kPmLanes], photometric_mean[kPmLanes];
+    best_k_mean(per_source, mean);
+    if (photometric) best_k_mean(photometric_per_source, photometric_mean);
     for (int l = 0; l < patch.lanes; ++l) {
       if (!use[l]) continue;
-      cost[l] = best_k_mean(per_source, l);
-      if (photometric) photometric[l] = best_k_mean(photometric_per_source, l);
+      cost[l] = mean[l];
+      if (photometric) photometric[l] = photometric_mean[l];
     }
   }
 
