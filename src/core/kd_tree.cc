@@ -2,42 +2,88 @@
 
 #include <algorithm>
 #include <numeric>
+#include <opencv2/core.hpp>
 #include <utility>
 
 namespace facemvs {
 
+struct KdTree3::Item {
+  Eigen::Vector3d point;
+  int index;
+};
+
+// The points are partitioned in place with their indices beside them (contiguous, so the
+// median searches stream through memory); the two halves of a large set are built on two
+// threads. Either way the splits, and so the tree and every answer, are the same.
 KdTree3::KdTree3(const std::vector<Eigen::Vector3d>& points, int leaf_size)
-    : leaf_size_(std::max(1, leaf_size)), order_(points.size()), sorted_(points) {
-  std::iota(order_.begin(), order_.end(), 0);
-  nodes_.reserve(2 * points.size() / leaf_size_ + 1);
-  if (!points.empty()) Build(0, static_cast<int>(points.size()), 0);
-  for (size_t i = 0; i < order_.size(); ++i) sorted_[i] = points[order_[i]];
+    : leaf_size_(std::max(1, leaf_size)), order_(points.size()), sorted_(points.size()) {
+  std::vector<Item> items(points.size());
+  for (size_t i = 0; i < points.size(); ++i) items[i] = {points[i], static_cast<int>(i)};
+  if (!items.empty()) {
+    constexpr int kParallelFrom = 100000;
+    const int n = static_cast<int>(items.size());
+    std::vector<Node> halves[2];
+    Node root{0, n};
+    if (n >= kParallelFrom && n > leaf_size_) {
+      Split(items.data(), &root);
+      const int ranges[2][2] = {{root.begin, (root.begin + root.end) / 2},
+                                {(root.begin + root.end) / 2, root.end}};
+      cv::parallel_for_(cv::Range(0, 2), [&](const cv::Range& r) {
+        for (int h = r.start; h < r.end; ++h) {
+          halves[h].reserve(2 * (ranges[h][1] - ranges[h][0]) / leaf_size_ + 1);
+          Build(items.data(), ranges[h][0], ranges[h][1], 1, &halves[h]);
+        }
+      });
+      nodes_.reserve(1 + halves[0].size() + halves[1].size());
+      nodes_.push_back(root);
+      nodes_[0].left = 1;
+      nodes_[0].right = 1 + static_cast<int>(halves[0].size());
+      for (int h = 0; h < 2; ++h) {
+        const int offset = static_cast<int>(nodes_.size());
+        for (Node node : halves[h]) {
+          if (node.axis >= 0) node.left += offset, node.right += offset;
+          nodes_.push_back(node);
+        }
+      }
+    } else {
+      nodes_.reserve(2 * items.size() / leaf_size_ + 1);
+      Build(items.data(), 0, n, 0, &nodes_);
+    }
+  }
+  for (size_t i = 0; i < items.size(); ++i) {
+    order_[i] = items[i].index;
+    sorted_[i] = items[i].point;
+  }
 }
 
-// sorted_ is still in the input order while the tree is built.
-int KdTree3::Build(int begin, int end, int depth) {
-  const int id = static_cast<int>(nodes_.size());
-  nodes_.push_back({begin, end});
-  if (end - begin <= leaf_size_ || depth == kMaxDepth) return id;
-  // Split at the median of the widest extent.
-  Eigen::Vector3d lo = sorted_[order_[begin]], hi = lo;
-  for (int i = begin + 1; i < end; ++i) {
-    lo = lo.cwiseMin(sorted_[order_[i]]);
-    hi = hi.cwiseMax(sorted_[order_[i]]);
+// Splits the node's items at the median of their widest extent (the node becomes inner).
+void KdTree3::Split(Item* items, Node* node) {
+  Eigen::Vector3d lo = items[node->begin].point, hi = lo;
+  for (int i = node->begin + 1; i < node->end; ++i) {
+    lo = lo.cwiseMin(items[i].point);
+    hi = hi.cwiseMax(items[i].point);
   }
   int axis = 0;
   (hi - lo).maxCoeff(&axis);
+  const int mid = node->begin + (node->end - node->begin) / 2;
+  std::nth_element(items + node->begin, items + mid, items + node->end,
+                   [axis](const Item& a, const Item& b) { return a.point[axis] < b.point[axis]; });
+  node->axis = axis;
+  node->split = items[mid].point[axis];
+}
+
+// The subtree of items [begin, end) appended to `nodes` in pre-order; returns its root's
+// position there.
+int KdTree3::Build(Item* items, int begin, int end, int depth, std::vector<Node>* nodes) const {
+  const int id = static_cast<int>(nodes->size());
+  nodes->push_back({begin, end});
+  if (end - begin <= leaf_size_ || depth == kMaxDepth) return id;
+  Node node{begin, end};
+  Split(items, &node);
   const int mid = begin + (end - begin) / 2;
-  std::nth_element(order_.begin() + begin, order_.begin() + mid, order_.begin() + end,
-                   [&](int a, int b) { return sorted_[a][axis] < sorted_[b][axis]; });
-  const double split = sorted_[order_[mid]][axis];
-  const int left = Build(begin, mid, depth + 1);
-  const int right = Build(mid, end, depth + 1);
-  Node& node = nodes_[id];
-  node.axis = axis;
-  node.split = split;
-  node.left = left;
-  node.right = right;
+  node.left = Build(items, begin, mid, depth + 1, nodes);
+  node.right = Build(items, mid, end, depth + 1, nodes);
+  (*nodes)[id] = node;
   return id;
 }
 

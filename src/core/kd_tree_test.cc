@@ -55,6 +55,20 @@ TEST(KdTree3, MatchesBruteForce) {
   }
 }
 
+// A set large enough that its two halves are built on two threads, with duplicates across
+// the split: the same answers as brute force.
+TEST(KdTree3, LargeSetBuiltInHalves) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::vector<Eigen::Vector3d> points;
+  for (int i = 0; i < 150000; ++i) points.emplace_back(u(rng), 0.5 * u(rng), 0.01 * u(rng));
+  for (int i = 0; i < 2000; ++i) points.emplace_back(0, 0.25 * u(rng), 0);  // on the median
+  std::vector<Eigen::Vector3d> queries;
+  for (int i = 0; i < 40; ++i) queries.emplace_back(1e-3 * u(rng), 0.5 * u(rng), 0);
+  for (int i = 0; i < 40; ++i) queries.push_back(points[i * 3701 % points.size()]);
+  ExpectSameAsBruteForce(points, queries, 8, 12);
+}
+
 TEST(KdTree3, TiesDuplicatesAndSmallSets) {
   // A lattice: many equal distances, and every point twice.
   std::vector<Eigen::Vector3d> points;

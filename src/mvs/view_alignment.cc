@@ -82,6 +82,8 @@ std::map<int, Rigid3d> AlignViews(const SparseModel& model, const std::map<int, 
     std::vector<Eigen::Vector3d> points, normals;
     std::vector<int> owner;
     std::vector<size_t> queries;
+    points.reserve(count), normals.reserve(count), owner.reserve(count);
+    queries.reserve(s.points);
     for (int v = 0; v < n; ++v) {
       const Rigid3d to_world = current(v) * world_from_cam[v];
       const Eigen::Matrix3d r = to_world.rotation.toRotationMatrix();

@@ -28,7 +28,9 @@ class KdTree3 {
     int left = -1, right = -1;  // children
   };
   static constexpr int kMaxDepth = 64;
-  int Build(int begin, int end, int depth);
+  struct Item;  // a point and its index, partitioned while the tree is built
+  static void Split(Item* items, Node* node);
+  int Build(Item* items, int begin, int end, int depth, std::vector<Node>* nodes) const;
   int leaf_size_;
   std::vector<int> order_;               // tree order -> point index
   std::vector<Eigen::Vector3d> sorted_;  // the points in tree order: leaves are contiguous
