@@ -23,6 +23,8 @@ struct View {
   uint32_t index;  // in the dense model's images file, as COLMAP's .vis files count
   Eigen::Matrix3d k, k_inv, r;  // r: cam_from_world rotation
   Eigen::Vector3d t, center;
+  Eigen::Matrix3d kr;  // k r and k t: a world point straight to homogeneous pixels
+  Eigen::Vector3d kt;
   cv::Mat depth, normals, color;
   cv::Mat used;  // CV_8U: pixel already merged into a point
 };
@@ -72,6 +74,8 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
     v.r = image.cam_from_world.rotation.toRotationMatrix();
     v.t = image.cam_from_world.translation;
     v.center = -(v.r.transpose() * v.t);
+    v.kr = v.k * v.r;
+    v.kt = v.k * v.t;
     v.depth = ReadDenseMapFile(depth_path);
     const std::string normal_path =
         JoinPath(dense, "stereo/normal_maps/" + image.name + "." + o.depth_type + ".bin");
@@ -149,16 +153,17 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
           for (size_t vj = 0; vj < views.size(); ++vj) {
             if (vj == vi) continue;
             const View& other = views[vj];
-            const Eigen::Vector3d q = other.r * p + other.t;
+            // The pinhole's last row is (0, 0, 1): the homogeneous pixel's z is the depth.
+            const Eigen::Vector3d q = other.kr * p + other.kt;
             if (q.z() <= 0) continue;
-            const Eigen::Vector3d px = other.k * q / q.z();
-            const int ox = static_cast<int>(std::floor(px.x()));
-            const int oy = static_cast<int>(std::floor(px.y()));
+            const int ox = static_cast<int>(std::floor(q.x() / q.z()));
+            const int oy = static_cast<int>(std::floor(q.y() / q.z()));
             if (ox < 0 || oy < 0 || ox >= other.depth.cols || oy >= other.depth.rows) continue;
             const float od = other.depth.at<float>(oy, ox);
             // A view whose depth there lies in front of the point sees something else.
             const bool occluded = od > 0 && od < (1 - o.max_relative_depth) * q.z();
-            if (!occluded && n_unit.dot((other.center - p).normalized()) >= cos_facing) {
+            const Eigen::Vector3d to_camera = other.center - p;
+            if (!occluded && n_unit.dot(to_camera) >= cos_facing * to_camera.norm()) {
               ++seed.facing;
             }
             if (other.used.at<uint8_t>(oy, ox)) continue;
