@@ -21,6 +21,7 @@ facemvs_add_test_cases(sfm face_sfm_recovery OF face_sfm
                        FILTER FaceSfm.*WhereColmapFails:FaceSfm.PerturbedLandmarks:FaceSfm.Realistic*
                        LABELS slow regression TIMEOUT 2400)
 facemvs_add_test(sfm face_sfm_costs SOURCES face_sfm_costs_test.cc DEPS Ceres::ceres)
+facemvs_add_test(sfm matching SOURCES matching_test.cc DEPS facemvs_sfm)
 facemvs_add_test(sfm triangulate SOURCES triangulate_test.cc DEPS facemvs_sfm facemvs_synth)
 facemvs_add_test(sfm intake SOURCES intake_test.cc DEPS facemvs_sfm facemvs_face facemvs_synth)
 facemvs_add_test(sfm pair_selection SOURCES pair_selection_test.cc DEPS facemvs_sfm facemvs_synth)
