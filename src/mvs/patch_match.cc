@@ -107,7 +107,6 @@ class LevelSolver {
         o_(o),
         window_(o.window_radius, o.window_step),
         seed_(seed) {
-    k_ = k_ref.cast<float>();
     k_inv_ = k_ref.inverse().cast<float>();
     inv_near_ = static_cast<float>(1 / range.min_depth);
     inv_far_ = static_cast<float>(1 / range.max_depth);
@@ -374,7 +373,7 @@ class LevelSolver {
   const PatchMatchOptions& o_;
   PmWindow window_;
   uint32_t seed_;
-  Eigen::Matrix3f k_, k_inv_;
+  Eigen::Matrix3f k_inv_;
   float inv_near_, inv_far_, min_depth_, max_depth_;
   int best_k_ = 1;
 };
