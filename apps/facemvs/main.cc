@@ -794,7 +794,9 @@ void AddFuse(CLI::App& app) {
             {"min_views", o->min_views},
             {"min_view_share", o->min_view_share},
             {"facing_deg", o->facing_deg},
-            {"points", s.points}},
+            {"points", s.points},
+            {"lookups", s.lookups},
+            {"skipped_turned_away", s.skipped_turned_away}},
            timer);
     std::printf("fuse: %ld points from %d depth maps (%ld outside the subject dropped) in %.1f s "
                 "-> %s/fused.ply\n",

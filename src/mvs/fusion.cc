@@ -1,7 +1,9 @@
 #include "facemvs/mvs/fusion.h"
 
 #include <Eigen/Dense>
+#include <atomic>
 #include <chrono>
+#include <exception>
 #include <cmath>
 #include <opencv2/core/utility.hpp>
 #include <vector>
@@ -25,9 +27,79 @@ struct View {
   Eigen::Vector3d t, center;
   Eigen::Matrix3d kr;  // k r and k t: a world point straight to homogeneous pixels
   Eigen::Vector3d kt;
-  cv::Mat depth, normals, color;
-  cv::Mat used;  // CV_8U: pixel already merged into a point
+  // Per pixel: the depth (0: none; negated once the pixel is merged into a point, which keeps
+  // the lookups to one array) and the normal in the camera's frame (0 without a normal map).
+  cv::Mat_<float> depth;
+  cv::Mat_<cv::Vec3f> normals;
+  cv::Mat color;
+  // Every pixel with a depth has a unit normal that faces this camera, as facemvs's own maps
+  // do; fusion then skips, exactly, the views a point's surface turns away from.
+  bool normals_face_camera = false;
+
+  bool Used(int x, int y) const { return depth(y, x) < 0; }
+  void MarkUsed(int x, int y) { depth(y, x) = -std::abs(depth(y, x)); }
 };
+
+bool NormalsFaceCamera(const View& v) {
+  for (int y = 0; y < v.depth.rows; ++y) {
+    for (int x = 0; x < v.depth.cols; ++x) {
+      if (!(v.depth(y, x) > 0)) continue;
+      const cv::Vec3f& nc = v.normals(y, x);
+      const Eigen::Vector3d n(nc[0], nc[1], nc[2]);
+      const Eigen::Matrix3d& k_inv = v.k_inv;
+      if (!(std::abs(n.norm() - 1) < 1e-3) ||
+          !(n.dot(k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1)) < 0)) {
+        return false;
+      }
+    }
+  }
+  return true;
+}
+
+std::string DepthMapPath(const FusionOptions& o, const std::string& dense,
+                         const std::string& name) {
+  return JoinPath(dense, "stereo/depth_maps/" + name + "." + o.depth_type + ".bin");
+}
+
+View LoadView(const FusionOptions& o, const std::string& dense, const SparseModel& model,
+              const Image& image, uint32_t index) {
+  View v;
+  const std::string depth_path = DepthMapPath(o, dense, image.name);
+  v.image = &image;
+  v.index = index;
+  v.k = model.CameraOf(image).CalibrationMatrix();
+  v.k_inv = v.k.inverse();
+  v.r = image.cam_from_world.rotation.toRotationMatrix();
+  v.t = image.cam_from_world.translation;
+  v.center = -(v.r.transpose() * v.t);
+  v.kr = v.k * v.r;
+  v.kt = v.k * v.t;
+  const cv::Mat depth = ReadDenseMapFile(depth_path);
+  const std::string normal_path =
+      JoinPath(dense, "stereo/normal_maps/" + image.name + "." + o.depth_type + ".bin");
+  const cv::Mat normals = FileExists(normal_path) ? ReadDenseMapFile(normal_path) : cv::Mat();
+  v.color = ReadImage(JoinPath(dense, "images/" + image.name));
+  if (depth.type() != CV_32F || v.color.size() != depth.size()) {
+    ThrowError("fuse: depth map '", depth_path,
+               "' is not one channel of the size of its image; re-run 'facemvs depth'.");
+  }
+  if (!normals.empty() && (normals.type() != CV_32FC3 || normals.size() != depth.size())) {
+    ThrowError("fuse: normal map '", normal_path,
+               "' is not three channels of the size of its depth map; re-run 'facemvs depth'.");
+  }
+  // A depth that is not a positive number is none.
+  v.depth = cv::Mat_<float>(depth.size());
+  for (int y = 0; y < depth.rows; ++y) {
+    for (int x = 0; x < depth.cols; ++x) {
+      const float d = depth.at<float>(y, x);
+      v.depth(y, x) = d > 0 && std::isfinite(d) ? d : 0.0f;
+    }
+  }
+  v.normals = normals.empty() ? cv::Mat_<cv::Vec3f>(depth.size(), cv::Vec3f(0, 0, 0))
+                              : cv::Mat_<cv::Vec3f>(normals);
+  v.normals_face_camera = NormalsFaceCamera(v);
+  return v;
+}
 
 }  // namespace
 
@@ -59,33 +131,27 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
     ThrowError("fuse: '", dense, "' has no undistorted cameras; run 'facemvs depth' first.");
   }
   const SparseModel model = ReadSparseModelText(JoinPath(dense, "sparse"));
-  std::vector<View> views;
+  // The views with a depth map, then loaded in parallel (reading and decoding is a tenth of
+  // fusion's time); the first failure in the model's order is the one reported.
+  std::vector<std::pair<const Image*, uint32_t>> with_depth;
   uint32_t index_in_model = 0;  // counts every image, with or without a depth map
   for (const auto& [id, image] : model.images) {
     const uint32_t index = index_in_model++;
-    const std::string depth_path =
-        JoinPath(dense, "stereo/depth_maps/" + image.name + "." + o.depth_type + ".bin");
-    if (!FileExists(depth_path)) continue;
-    View v;
-    v.image = &image;
-    v.index = index;
-    v.k = model.CameraOf(image).CalibrationMatrix();
-    v.k_inv = v.k.inverse();
-    v.r = image.cam_from_world.rotation.toRotationMatrix();
-    v.t = image.cam_from_world.translation;
-    v.center = -(v.r.transpose() * v.t);
-    v.kr = v.k * v.r;
-    v.kt = v.k * v.t;
-    v.depth = ReadDenseMapFile(depth_path);
-    const std::string normal_path =
-        JoinPath(dense, "stereo/normal_maps/" + image.name + "." + o.depth_type + ".bin");
-    v.normals = FileExists(normal_path) ? ReadDenseMapFile(normal_path) : cv::Mat();
-    v.color = ReadImage(JoinPath(dense, "images/" + image.name));
-    if (v.color.size() != v.depth.size()) {
-      ThrowError("fuse: depth map '", depth_path, "' does not match the size of its image.");
+    if (FileExists(DepthMapPath(o, dense, image.name))) with_depth.emplace_back(&image, index);
+  }
+  std::vector<View> views(with_depth.size());
+  std::vector<std::exception_ptr> failures(with_depth.size());
+  cv::parallel_for_(cv::Range(0, static_cast<int>(with_depth.size())), [&](const cv::Range& r) {
+    for (int i = r.start; i < r.end; ++i) {
+      try {
+        views[i] = LoadView(o, dense, model, *with_depth[i].first, with_depth[i].second);
+      } catch (...) {
+        failures[i] = std::current_exception();
+      }
     }
-    v.used = cv::Mat::zeros(v.depth.size(), CV_8U);
-    views.push_back(std::move(v));
+  });
+  for (const std::exception_ptr& failure : failures) {
+    if (failure) std::rethrow_exception(failure);
   }
   if (views.empty()) {
     ThrowError("fuse: no ", o.depth_type, " depth maps in '", JoinPath(dense, "stereo/depth_maps"),
@@ -93,6 +159,11 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   }
   const double cos_normal = std::cos(o.max_normal_deg * M_PI / 180);
   const double cos_facing = std::cos(o.facing_deg * M_PI / 180);
+  // A view more than 90 + max_normal_deg degrees from a point's normal holds no pixel of that
+  // surface whose normal (facing that view) is within max_normal_deg of it, and does not face
+  // it; 2 degrees spare the gap between the point's ray and its pixel's.
+  const double cull_deg = 90 + o.max_normal_deg + 2;
+  const double cos_cull = cull_deg < 180 ? std::cos(cull_deg * M_PI / 180) : -2;
   // Every camera of the model, with or without a depth map, counts for the subject test.
   const Frusta frusta(model);
   const auto in_subject = [&](const Eigen::Vector3d& p) {
@@ -111,23 +182,36 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   struct Seed {
     int x;
     int facing;  // views that face the point, itself included, for min_view_share
-    Eigen::Vector3d p, n;
-    size_t begin, end;  // in the row's candidates
+    Eigen::Vector3d p, n, n_unit;
+    size_t begin = 0, end = 0;  // in the row's candidates
   };
   struct Row {
     std::vector<Seed> seeds;
     std::vector<Candidate> candidates;
   };
+  // A candidate as the view-by-view pass finds it, before it is grouped by seed.
+  struct Hit {
+    uint32_t seed;
+    Candidate candidate;
+  };
+  // A probe of one seed in one other view, its pixel's line prefetched before it is read.
+  struct Probe {
+    uint32_t seed;
+    int x, y;
+    double z;    // the seed's depth in that view
+    bool faces;  // the seed's normal within facing_deg of the direction to that camera
+  };
   const auto point_of = [](const View& v, int x, int y) {
     const Eigen::Vector3d q =
-        v.depth.at<float>(y, x) * (v.k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1));
+        std::abs(v.depth(y, x)) * (v.k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1));
     return Eigen::Vector3d(v.r.transpose() * (q - v.t));
   };
   const auto normal_of = [](const View& v, int x, int y) {
-    if (v.normals.empty()) return Eigen::Vector3d(Eigen::Vector3d::Zero());
-    const cv::Vec3f nc = v.normals.at<cv::Vec3f>(y, x);
+    const cv::Vec3f& nc = v.normals(y, x);
     return Eigen::Vector3d(v.r.transpose() * Eigen::Vector3d(nc[0], nc[1], nc[2]));
   };
+  std::vector<std::pair<size_t, cv::Point>> members;  // of the seed being merged
+  std::atomic<int64_t> total_lookups{0}, total_skipped{0};
   Progress progress("fuse", views.size());
   for (size_t vi = 0; vi < views.size(); ++vi) {
     View& ref = views[vi];
@@ -136,80 +220,125 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
     // points a single pass would.
     std::vector<Row> rows(ref.depth.rows);
     cv::parallel_for_(cv::Range(0, ref.depth.rows), [&](const cv::Range& range) {
+      std::vector<Hit> hits;
+      std::vector<Probe> probes;
+      std::vector<size_t> offsets;
+      int64_t lookups = 0, skipped = 0;
       for (int y = range.start; y < range.end; ++y) {
         Row& row = rows[y];
         for (int x = 0; x < ref.depth.cols; ++x) {
-          const float d = ref.depth.at<float>(y, x);
-          if (d <= 0 || ref.used.at<uint8_t>(y, x)) continue;
+          if (!(ref.depth(y, x) > 0)) continue;  // no depth, or merged already
           Seed seed;
           seed.x = x;
           seed.facing = 1;
           seed.p = point_of(ref, x, y);
           seed.n = normal_of(ref, x, y);
-          seed.begin = row.candidates.size();
-          const Eigen::Vector3d& p = seed.p;
-          const Eigen::Vector3d& n = seed.n;
-          const Eigen::Vector3d n_unit = n.norm() > 0 ? n.normalized() : Eigen::Vector3d::Zero();
-          for (size_t vj = 0; vj < views.size(); ++vj) {
-            if (vj == vi) continue;
-            const View& other = views[vj];
+          seed.n_unit = seed.n.norm() > 0 ? seed.n.normalized() : Eigen::Vector3d::Zero();
+          row.seeds.push_back(seed);
+        }
+        // Once most pixels are merged a row's seeds are sparse, and looking each up in the
+        // other views missed the cache every time (most of fusion's time). So view by view:
+        // first every seed's pixel there, prefetched, then the tests, by which time the lines
+        // have arrived.
+        hits.clear();
+        for (size_t vj = 0; vj < views.size(); ++vj) {
+          if (vj == vi) continue;
+          const View& other = views[vj];
+          const bool cull =
+              o.skip_turned_away && ref.normals_face_camera && other.normals_face_camera;
+          probes.clear();
+          for (size_t si = 0; si < row.seeds.size(); ++si) {
+            const Seed& seed = row.seeds[si];
+            const Eigen::Vector3d to_camera = other.center - seed.p;
+            const double dot = seed.n_unit.dot(to_camera), distance = to_camera.norm();
+            if (cull && dot < cos_cull * distance) {
+              ++skipped;
+              continue;
+            }
             // The pinhole's last row is (0, 0, 1): the homogeneous pixel's z is the depth.
-            const Eigen::Vector3d q = other.kr * p + other.kt;
+            const Eigen::Vector3d q = other.kr * seed.p + other.kt;
             if (q.z() <= 0) continue;
             const int ox = static_cast<int>(std::floor(q.x() / q.z()));
             const int oy = static_cast<int>(std::floor(q.y() / q.z()));
             if (ox < 0 || oy < 0 || ox >= other.depth.cols || oy >= other.depth.rows) continue;
-            const float od = other.depth.at<float>(oy, ox);
+            __builtin_prefetch(&other.depth(oy, ox));
+            ++lookups;
+            probes.push_back(
+                {static_cast<uint32_t>(si), ox, oy, q.z(), dot >= cos_facing * distance});
+          }
+          // Then depth and reprojection; the pixels that pass have their normals prefetched.
+          size_t passed = 0;
+          for (const Probe& probe : probes) {
+            Seed& seed = row.seeds[probe.seed];
+            const float stored = other.depth(probe.y, probe.x);
+            const float od = std::abs(stored);
             // A view whose depth there lies in front of the point sees something else.
-            const bool occluded = od > 0 && od < (1 - o.max_relative_depth) * q.z();
-            const Eigen::Vector3d to_camera = other.center - p;
-            if (!occluded && n_unit.dot(to_camera) >= cos_facing * to_camera.norm()) {
-              ++seed.facing;
-            }
-            if (other.used.at<uint8_t>(oy, ox)) continue;
-            if (od <= 0 || std::abs(od - q.z()) > o.max_relative_depth * q.z()) continue;
-            const Eigen::Vector3d op = point_of(other, ox, oy);
+            const bool occluded = od > 0 && od < (1 - o.max_relative_depth) * probe.z;
+            if (!occluded && probe.faces) ++seed.facing;
+            if (stored < 0) continue;  // merged already
+            if (od <= 0 || std::abs(od - probe.z) > o.max_relative_depth * probe.z) continue;
+            const Eigen::Vector3d op = point_of(other, probe.x, probe.y);
             const Eigen::Vector3d back = ref.k * (ref.r * op + ref.t);
-            if ((back.head<2>() / back.z() - Eigen::Vector2d(x + 0.5, y + 0.5)).norm() >
+            if ((back.head<2>() / back.z() - Eigen::Vector2d(seed.x + 0.5, y + 0.5)).norm() >
                 o.max_reprojection_px) {
               continue;
             }
-            const Eigen::Vector3d on = normal_of(other, ox, oy);
-            if (n.norm() > 0 && on.norm() > 0 && n.dot(on) < cos_normal) continue;
-            row.candidates.push_back({static_cast<uint32_t>(vj), ox, oy});
+            __builtin_prefetch(&other.normals(probe.y, probe.x));
+            probes[passed++] = probe;
           }
-          seed.end = row.candidates.size();
-          row.seeds.push_back(seed);
+          for (size_t i = 0; i < passed; ++i) {
+            const Probe& probe = probes[i];
+            const Eigen::Vector3d& n = row.seeds[probe.seed].n;
+            const Eigen::Vector3d on = normal_of(other, probe.x, probe.y);
+            if (n.norm() > 0 && on.norm() > 0 && n.dot(on) < cos_normal) continue;
+            hits.push_back({probe.seed, {static_cast<uint32_t>(vj), probe.x, probe.y}});
+          }
         }
+        // Grouped by seed, each seed's candidates still in view order (a stable counting
+        // sort), so the merge below sums them in the order it always has.
+        offsets.assign(row.seeds.size() + 1, 0);
+        for (const Hit& h : hits) ++offsets[h.seed + 1];
+        for (size_t si = 0; si < row.seeds.size(); ++si) {
+          offsets[si + 1] += offsets[si];
+          row.seeds[si].begin = offsets[si];
+          row.seeds[si].end = offsets[si + 1];
+        }
+        row.candidates.resize(hits.size());
+        for (const Hit& h : hits) row.candidates[offsets[h.seed]++] = h.candidate;
       }
+      total_lookups += lookups;
+      total_skipped += skipped;
     });
     for (int y = 0; y < ref.depth.rows; ++y) {
       const Row& row = rows[y];
       for (const Seed& seed : row.seeds) {
         const int x = seed.x;
-        Eigen::Vector3d sum_p = seed.p, sum_n = seed.n, sum_c = Eigen::Vector3d::Zero();
-        const cv::Vec3b c0 = ref.color.at<cv::Vec3b>(y, x);
-        sum_c += Eigen::Vector3d(c0[2], c0[1], c0[0]);
-        int count = 1;
-        std::vector<std::pair<size_t, cv::Point>> members = {{vi, cv::Point(x, y)}};
+        // Most seeds are left over from earlier views and fail the counts: count first, then
+        // sum the members of those that pass (in the same order, so to the same bits).
+        members.assign(1, {vi, cv::Point(x, y)});
         for (size_t i = seed.begin; i < seed.end; ++i) {
           const Candidate& m = row.candidates[i];
-          View& other = views[m.view];
-          if (other.used.at<uint8_t>(m.y, m.x)) continue;  // merged by an earlier pixel here
-          sum_p += point_of(other, m.x, m.y);
-          sum_n += normal_of(other, m.x, m.y);
-          const cv::Vec3b c = other.color.at<cv::Vec3b>(m.y, m.x);
-          sum_c += Eigen::Vector3d(c[2], c[1], c[0]);
-          ++count;
-          members.emplace_back(m.view, cv::Point(m.x, m.y));
+          // Merged by an earlier pixel here?
+          if (!views[m.view].Used(m.x, m.y)) members.emplace_back(m.view, cv::Point(m.x, m.y));
         }
+        const int count = static_cast<int>(members.size());
         if (count < o.min_views || count < std::ceil(o.min_view_share * seed.facing - 1e-9)) {
           continue;
         }
+        Eigen::Vector3d sum_p = seed.p, sum_n = seed.n, sum_c = Eigen::Vector3d::Zero();
         std::vector<uint32_t> seen;
-        for (const auto& [v, pt] : members) {
-          views[v].used.at<uint8_t>(pt) = 1;
-          seen.push_back(views[v].index);
+        seen.reserve(members.size());
+        for (size_t i = 0; i < members.size(); ++i) {
+          View& v = views[members[i].first];
+          const cv::Point& pt = members[i].second;
+          if (i > 0) {
+            sum_p += point_of(v, pt.x, pt.y);
+            sum_n += normal_of(v, pt.x, pt.y);
+          }
+          const cv::Vec3b c = v.color.at<cv::Vec3b>(pt);
+          sum_c += Eigen::Vector3d(c[2], c[1], c[0]);
+          v.MarkUsed(pt.x, pt.y);
+          seen.push_back(v.index);
         }
         if (!in_subject(sum_p / count)) {
           ++outside_subject;
@@ -217,7 +346,8 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
         }
         visibility.push_back(std::move(seen));
         cloud.vertices.push_back((sum_p / count).cast<float>());
-        const Eigen::Vector3d mean_n = sum_n.norm() > 0 ? sum_n.normalized() : Eigen::Vector3d(0, 0, 1);
+        const Eigen::Vector3d mean_n =
+            sum_n.norm() > 0 ? sum_n.normalized() : Eigen::Vector3d(0, 0, 1);
         cloud.normals.push_back(mean_n.cast<float>());
         cloud.colors.push_back((sum_c / (255.0 * count)).cast<float>());
       }
@@ -240,6 +370,8 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   s.views = static_cast<int>(views.size());
   s.points = static_cast<int64_t>(cloud.vertices.size());
   s.outside_subject = outside_subject;
+  s.lookups = total_lookups;
+  s.skipped_turned_away = total_skipped;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (cloud_out) *cloud_out = std::move(cloud);
   return s;

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <limits>
 
 #include "facemvs/core/dense_io.h"
 #include "facemvs/core/error.h"
@@ -89,6 +90,106 @@ TEST(Fusion, PointsNeedAShareOfTheViewsFacingThem) {
   bad.min_view_share = 1.5;
   EXPECT_THROW(RunFusion(bad), Error);
   if (!HasFailure()) fs::remove_all(many), fs::remove_all(few);
+}
+
+// The sphere cap seen from all round (views 160 degrees apart at the ends), with its true
+// depth and unit normals facing each camera; a pixel whose normal is within 6 degrees of
+// grazing has no depth, as facemvs's own maps have none there.
+fs::path SphereWorkspace(const std::string& name) {
+  const fs::path dir = fs::temp_directory_path() / name;
+  fs::remove_all(dir);
+  const test::Scene s =
+      test::Render(test::MakeSurface(false), {-80, -60, -40, -20, 0, 20, 40, 60, 80});
+  WriteSparseModelText(s.model, (dir / "dense/sparse").string());
+  for (const char* d : {"images", "stereo/depth_maps", "stereo/normal_maps"}) {
+    CreateDirs((dir / "dense" / d).string());
+  }
+  const Eigen::Vector3d center(0, 0, 0.6);
+  for (const auto& [id, image] : s.model.images) {
+    const Eigen::Matrix3d k_inv = s.model.CameraOf(image).CalibrationMatrix().inverse();
+    const Rigid3d world_from_cam = image.cam_from_world.Inverse();
+    cv::Mat depth = s.depths.at(id).clone();
+    cv::Mat normals(depth.size(), CV_32FC3, cv::Scalar::all(0));
+    for (int y = 0; y < depth.rows; ++y) {
+      for (int x = 0; x < depth.cols; ++x) {
+        float& d = depth.at<float>(y, x);
+        if (!(d > 0)) continue;
+        const Eigen::Vector3d pixel_ray = k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1);
+        const Eigen::Vector3d ray = pixel_ray.normalized();
+        const Eigen::Vector3d p = world_from_cam * (d * pixel_ray);
+        const Eigen::Vector3d n = image.cam_from_world.rotation * (p - center).normalized();
+        if (-n.dot(ray) < 0.1) {
+          d = 0;
+          continue;
+        }
+        normals.at<cv::Vec3f>(y, x) = cv::Vec3f(n.x(), n.y(), n.z());
+      }
+    }
+    const fs::path stereo = dir / "dense/stereo";
+    WriteImage((dir / "dense/images" / image.name).string(), s.images.at(id));
+    WriteDenseMapFile(depth, (stereo / "depth_maps" / (image.name + ".geometric.bin")).string());
+    WriteDenseMapFile(normals, (stereo / "normal_maps" / (image.name + ".geometric.bin")).string());
+  }
+  return dir;
+}
+
+// Skipping the views a surface turns away from is a shortcut, not an approximation: the same
+// points, normals, colours and visibility, with a good share of the lookups spared.
+TEST(Fusion, SkippingViewsTheSurfaceTurnsFromChangesNothing) {
+  const fs::path dir = SphereWorkspace("facemvs_fusion_sphere");
+  FusionOptions o;
+  o.workspace = dir.string();
+  TriangleMesh skipped, full;
+  const FusionSummary with = RunFusion(o, &skipped);
+  const std::string vis_with = ReadFileToString((dir / "fused.ply.vis").string());
+  o.skip_turned_away = false;
+  const FusionSummary without = RunFusion(o, &full);
+  const std::string vis_without = ReadFileToString((dir / "fused.ply.vis").string());
+  std::printf("%ld points; lookups %ld with the shortcut (%ld spared), %ld without\n",
+              static_cast<long>(with.points), static_cast<long>(with.lookups),
+              static_cast<long>(with.skipped_turned_away), static_cast<long>(without.lookups));
+  EXPECT_GT(with.points, 50000);
+  EXPECT_GT(with.skipped_turned_away, with.lookups / 20);
+  EXPECT_EQ(without.skipped_turned_away, 0);
+  EXPECT_GT(without.lookups, with.lookups);
+  ASSERT_EQ(skipped.vertices.size(), full.vertices.size());
+  for (size_t i = 0; i < full.vertices.size(); ++i) {
+    ASSERT_EQ(skipped.vertices[i], full.vertices[i]) << i;
+    ASSERT_EQ(skipped.normals[i], full.normals[i]) << i;
+    ASSERT_EQ(skipped.colors[i], full.colors[i]) << i;
+  }
+  EXPECT_EQ(vis_with, vis_without);
+  if (!HasFailure()) fs::remove_all(dir);
+}
+
+// A depth that is not a positive number is no depth; a normal map of another size is refused
+// with a sentence naming it, not read out of bounds.
+TEST(Fusion, BadMapsAreNoDepthOrRefused) {
+  const fs::path dir = PlaneWorkspace("facemvs_fusion_bad_maps", 6);
+  FusionOptions o;
+  o.workspace = dir.string();
+  TriangleMesh clean;
+  RunFusion(o, &clean);
+  const fs::path depth_path = dir / "dense/stereo/depth_maps/v1.png.geometric.bin";
+  cv::Mat depth = ReadDenseMapFile(depth_path.string());
+  for (int x = 0; x < depth.cols; ++x) {  // one row not a number, one negative
+    depth.at<float>(10, x) = std::numeric_limits<float>::quiet_NaN();
+    depth.at<float>(11, x) = -depth.at<float>(11, x);
+  }
+  WriteDenseMapFile(depth, depth_path.string());
+  TriangleMesh dirty;
+  RunFusion(o, &dirty);
+  for (const auto& p : dirty.vertices) ASSERT_TRUE(p.allFinite());
+  EXPECT_GT(dirty.vertices.size(), clean.vertices.size() * 9 / 10);
+  const fs::path normal_path = dir / "dense/stereo/normal_maps/v2.png.geometric.bin";
+  WriteDenseMapFile(cv::Mat(10, 10, CV_32FC3, cv::Scalar::all(0)), normal_path.string());
+  try {
+    RunFusion(o);
+    ADD_FAILURE() << "a normal map of the wrong size was read";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("v2.png.geometric.bin"), std::string::npos) << e.what();
+  }
+  if (!HasFailure()) fs::remove_all(dir);
 }
 
 }  // namespace

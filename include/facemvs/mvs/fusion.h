@@ -31,6 +31,10 @@ struct FusionOptions {
   // The subject: points inside the image of at least this fraction of the views. What every
   // camera of a walk-around looks at stays; the room behind, which a few see, goes (0: keep all).
   double min_frustum_fraction = 0.5;
+  // Skip the views a point's surface turns more than 90 + max_normal_deg degrees from, when
+  // every normal map holds unit normals facing its camera (as facemvs's do): such a view can
+  // neither match nor face the point, so the result is the same (a test turns it off to check).
+  bool skip_turned_away = true;
   void Check() const;
 };
 
@@ -38,6 +42,8 @@ struct FusionSummary {
   int views = 0;
   int64_t points = 0;
   int64_t outside_subject = 0;  // merged points dropped by min_frustum_fraction
+  int64_t lookups = 0;          // of a seed in another view's depth map
+  int64_t skipped_turned_away = 0;  // lookups skip_turned_away spared
   double seconds = 0;
 };
 
