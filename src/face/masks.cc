@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "facemvs/core/error.h"
+#include "facemvs/core/rng.h"
 
 namespace facemvs {
 namespace {
@@ -292,8 +293,11 @@ cv::Mat SubjectMask(const cv::Mat& bgr, const std::vector<Eigen::Vector2d>& subj
   labels.setTo(cv::GC_PR_FGD, dense);
   labels.setTo(cv::GC_FGD, core);
   cv::Mat background, foreground;
-  cv::theRNG().state = 0x5eed;  // GrabCut seeds its k-means from it: the same mask every run
-  cv::grabCut(small, labels, cv::Rect(), background, foreground, o.iterations, cv::GC_INIT_WITH_MASK);
+  {
+    ScopedRngSeed seeded(0x5eed);  // GrabCut's k-means draws from it: the same mask every run
+    cv::grabCut(small, labels, cv::Rect(), background, foreground, o.iterations,
+                cv::GC_INIT_WITH_MASK);
+  }
   cv::Mat out;
   cv::resize(LargestFilledRegion((labels == cv::GC_FGD) | (labels == cv::GC_PR_FGD)), out,
              bgr.size(), 0, 0, cv::INTER_LINEAR);

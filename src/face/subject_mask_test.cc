@@ -41,7 +41,12 @@ TEST(SubjectMask, OutlineFromSparsePoints) {
     points.emplace_back(x + jitter(rng), y + jitter(rng));
   }
   for (int i = 0; i < 60; ++i) points.emplace_back(ux(rng), uy(rng));  // the room's few
+  // The same mask whatever the thread's generator held, which is left as it was.
+  cv::theRNG() = cv::RNG(99);
   const cv::Mat mask = SubjectMask(image, points, SubjectMaskOptions());
+  EXPECT_EQ(cv::theRNG().state, cv::RNG(99).state);
+  cv::theRNG() = cv::RNG(4242);
+  ASSERT_EQ(cv::countNonZero(mask ^ SubjectMask(image, points, SubjectMaskOptions())), 0);
   ASSERT_FALSE(mask.empty());
   const double inter = cv::countNonZero(mask & truth), uni = cv::countNonZero(mask | truth);
   const double missed =

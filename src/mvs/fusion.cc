@@ -46,9 +46,8 @@ bool NormalsFaceCamera(const View& v) {
       if (!(v.depth(y, x) > 0)) continue;
       const cv::Vec3f& nc = v.normals(y, x);
       const Eigen::Vector3d n(nc[0], nc[1], nc[2]);
-      const Eigen::Matrix3d& k_inv = v.k_inv;
       if (!(std::abs(n.norm() - 1) < 1e-3) ||
-          !(n.dot(k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1)) < 0)) {
+          !(n.dot(v.k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1)) < 0)) {
         return false;
       }
     }

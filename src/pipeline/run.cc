@@ -179,6 +179,7 @@ std::string Applies(const RunContext&) { return ""; }
 
 // PatchMatch sources per reference view for a video's closely spaced keyframes (see RunDepth).
 constexpr int kVideoDepthSources = 6;
+constexpr int kVideoBestK = 3;  // and the best 3 of their costs averaged
 
 // The PatchMatch window of an object capture (no face found): 5 x 5 pixels, every pixel,
 // instead of the 11 x 11 every second pixel smooth skin needs. On the real Buddha photos
@@ -214,8 +215,9 @@ DepthStageOptions CaptureDepthOptions(const RunContext& c, nlohmann::json* recor
     // A video's keyframes lie a few degrees apart: 6 sources reach as far as 4 do in a
     // photo capture (40 keyframes over 180 degrees: the fused error median 0.33 -> 0.28 mm).
     d.patch_match.num_sources = kVideoDepthSources;
-    d.patch_match.best_k = 3;
+    d.patch_match.best_k = kVideoBestK;
     j["sources"] = kVideoDepthSources;
+    j["best_k"] = kVideoBestK;
   }
   if (record) *record = std::move(j);
   return d;

@@ -2,6 +2,8 @@
 
 #include <opencv2/features2d.hpp>
 
+#include "facemvs/core/rng.h"
+
 namespace facemvs::sfm_internal {
 
 std::vector<std::pair<int, int>> MutualRatioMatches(const cv::Mat& a, const cv::Mat& b,
@@ -12,15 +14,14 @@ std::vector<std::pair<int, int>> MutualRatioMatches(const cv::Mat& a, const cv::
   // depend on which pairs the pool thread matched before: the same photos gave 22,259 and
   // 22,265 matches in two runs. Each index is built from one seed; the caller's generator is
   // left as it was.
-  cv::RNG& generator = cv::theRNG();
-  const cv::RNG caller = generator;
   cv::FlannBasedMatcher matcher;
   std::vector<std::vector<cv::DMatch>> ab, ba;
-  generator = cv::RNG(0x5eed);
-  matcher.knnMatch(a, b, ab, 2);
-  generator = cv::RNG(0x5eed);
-  matcher.knnMatch(b, a, ba, 2);
-  generator = caller;
+  {
+    ScopedRngSeed seeded(0x5eed);
+    matcher.knnMatch(a, b, ab, 2);
+    seeded.Reseed(0x5eed);
+    matcher.knnMatch(b, a, ba, 2);
+  }
   const auto passes = [ratio](const std::vector<cv::DMatch>& m) {
     return m.size() == 2 && m[0].distance < ratio * m[1].distance;
   };

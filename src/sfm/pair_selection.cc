@@ -59,7 +59,7 @@ std::vector<ScoredPair> ScoreImagePairs(const std::vector<cv::Mat>& grays,
         std::vector<cv::Point2f> pa, pb;
         for (const auto& [i, j] : matches)
           pa.push_back(points[p.a][i]), pb.push_back(points[p.b][j]);
-        cv::theRNG().state = 0x9e3779b97f4a7c15ULL ^ static_cast<uint64_t>(k);
+        // OpenCV's RANSAC draws from a generator of its own, seeded the same every call.
         std::vector<uchar> inlier;
         const cv::Mat f =
             cv::findFundamentalMat(pa, pb, cv::FM_RANSAC, o.epipolar_px, 0.999, inlier);

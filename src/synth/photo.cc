@@ -9,6 +9,7 @@
 #include "facemvs/core/error.h"
 #include "facemvs/core/exif.h"
 #include "facemvs/core/image_io.h"
+#include "facemvs/core/rng.h"
 #include "noise.h"
 
 namespace facemvs::synth_internal {
@@ -134,8 +135,10 @@ cv::Mat DevelopImage(const SynthOptions& o, cv::Mat image, std::mt19937& rng, De
   // The sensor: shot noise grows with the signal, read noise does not.
   if (o.noise_sigma > 0 || r.shot_noise > 0) {
     cv::Mat gauss(image.size(), image.type());
-    cv::theRNG().state = rng();
-    cv::randn(gauss, cv::Scalar::all(0), cv::Scalar::all(1));
+    {
+      ScopedRngSeed seeded(rng());
+      cv::randn(gauss, cv::Scalar::all(0), cv::Scalar::all(1));
+    }
     cv::Mat signal, variance;
     cv::threshold(image, signal, 0, 0, cv::THRESH_TOZERO);
     // Scalar::all: a bare double on a multi-channel MatExpr is deprecated (OpenCV 16739).
