@@ -16,6 +16,7 @@
 #include "facemvs/core/progress.h"
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/core/subject.h"
+#include "fusion_kernel.h"
 
 namespace facemvs {
 namespace {
@@ -194,12 +195,21 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
     Candidate candidate;
   };
   // A probe of one seed in one other view, its pixel's line prefetched before it is read.
-  struct Probe {
-    uint32_t seed;
-    int x, y;
-    double z;    // the seed's depth in that view
-    bool faces;  // the seed's normal within facing_deg of the direction to that camera
-  };
+  using Probe = internal::FusionProbe;
+  std::vector<internal::FusionView> kernel_views(views.size());
+  for (size_t i = 0; i < views.size(); ++i) {
+    const View& v = views[i];
+    internal::FusionView& k = kernel_views[i];
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) k.kr[3 * r + c] = v.kr(r, c);
+      k.kt[r] = v.kt[r];
+      k.center[r] = v.center[r];
+    }
+    k.cols = v.depth.cols;
+    k.rows = v.depth.rows;
+    k.depth = v.depth[0];
+    k.stride = v.depth.step1();
+  }
   const auto point_of = [](const View& v, int x, int y) {
     const Eigen::Vector3d q =
         std::abs(v.depth(y, x)) * (v.k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1));
@@ -221,6 +231,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
     cv::parallel_for_(cv::Range(0, ref.depth.rows), [&](const cv::Range& range) {
       std::vector<Hit> hits;
       std::vector<Probe> probes;
+      internal::FusionSeeds row_seeds;
       std::vector<size_t> offsets;
       int64_t lookups = 0, skipped = 0;
       for (int y = range.start; y < range.end; ++y) {
@@ -235,6 +246,8 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
           seed.n_unit = seed.n.norm() > 0 ? seed.n.normalized() : Eigen::Vector3d::Zero();
           row.seeds.push_back(seed);
         }
+        row_seeds.Clear();
+        for (const Seed& seed : row.seeds) row_seeds.Add(seed.p.data(), seed.n_unit.data());
         // Once most pixels are merged a row's seeds are sparse, and looking each up in the
         // other views missed the cache every time (most of fusion's time). So view by view:
         // first every seed's pixel there, prefetched, then the tests, by which time the lines
@@ -246,25 +259,12 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
           const bool cull =
               o.skip_turned_away && ref.normals_face_camera && other.normals_face_camera;
           probes.clear();
-          for (size_t si = 0; si < row.seeds.size(); ++si) {
-            const Seed& seed = row.seeds[si];
-            const Eigen::Vector3d to_camera = other.center - seed.p;
-            const double dot = seed.n_unit.dot(to_camera), distance = to_camera.norm();
-            if (cull && dot < cos_cull * distance) {
-              ++skipped;
-              continue;
-            }
-            // The pinhole's last row is (0, 0, 1): the homogeneous pixel's z is the depth.
-            const Eigen::Vector3d q = other.kr * seed.p + other.kt;
-            if (q.z() <= 0) continue;
-            const int ox = static_cast<int>(std::floor(q.x() / q.z()));
-            const int oy = static_cast<int>(std::floor(q.y() / q.z()));
-            if (ox < 0 || oy < 0 || ox >= other.depth.cols || oy >= other.depth.rows) continue;
-            __builtin_prefetch(&other.depth(oy, ox));
-            ++lookups;
-            probes.push_back(
-                {static_cast<uint32_t>(si), ox, oy, q.z(), dot >= cos_facing * distance});
-          }
+          internal::FusionTests tests;
+          tests.cull = cull;
+          tests.cos_cull = cos_cull;
+          tests.cos_facing = cos_facing;
+          skipped += internal::ProjectSeeds(row_seeds, kernel_views[vj], tests, &probes);
+          lookups += static_cast<int64_t>(probes.size());
           // Then depth and reprojection; the pixels that pass have their normals prefetched.
           size_t passed = 0;
           for (const Probe& probe : probes) {
