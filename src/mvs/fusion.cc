@@ -26,8 +26,7 @@ struct View {
   uint32_t index;  // in the dense model's images file, as COLMAP's .vis files count
   Eigen::Matrix3d k, k_inv, r;  // r: cam_from_world rotation
   Eigen::Vector3d t, center;
-  Eigen::Matrix3d kr;  // k r and k t: a world point straight to homogeneous pixels
-  Eigen::Vector3d kt;
+  internal::FusionView projection;  // K R, K t, the centre and the depth map, for the kernel
   // Per pixel: the depth (0: none; negated once the pixel is merged into a point, which keeps
   // the lookups to one array) and the normal in the camera's frame (0 without a normal map).
   cv::Mat_<float> depth;
@@ -72,8 +71,6 @@ View LoadView(const FusionOptions& o, const std::string& dense, const SparseMode
   v.r = image.cam_from_world.rotation.toRotationMatrix();
   v.t = image.cam_from_world.translation;
   v.center = -(v.r.transpose() * v.t);
-  v.kr = v.k * v.r;
-  v.kt = v.k * v.t;
   const cv::Mat depth = ReadDenseMapFile(depth_path);
   const std::string normal_path =
       JoinPath(dense, "stereo/normal_maps/" + image.name + "." + o.depth_type + ".bin");
@@ -98,6 +95,17 @@ View LoadView(const FusionOptions& o, const std::string& dense, const SparseMode
   v.normals = normals.empty() ? cv::Mat_<cv::Vec3f>(depth.size(), cv::Vec3f(0, 0, 0))
                               : cv::Mat_<cv::Vec3f>(normals);
   v.normals_face_camera = NormalsFaceCamera(v);
+  const Eigen::Matrix3d kr = v.k * v.r;
+  const Eigen::Vector3d kt = v.k * v.t;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) v.projection.kr[3 * r + c] = kr(r, c);
+    v.projection.kt[r] = kt[r];
+    v.projection.center[r] = v.center[r];
+  }
+  v.projection.cols = v.depth.cols;
+  v.projection.rows = v.depth.rows;
+  v.projection.depth = v.depth[0];  // the buffer stays put when the View is moved
+  v.projection.stride = v.depth.step1();
   return v;
 }
 
@@ -182,7 +190,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   struct Seed {
     int x;
     int facing;  // views that face the point, itself included, for min_view_share
-    Eigen::Vector3d p, n, n_unit;
+    Eigen::Vector3d p, n;
     size_t begin = 0, end = 0;  // in the row's candidates
   };
   struct Row {
@@ -196,20 +204,6 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
   };
   // A probe of one seed in one other view, its pixel's line prefetched before it is read.
   using Probe = internal::FusionProbe;
-  std::vector<internal::FusionView> kernel_views(views.size());
-  for (size_t i = 0; i < views.size(); ++i) {
-    const View& v = views[i];
-    internal::FusionView& k = kernel_views[i];
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) k.kr[3 * r + c] = v.kr(r, c);
-      k.kt[r] = v.kt[r];
-      k.center[r] = v.center[r];
-    }
-    k.cols = v.depth.cols;
-    k.rows = v.depth.rows;
-    k.depth = v.depth[0];
-    k.stride = v.depth.step1();
-  }
   const auto point_of = [](const View& v, int x, int y) {
     const Eigen::Vector3d q =
         std::abs(v.depth(y, x)) * (v.k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1));
@@ -236,6 +230,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
       int64_t lookups = 0, skipped = 0;
       for (int y = range.start; y < range.end; ++y) {
         Row& row = rows[y];
+        row_seeds.Clear();
         for (int x = 0; x < ref.depth.cols; ++x) {
           if (!(ref.depth(y, x) > 0)) continue;  // no depth, or merged already
           Seed seed;
@@ -243,11 +238,11 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
           seed.facing = 1;
           seed.p = point_of(ref, x, y);
           seed.n = normal_of(ref, x, y);
-          seed.n_unit = seed.n.norm() > 0 ? seed.n.normalized() : Eigen::Vector3d::Zero();
+          const Eigen::Vector3d n_unit =
+              seed.n.norm() > 0 ? seed.n.normalized() : Eigen::Vector3d::Zero();
           row.seeds.push_back(seed);
+          row_seeds.Add(seed.p.data(), n_unit.data());
         }
-        row_seeds.Clear();
-        for (const Seed& seed : row.seeds) row_seeds.Add(seed.p.data(), seed.n_unit.data());
         // Once most pixels are merged a row's seeds are sparse, and looking each up in the
         // other views missed the cache every time (most of fusion's time). So view by view:
         // first every seed's pixel there, prefetched, then the tests, by which time the lines
@@ -263,7 +258,7 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
           tests.cull = cull;
           tests.cos_cull = cos_cull;
           tests.cos_facing = cos_facing;
-          skipped += internal::ProjectSeeds(row_seeds, kernel_views[vj], tests, &probes);
+          skipped += internal::ProjectSeeds(row_seeds, other.projection, tests, &probes);
           lookups += static_cast<int64_t>(probes.size());
           // Then depth and reprojection; the pixels that pass have their normals prefetched.
           size_t passed = 0;
