@@ -3,7 +3,9 @@
 # room: sheen, motion between shots, exposure, defocus, noise, JPEG) at 1600x1200, over 180
 # degrees, no calibration, of the shared scan and of 3DMM identities 1 and 2; each through
 # `run` by its default route (cameras from the photos), then `eval` of the recovered cameras
-# and of the fused cloud against the truth (camera centres aligned, then ICP). One line per
+# and of the fused cloud against the truth (camera centres aligned, then ICP); the cameras the
+# dense stages refine on the face are also measured against each shot's camera relative to the
+# subject (synth's truth/sparse_subject: the subject moves between shots). One line per
 # capture, with the floors: 10 views <= 0.2 degrees, <= 0.3 mm, recall at 1 mm >= 0.85;
 # 24 views <= 0.1 degrees, <= 0.15 mm.
 # usage: scripts/bench_realistic.sh [--views N] [--cases scan,1,2] [--scan-seed S]
@@ -44,7 +46,8 @@ for c in "${case_list[@]}"; do
     exit 2
   fi
   cap=$work/${c}_${views}_cap ws=$work/${c}_${views}_ws
-  if [ ! -d "$cap/images" ]; then
+  if [ ! -d "$cap/truth/sparse_subject" ]; then
+    rm -rf "$cap"
     "$facemvs" synth "${subject[@]}" --seed "$seed" --views "$views" --size 1600x1200 \
       --calibration-views 0 --realistic --out "$cap" > "$cap.log" 2>&1
   fi
@@ -60,19 +63,28 @@ for c in "${case_list[@]}"; do
   "$facemvs" eval --reference "$cap/truth/mesh.obj" --target "$ws/fused.ply" --cameras "$cap/sparse" \
     --estimated-cameras "$ws/sparse" --align cameras+icp --out "$ws/bench_eval.json" \
     > /dev/null 2>"$ws.eval.log"
-  /usr/bin/env python3 - "$ws/bench_eval.json" "$name" "$views" "$seconds" <<'EOF'
+  # The subject moves between shots: the cameras the dense stages use (refined on the face,
+  # dense/sparse) against each shot's camera relative to the subject.
+  "$facemvs" eval --reference "$cap/truth/mesh.obj" --target "$ws/fused.ply" \
+    --cameras "$cap/truth/sparse_subject" --estimated-cameras "$ws/dense/sparse" --align cameras \
+    --out "$ws/bench_eval_subject.json" > /dev/null 2>>"$ws.eval.log"
+  /usr/bin/env python3 - "$ws/bench_eval.json" "$ws/bench_eval_subject.json" "$name" "$views" \
+    "$seconds" <<'EOF'
 import json, sys
-path, name, views, seconds = sys.argv[1:]
+path, subject_path, name, views, seconds = sys.argv[1:]
 views = int(views)
 report = json.load(open(path))
 cameras, geometry = report["cameras"], report["geometry"]
+refined = json.load(open(subject_path))["cameras"]
 rotation_floor, accuracy_floor = (0.1, 0.15) if views >= 24 else (0.2, 0.3)
 rotation, accuracy = cameras["rotation_median_deg"], geometry["accuracy_median_mm"]
+on_face = refined["rotation_median_deg"]
 recall = geometry["recall_1mm"]
-checks = [cameras["matched"] == views, rotation <= rotation_floor, accuracy <= accuracy_floor,
-          recall >= 0.85]
+checks = [cameras["matched"] == views, rotation <= rotation_floor, on_face <= rotation_floor,
+          accuracy <= accuracy_floor, recall >= 0.85]
 print(f"{name}, {views} views: {cameras['matched']}/{views} registered, rotation median "
-      f"{rotation:.3f} deg (floor {rotation_floor}), fused accuracy median {accuracy:.3f} mm "
+      f"{rotation:.3f} deg against the room, {on_face:.3f} refined against the moving subject "
+      f"(floor {rotation_floor}), fused accuracy median {accuracy:.3f} mm "
       f"(floor {accuracy_floor}), recall at 1 mm {recall:.3f} (floor 0.85); run {float(seconds):.0f} s; "
       f"{'meets the floors' if all(checks) else 'BELOW a floor'}", flush=True)
 EOF

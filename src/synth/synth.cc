@@ -426,7 +426,8 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
   o.Check();
   const auto start = std::chrono::steady_clock::now();
   StagingDir out(o.out_dir);
-  for (const char* dir : {"images", "sparse", "truth", "truth/depth_maps", "truth/masks"}) {
+  for (const char* dir :
+       {"images", "sparse", "truth", "truth/depth_maps", "truth/masks", "truth/sparse_subject"}) {
     CreateDirs(out.Path(dir));
   }
   const bool has_face_region = !subject.face_region.empty();
@@ -449,6 +450,8 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
     if (shaded && realism.environment) shared_caster = std::make_unique<RayCaster>(subject.mesh);
   }
   nlohmann::json shots = nlohmann::json::array();
+  // The cameras as the moving subject saw them: the frame of the truth mesh and depth maps.
+  SparseModel subject_cameras = model;
   Progress progress("synth views", model.images.size());
   for (const auto& [id, image] : model.images) {
     std::mt19937 rng(o.seed * 7919u + static_cast<uint32_t>(id));
@@ -456,6 +459,7 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
     const Rigid3d world_from_subject =
         synth_internal::SubjectMotion(o, camera, subject.head_center, rng);
     const Rigid3d cam_from_subject = image.cam_from_world * world_from_subject;
+    subject_cameras.images.at(id).cam_from_world = cam_from_subject;
     std::unique_ptr<Renderer> own_renderer;
     std::unique_ptr<RayCaster> own_caster;
     std::vector<double> weights;
@@ -511,6 +515,7 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
   }
   progress.Finish();
   WriteSparseModelText(model, out.Path("sparse"));
+  WriteSparseModelText(subject_cameras, out.Path("truth/sparse_subject"));
 
   TriangleMesh truth_mesh = subject.mesh;
   if (truth_mesh.HasTexture() && truth_mesh.texture_name.empty()) truth_mesh.texture_name = "mesh.png";
@@ -548,6 +553,9 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
   truth["depth_maps"] =
       "depth_maps/NAME.geometric.bin (COLMAP dense format, z in metres, 0 = none)";
   truth["masks"] = "masks/NAME.png (subject coverage)";
+  truth["sparse_subject"] =
+      "sparse_subject/ (each shot's camera relative to the subject as it stood then; equal to "
+      "../sparse unless the subject moves)";
   if (!shots.empty()) truth["shots"] = shots;
   if (has_face_region) truth["face_masks"] = "face_masks/NAME.png (model face region)";
   WriteFileAtomic(out.Path("truth/truth.json"), truth.dump(2) + "\n");

@@ -36,6 +36,16 @@ SynthOptions SmallOptions(const std::string& out) {
   return o;
 }
 
+// Realistic photos before a plain background, no chessboard.
+SynthOptions RealisticSmallOptions(const std::string& out, int views) {
+  SynthOptions o = SmallOptions(out);
+  o.views = views;
+  o.calibration_views = 0;
+  o.MakeRealistic();
+  o.background = SynthBackground::kPlain;
+  return o;
+}
+
 TEST(Synth, BuiltinCaptureIsCompleteAndDeterministic) {
   const SynthSubject subject = MakeBuiltinSubject();
   const std::string a = TempDir("a"), b = TempDir("b"), c = TempDir("c");
@@ -76,11 +86,7 @@ TEST(Synth, BuiltinCaptureIsCompleteAndDeterministic) {
 // equivalent): within 1 % of the true focal length.
 TEST(Synth, RealisticPhotosRecordTheirLensInExif) {
   const std::string dir = TempDir("exif");
-  SynthOptions o = SmallOptions(dir);
-  o.views = 2;
-  o.calibration_views = 0;
-  o.MakeRealistic();
-  o.background = SynthBackground::kPlain;
+  SynthOptions o = RealisticSmallOptions(dir, 2);
   RunSynth(o, MakeBuiltinSubject());
   const SparseModel model = ReadSparseModelText(JoinPath(dir, "sparse"));
   const double fx = model.cameras.begin()->second.params[0];
@@ -97,34 +103,23 @@ TEST(Synth, RealisticPhotosRecordTheirLensInExif) {
   EXPECT_FALSE(ReadExifFocal(JoinPath(o.out_dir, "images/view_000.jpg")).Known());
 }
 
-TEST(Synth, TrueDepthMatchesTheTruthMeshAlongRays) {
-  const std::string out = TempDir("depth");
-  SynthOptions o = SmallOptions(out);
-  o.k1 = -0.1;
-  o.calibration_views = 0;
-  RunSynth(o, MakeBuiltinSubject());
-  const SparseModel model = ReadSparseModelText(JoinPath(out, "sparse"));
+// At the true vertices' projections (bilinear, pixel centres at +0.5, where all four pixels
+// have depth) through `image`'s camera: how far the capture's depth map is from the vertex
+// depth, sorted; vertices more than 5 mm off are taken as hidden from the view.
+std::vector<double> DepthErrorsAtVertices(const std::string& out, const SparseModel& model,
+                                          const Image& image) {
   const TriangleMesh mesh = ReadObjFile(JoinPath(out, "truth/mesh.obj"));
-  const Image& image = model.images.at(3);
   const Camera& camera = model.CameraOf(image);
   const cv::Mat depth =
       ReadDenseMapFile(JoinPath(out, "truth/depth_maps/" + image.name + ".geometric.bin"));
-  const cv::Mat mask = ReadGrayImage(JoinPath(out, "truth/masks/" + image.name));
-  ASSERT_EQ(depth.size(), cv::Size(320, 240));
-  EXPECT_GT(cv::countNonZero(mask), 5000);
-  // Back-projected depths lie on the mesh: at the true vertices' projections the depth map
-  // equals the vertex depth (for vertices not hidden).
-  int checked = 0;
-  double worst = 0;
   std::vector<double> errors;
   for (size_t v = 0; v < mesh.vertices.size(); v += 37) {
     const Eigen::Vector3d pc = image.cam_from_world * mesh.vertices[v].cast<double>();
     if (pc.z() <= 0) continue;
     const Eigen::Vector2d px = camera.Project(pc);
-    // Bilinear lookup at the projection (pixel centres at +0.5) where all four are valid.
     const double fx = px.x() - 0.5, fy = px.y() - 0.5;
     const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
-    if (x < 0 || y < 0 || x >= 319 || y >= 239) continue;
+    if (x < 0 || y < 0 || x >= depth.cols - 1 || y >= depth.rows - 1) continue;
     const float d00 = depth.at<float>(y, x), d01 = depth.at<float>(y, x + 1);
     const float d10 = depth.at<float>(y + 1, x), d11 = depth.at<float>(y + 1, x + 1);
     if (std::min({d00, d01, d10, d11}) <= 0) continue;
@@ -132,17 +127,68 @@ TEST(Synth, TrueDepthMatchesTheTruthMeshAlongRays) {
     const double d = (1 - ay) * ((1 - ax) * d00 + ax * d01) + ay * ((1 - ax) * d10 + ax * d11);
     if (std::abs(d - pc.z()) > 0.005) continue;  // hidden from this view, or at an edge
     errors.push_back(std::abs(d - pc.z()));
-    ++checked;
   }
   std::sort(errors.begin(), errors.end());
-  worst = errors[errors.size() * 95 / 100];
-  std::printf("depth check: %d vertices, median %.2e m, 95%% %.2e m, max %.2e m\n", checked,
-              errors[errors.size() / 2], worst, errors.back());
-  EXPECT_GT(checked, 200);
+  return errors;
+}
+
+TEST(Synth, TrueDepthMatchesTheTruthMeshAlongRays) {
+  const std::string out = TempDir("depth");
+  SynthOptions o = SmallOptions(out);
+  o.k1 = -0.1;
+  o.calibration_views = 0;
+  RunSynth(o, MakeBuiltinSubject());
+  const SparseModel model = ReadSparseModelText(JoinPath(out, "sparse"));
+  const Image& image = model.images.at(3);
+  const cv::Mat mask = ReadGrayImage(JoinPath(out, "truth/masks/" + image.name));
+  EXPECT_EQ(mask.size(), cv::Size(320, 240));
+  EXPECT_GT(cv::countNonZero(mask), 5000);
+  const std::vector<double> errors = DepthErrorsAtVertices(out, model, image);
+  ASSERT_GT(errors.size(), 200u);
+  const double worst = errors[errors.size() * 95 / 100];
+  std::printf("depth check: %zu vertices, median %.2e m, 95%% %.2e m, max %.2e m\n",
+              errors.size(), errors[errors.size() / 2], worst, errors.back());
   // A half-pixel convention error would give a median of about 0.5 mm here; bilinear
   // interpolation over the curved surface alone gives tens of micrometres.
   EXPECT_LT(errors[errors.size() / 2], 1e-4);
   EXPECT_LT(worst, 1e-3);  // 95 % within 1 mm (the rest at occluding edges)
+}
+
+// The subject moves between realistic shots: truth/sparse_subject holds each shot's camera
+// relative to the subject as it stood, which is the frame the truth depth maps and mesh share;
+// the room's cameras (sparse) are off by the recorded motion.
+TEST(Synth, MovingSubjectsCamerasAreTheDepthMapsFrame) {
+  const std::string out = TempDir("moving");
+  SynthOptions o = RealisticSmallOptions(out, 3);
+  o.realism.expression_jitter = 0;  // the truth mesh is then each shot's surface
+  RunSynth(o, MakeBuiltinSubject());
+  const SparseModel room = ReadSparseModelText(JoinPath(out, "sparse"));
+  const SparseModel subject = ReadSparseModelText(JoinPath(out, "truth/sparse_subject"));
+  const nlohmann::json truth =
+      nlohmann::json::parse(ReadFileToString(JoinPath(out, "truth/truth.json")));
+  ASSERT_EQ(subject.images.size(), room.images.size());
+  ASSERT_EQ(truth["shots"].size(), room.images.size());
+  size_t shot = 0;
+  for (const auto& [id, image] : room.images) {
+    const Image& moved = subject.images.at(id);
+    EXPECT_EQ(moved.name, image.name);
+    const double deg =
+        moved.cam_from_world.rotation.angularDistance(image.cam_from_world.rotation) * 180 / M_PI;
+    const double recorded = truth["shots"][shot++]["subject_motion_deg"];
+    EXPECT_GT(recorded, 0.05) << image.name;
+    EXPECT_NEAR(deg, recorded, 1e-6) << image.name;
+    const std::vector<double> through_subject = DepthErrorsAtVertices(out, subject, moved);
+    const std::vector<double> through_room = DepthErrorsAtVertices(out, room, image);
+    ASSERT_GT(through_subject.size(), 200u) << image.name;
+    ASSERT_GT(through_room.size(), 50u) << image.name;
+    const double subject_median = through_subject[through_subject.size() / 2];
+    const double room_median = through_room[through_room.size() / 2];
+    std::printf("%s: moved %.3f deg; depth off the mesh by %.2e m through the subject's "
+                "camera, %.2e m through the room's\n",
+                image.name.c_str(), recorded, subject_median, room_median);
+    EXPECT_LT(subject_median, 1e-4) << image.name;
+    EXPECT_GT(room_median, 3 * subject_median) << image.name;
+  }
 }
 
 TEST(Synth, ChessboardPhotosAreDetectedWhereBoardJsonSays) {
