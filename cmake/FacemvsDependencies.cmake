@@ -13,4 +13,6 @@ if(FACEMVS_BUILD_TESTS)
   find_package(GTest REQUIRED)
 endif()
 find_package(Ceres REQUIRED)
+# Ceres logs through glog; the app quiets it (main.cc).
+find_package(glog REQUIRED CONFIG)
 find_package(OpenMesh REQUIRED CONFIG)

@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 PACKAGES=(
   build-essential cmake ninja-build pkg-config git
-  libopencv-dev libeigen3-dev libceres-dev
+  libopencv-dev libeigen3-dev libceres-dev libgoogle-glog-dev
   colmap
   libdlib-dev libdlib-data
   libcgal-dev libopenmesh-dev

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <functional>
+#include <glog/logging.h>
 #include <opencv2/core/utility.hpp>
 #include <string>
 #include <vector>
@@ -468,7 +469,12 @@ void AddSfm(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--features", o->features,
                   "COLMAP features: sift, affine (DSP-SIFT with affine shapes and guided "
-                  "matching: wide baselines), or auto (SIFT, then affine if photos are left)")
+                  "matching: wide baselines), or auto (SIFT, then affine if photos are left; "
+                  "affine at once where the photos stand far apart, --face-first-step)")
+      ->capture_default_str();
+  cmd->add_option("--two-view-tracks", o->two_view_tracks,
+                  "Mapper: points only two photos see are keep, ignore (COLMAP's default), or "
+                  "auto (kept with affine features or where the photos stand far apart)")
       ->capture_default_str();
   cmd->add_option("--init-min-inliers", o->init_min_num_inliers,
                   "Mapper: inliers of the initial pair")->capture_default_str();
@@ -501,6 +507,10 @@ void AddSfm(CLI::App& app) {
                   "than this (median, degrees), the face-aware recovery runs first and COLMAP "
                   "only if it leaves photos out (0: COLMAP first)")
       ->capture_default_str();
+  cmd->add_flag_callback(
+      "--no-face-focal", [o]() { o->face_focal_when_wide = false; },
+      "Where the photos stand far apart, let COLMAP refine the focal length instead of "
+      "holding the face-aware recovery's");
   cmd->add_flag_callback(
       "--no-exif-focal", [o]() { o->use_exif_focal = false; },
       "Ignore the focal length the photos' Exif records (COLMAP guesses; the face-aware "
@@ -535,6 +545,10 @@ void AddSfm(CLI::App& app) {
             {"colmap_registered", s.colmap_registered},
             {"exif_focal_35mm", s.exif_focal_35mm},
             {"face_step_deg", s.face_step_deg},
+            {"two_view_tracks", o->two_view_tracks},
+            {"two_view_tracks_kept", s.two_view_tracks},
+            {"face_focal_when_wide", o->face_focal_when_wide},
+            {"focal_from_face", s.focal_from_face},
             {"expression_change", o->face.expression_change},
             {"min_expression_gain", o->face.min_expression_gain},
             {"face_expression_gain", s.face.expression_gain},
@@ -1171,6 +1185,10 @@ int Main(int argc, char** argv) {
                                         FACEMVS_GIT_COMMIT + ")");
   app.parse_complete_callback([&]() {
     SetLogLevel(verbose ? LogLevel::kDebug : quiet ? LogLevel::kWarning : LogLevel::kInfo);
+    // Ceres's warnings (a step Levenberg-Marquardt retries) are not the user's to act on.
+    FLAGS_logtostderr = true;
+    FLAGS_minloglevel = verbose ? google::GLOG_INFO : google::GLOG_ERROR;
+    if (!google::IsGoogleLoggingInitialized()) google::InitGoogleLogging("facemvs");
   });
   AddCalibrate(app);
   AddSfm(app);

@@ -410,6 +410,8 @@ std::string RunCameras(RunContext& c) {
                                     {"face_rejected", r.face_rejected},
                                     {"exif_focal_35mm", r.exif_focal_35mm},
                                     {"face_step_deg", r.face_step_deg},
+                                    {"two_view_tracks", r.two_view_tracks},
+                                    {"focal_from_face", r.focal_from_face},
                                     {"face_expression_gain", r.face.expression_gain},
                                     {"face_expression_kept", r.face.expression_kept},
                                     {"face_landmarks_only", r.face.landmarks_only},

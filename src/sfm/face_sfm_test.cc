@@ -208,9 +208,10 @@ TEST(FaceSfm, RealisticTwentyFourViews) {
 // 10 realistic photos of the scan (seed 5) by the default route: the faces stand 16 degrees
 // apart, so the face-aware recovery runs first. It registers all 10, but four turned views
 // only by their landmarks (their features place none of them): 0.63 degrees (median) when
-// that was kept. COLMAP then runs too, with SIFT and then affine features, and its poses of
-// all 10 are kept: 0.163, 0.164 and 0.308 degrees in three runs (COLMAP's threads make its
-// model vary), so the floor is what this route must beat, not must-show 1's 0.2.
+// that was kept. COLMAP then runs too (with affine features at once: SIFT's found no initial
+// pair), and its poses of all 10 are kept. With COLMAP's focal length free and two-view tracks
+// ignored: 0.163-0.404 degrees over six runs (its focal length 2-3 % short, the ends of the arc
+// turned most). With the face's focal length held and two-view tracks kept: 0.045.
 TEST(FaceSfm, RealisticScanTenViewsByLandmarksAlone) {
   ASSERT_TRUE(FileExists(ModelPath())) << "the shipped model is missing: " << ModelPath();
   if (!FileExists(ScanPath())) GTEST_SKIP() << "shared scan not found at " << ScanPath();
@@ -227,8 +228,11 @@ TEST(FaceSfm, RealisticScanTenViewsByLandmarksAlone) {
   EXPECT_FALSE(s.face.landmarks_only.empty());
   EXPECT_TRUE(s.colmap_skipped.empty());
   EXPECT_EQ(s.method, "colmap");
-  EXPECT_LE(errors[5], 0.4);
-  EXPECT_LE(errors[9], 1.0);
+  EXPECT_TRUE(s.focal_from_face);
+  EXPECT_TRUE(s.two_view_tracks);
+  EXPECT_EQ(s.features, "affine");
+  EXPECT_LE(errors[5], 0.2);
+  EXPECT_LE(errors[9], 0.5);
   if (!HasFailure()) fs::remove_all(dir);
 }
 

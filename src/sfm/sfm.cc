@@ -257,6 +257,9 @@ void SfmOptions::Check() const {
   if (!(sift_peak_threshold > 0) || !(affine_peak_threshold > 0)) {
     ThrowError("The SIFT peak thresholds must be positive.");
   }
+  if (two_view_tracks != "auto" && two_view_tracks != "keep" && two_view_tracks != "ignore") {
+    ThrowError("--two-view-tracks must be auto, keep or ignore (got '", two_view_tracks, "').");
+  }
   if (features != "auto" && features != "sift" && features != "affine") {
     ThrowError("--features must be auto, sift or affine (got '", features, "').");
   }
@@ -486,6 +489,20 @@ SfmSummary RunSfm(const SfmOptions& o) {
   // Selected once: the affine features' run matches the same pairs.
   std::string match_list;
   int pairs_selected = 0;
+  // Where the photos stand far apart, COLMAP's bundle adjustment lets the focal length drift
+  // with the radial distortion: 10 realistic photos of the scan 18 degrees apart, Exif's
+  // 48 mm (1 % long) or the face's focal length as the start, it ended 2.0-2.4 % short with
+  // k1 -0.01 (truth 0), the views at the ends of the arc turned 0.4-0.5 degrees. The face-aware
+  // recovery's focal length, which the 3D landmarks' metric shape holds (that capture: 0.1 %
+  // long), is then held fixed: the same matches gave k1 -0.002 and a rotation median of
+  // 0.09 degrees. Set, when so, before COLMAP first runs.
+  double face_focal_px = 0;
+  // The faces put neighbouring photos further apart than face_first_min_step_deg.
+  bool photos_far_apart = false;
+  const auto keeps_two_view = [&](bool affine) {
+    return o.two_view_tracks == "keep" ||
+           (o.two_view_tracks == "auto" && (affine || photos_far_apart));
+  };
   const auto run_colmap = [&](bool affine) -> SparseModel {
     const std::string feature_images = PrepareFeatureImages(o, photos, images, work, &summary);
     const std::string database = JoinPath(work, "database.db");
@@ -541,7 +558,10 @@ SfmSummary RunSfm(const SfmOptions& o) {
     }
     // COLMAP takes given parameters as a prior focal length; per size, since it is in pixels.
     const auto with_exif = [&](std::vector<std::string> args, const std::pair<int, int>& wh) {
-      if (exif.Known()) {
+      if (face_focal_px > 0) {
+        args.insert(args.end(), {"--ImageReader.camera_params",
+                                 Join({face_focal_px, wh.first / 2.0, wh.second / 2.0, 0.0})});
+      } else if (exif.Known()) {
         args.insert(args.end(),
                     {"--ImageReader.camera_params", Join({exif.FocalPixels(wh.first, wh.second),
                                                           wh.first / 2.0, wh.second / 2.0, 0.0})});
@@ -628,6 +648,11 @@ SfmSummary RunSfm(const SfmOptions& o) {
                                        std::to_string(o.min_focal_ratio),
                                        "--Mapper.max_focal_length_ratio",
                                        std::to_string(o.max_focal_ratio)};
+    mapper.insert(mapper.end(),
+                  {"--Mapper.tri_ignore_two_view_tracks", keeps_two_view(affine) ? "0" : "1"});
+    if (!calibrated && face_focal_px > 0) {
+      mapper.insert(mapper.end(), {"--Mapper.ba_refine_focal_length", "0"});
+    }
     if (calibrated) {
       mapper.insert(mapper.end(),
                     {"--Mapper.ba_refine_focal_length", "0", "--Mapper.ba_refine_principal_point",
@@ -703,6 +728,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
   if (o.init == "auto" && face_possible && o.face_first_min_step_deg > 0) {
     summary.face_step_deg = MedianFaceStepDeg(screen, o.face.model_path);
     const bool wide = summary.face_step_deg > o.face_first_min_step_deg;
+    photos_far_apart = wide;
     if (summary.face_step_deg > 0) {
       LogInfo("sfm: the faces put neighbouring photos ", std::round(summary.face_step_deg),
               " degrees apart (median)",
@@ -730,11 +756,25 @@ SfmSummary RunSfm(const SfmOptions& o) {
                 landmarks_only.size() > 1 ? ", ..." : "",
                 ") only by their landmarks, which their features could not confirm; COLMAP next");
       }
+      // Of at least half the photos, some placed by their features (10 realistic photos of the
+      // scan, seed 6: 8 placed, 0.3 % short; COLMAP's own 1.0 % short, 0.22 -> 0.11 degrees).
+      if (summary.colmap_skipped.empty() && !calibrated && o.face_focal_when_wide &&
+          size_groups.size() == 1 && 2 * recovered.images.size() >= photos.size() &&
+          !summary.face.from_features.empty() && summary.face.focal_px > 0) {
+        face_focal_px = summary.face.focal_px;
+        LogInfo("sfm: COLMAP holds the face-aware recovery's focal length (",
+                std::round(face_focal_px), " px): from photos this far apart it would drift");
+      }
     }
   }
   const bool colmap_ran = o.init != "landmarks" && summary.colmap_skipped.empty();
   if (colmap_ran) {
-    const bool affine_first = o.features == "affine";
+    // SIFT's mapper registers nothing with the photos this far apart (see
+    // face_first_min_step_deg): 10 realistic photos of the scan spent 110 s finding so.
+    const bool affine_first = o.features == "affine" || (o.features == "auto" && photos_far_apart);
+    if (affine_first && o.features == "auto") {
+      LogInfo("sfm: COLMAP with affine-adapted DSP-SIFT, the photos standing far apart");
+    }
     try {
       best = run_colmap(affine_first);
       summary.features = affine_first ? "affine" : "sift";
@@ -835,6 +875,9 @@ SfmSummary RunSfm(const SfmOptions& o) {
     if (!registered.count(name)) summary.unregistered.push_back(name);
   }
   summary.registered = static_cast<int>(best.images.size());
+  summary.two_view_tracks =
+      summary.method == "colmap" && keeps_two_view(summary.features == "affine");
+  summary.focal_from_face = summary.method == "colmap" && face_focal_px > 0;
   double error = 0, track = 0;
   for (const auto& [id, p] : best.points3D) {
     error += p.error;

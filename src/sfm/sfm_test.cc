@@ -267,6 +267,10 @@ TEST(Sfm, ClearErrors) {
   s.colmap = "/nonexistent/colmap";
   ExpectErrorContaining([&] { RunSfm(s); }, "not on PATH");
   s.colmap = "colmap";
+  // An unknown choice of an option.
+  s.two_view_tracks = "sometimes";
+  ExpectErrorContaining([&] { RunSfm(s); }, "--two-view-tracks must be auto, keep or ignore");
+  s.two_view_tracks = "auto";
   // A calibration for another image size.
   s.camera_json = (c.dir / "camera.json").string();
   fs::create_directories(dir / "mixed");

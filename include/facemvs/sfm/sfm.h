@@ -58,12 +58,20 @@ struct SfmOptions {
   // COLMAP's features: "sift", "affine" (affine-adapted regions with domain-size pooled
   // descriptors, Dong & Soatto, "Domain-Size Pooling in Local Descriptors: DSP-SIFT", CVPR
   // 2015, matched again under each pair's two-view geometry), or "auto": SIFT, then affine
-  // when SIFT leaves photos unregistered. Affine features survive 20-degree steps round a
-  // face (10 realistic renders 18 degrees apart: none registered with SIFT, all with them,
-  // rotation median 0.15 degrees) but locate less precisely on close views (24 views of the
-  // scan: 0.14 degrees against 0.05) and cost three times as long.
+  // when SIFT leaves photos unregistered; affine at once where the faces put neighbouring
+  // photos further apart than face_first_min_step_deg. Affine features survive 20-degree
+  // steps round a face (10 realistic renders 18 degrees apart: none registered with SIFT,
+  // all with them, rotation median 0.15 degrees) but locate less precisely on close views
+  // (24 views of the scan: 0.14 degrees against 0.05) and cost three times as long.
   std::string features = "auto";
   double affine_peak_threshold = 0.002;
+  // Whether COLMAP's mapper triangulates points only two photos see ("keep", "ignore", or
+  // "auto": kept with affine features or where the faces put neighbouring photos further
+  // apart than face_first_min_step_deg). COLMAP ignores them, but 20 degrees apart most points
+  // are seen twice: 10 realistic photos of the scan, the same matches, 2,772 -> 11,640 points,
+  // focal length 2.8 -> 1.8 % short and rotation median 0.38 -> 0.11 degrees; at 24 views the
+  // same cameras with the mapper 1.5x as long.
+  std::string two_view_tracks = "auto";
   // Gaussian blur (pixels) of the copies SIFT sees; the photos themselves stay as they are.
   // -1: automatic, 1 px when the estimated noise exceeds feature_noise_threshold (a blur of
   // 1 px on 2/255 noise cut the scan capture's rotation error from 0.34 to 0.10 degrees).
@@ -95,6 +103,9 @@ struct SfmOptions {
   // it registered none of 10 real hand-held photos of a face nor of 10 realistic renders, and
   // spent 90 s finding so. 0: COLMAP always first.
   double face_first_min_step_deg = 12;
+  // Where the face-aware recovery runs first (above) and registers at least half the photos,
+  // some by their features, COLMAP's runs take its focal length and hold it fixed (sfm.cc).
+  bool face_focal_when_wide = true;
   void Check() const;
 };
 
@@ -129,6 +140,8 @@ struct SfmSummary {
   // The median step between neighbouring photos by their faces' landmarks (0: not measured),
   // and why COLMAP was not run ("" when it was).
   double face_step_deg = 0;
+  bool two_view_tracks = false;  // the kept COLMAP run's mapper triangulated them
+  bool focal_from_face = false;  // COLMAP ran with the face-aware recovery's focal, fixed
   std::string colmap_skipped;
   std::map<std::string, std::string> source;
   // The photos' Exif focal length used as the start (0: none; a note says why, e.g. "2 of
