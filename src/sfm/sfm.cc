@@ -490,9 +490,9 @@ SfmSummary RunSfm(const SfmOptions& o) {
   std::string match_list;
   int pairs_selected = 0;
   // Where the photos stand far apart, COLMAP's bundle adjustment lets the focal length drift
-  // with the radial distortion: 10 realistic photos of the scan 18 degrees apart, Exif's
-  // 48 mm (1 % long) or the face's focal length as the start, it ended 2.0-2.4 % short with
-  // k1 -0.01 (truth 0), the views at the ends of the arc turned 0.4-0.5 degrees. The face-aware
+  // with the radial distortion: 10 realistic photos of the scan 20 degrees apart, Exif's
+  // 48 mm (1 % long) or the face's focal length as the start, it ended 2.0-2.8 % short with
+  // k1 -0.01 to -0.02 (truth 0), the ends of the arc turned 0.4-0.6 degrees. The face-aware
   // recovery's focal length, which the 3D landmarks' metric shape holds (that capture: 0.1 %
   // long), is then held fixed: the same matches gave k1 -0.002 and a rotation median of
   // 0.09 degrees. Set, when so, before COLMAP first runs.
