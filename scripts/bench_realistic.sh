@@ -64,10 +64,10 @@ for c in "${case_list[@]}"; do
     --estimated-cameras "$ws/sparse" --align cameras+icp --out "$ws/bench_eval.json" \
     > /dev/null 2>"$ws.eval.log"
   # The subject moves between shots: the cameras the dense stages use (refined on the face,
-  # dense/sparse) against each shot's camera relative to the subject.
-  "$facemvs" eval --reference "$cap/truth/mesh.obj" --target "$ws/fused.ply" \
-    --cameras "$cap/truth/sparse_subject" --estimated-cameras "$ws/dense/sparse" --align cameras \
-    --out "$ws/bench_eval_subject.json" > /dev/null 2>>"$ws.eval.log"
+  # dense/sparse) against each shot's camera relative to the subject; cameras only, the fused
+  # cloud was measured above.
+  "$facemvs" eval --cameras "$cap/truth/sparse_subject" --estimated-cameras "$ws/dense/sparse" \
+    --align cameras --out "$ws/bench_eval_subject.json" > /dev/null 2>>"$ws.eval.log"
   /usr/bin/env python3 - "$ws/bench_eval.json" "$ws/bench_eval_subject.json" "$name" "$views" \
     "$seconds" <<'EOF'
 import json, sys
