@@ -139,6 +139,10 @@ void AddSynth(CLI::App& app) {
   cmd->add_option("--exposure-jitter", o->exposure_jitter, "Per-view gain in 1 +- jitter")
       ->capture_default_str();
   cmd->add_option("--blur", o->blur_sigma, "Gaussian blur sigma, pixels")->capture_default_str();
+  cmd->add_option("--supersample", o->supersample,
+                  "Samples per pixel along each side, averaged as a sensor pixel integrates "
+                  "(1: the pixel centre; the truth is sampled at the centres either way)")
+      ->capture_default_str();
   cmd->add_option("--background", *background, "plain or clutter")->capture_default_str();
   cmd->add_option("--seed", o->seed, "Random seed (captures are deterministic per seed)")
       ->capture_default_str();

@@ -191,7 +191,7 @@ cv::Mat FaceMaskInRegion(const cv::Mat& bgr, const cv::Mat& region, double face_
 
 void SubjectMaskOptions::Check() const {
   if (max_size < 64 || iterations < 1 || !(density_cell > 0) || !(density_fraction > 0) ||
-      !(band > 0) || !(splat_spacings > 0)) {
+      !(band > 0) || !(splat_spacings > 0) || !(close_spacings > 0)) {
     ThrowError("Subject mask options must be positive (max size at least 64).");
   }
 }
@@ -268,10 +268,14 @@ cv::Mat SubjectMask(const cv::Mat& bgr, const std::vector<Eigen::Vector2d>& subj
   }
   const double spacing =
       std::sqrt(cv::countNonZero(dense) / std::max(1.0, static_cast<double>(in_dense)));
-  const int radius = std::max(2, static_cast<int>(std::lround(o.splat_spacings * spacing)));
+  // Small discs, their gaps closed as if wide: a disc reaching past the outline hands GrabCut
+  // background as probable subject, and it kept pale panels beside the Buddha's profile
+  // (00062: 2.9 % of its mask).
+  const int splat = std::max(2, static_cast<int>(std::lround(o.splat_spacings * spacing)));
+  const int radius = std::max(splat, static_cast<int>(std::lround(o.close_spacings * spacing)));
   cv::Mat distance;
   cv::distanceTransform(hits, distance, cv::DIST_L2, 3);
-  cv::Mat splats = distance < radius;
+  cv::Mat splats = distance < splat;
   const cv::Mat round =
       cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * radius + 1, 2 * radius + 1});
   cv::morphologyEx(splats, splats, cv::MORPH_CLOSE, round);

@@ -55,10 +55,12 @@ TEST(SubjectMask, OutlineFromSparsePoints) {
       cv::countNonZero(mask & ~truth) / static_cast<double>(cv::countNonZero(truth));
   std::printf("subject mask: IoU %.3f, %.1f %% of the subject missed, %.1f %% extra\n", inter / uni,
               100 * missed, 100 * extra);
-  // Measured: IoU 0.956, 4.0 % missed (the ear, half of it beyond GrabCut's band), 0.4 % extra.
+  // Measured: IoU 0.955, 4.5 % missed (the ear, half of it beyond GrabCut's band), 0.0 % extra
+  // (discs of 2.5 spacings: 0.956, 4.0 %, 0.4 %; of 1.5, their gaps closed as wide: 0.947,
+  // 5.3 %, 0.0 %).
   EXPECT_GT(inter / uni, 0.94);
   EXPECT_LT(missed, 0.06);
-  EXPECT_LT(extra, 0.02);
+  EXPECT_LT(extra, 0.005);
 }
 
 // A side seen at a grazing angle carries fewer features: the Buddha's neck above its board had

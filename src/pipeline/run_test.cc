@@ -5,10 +5,12 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <opencv2/core.hpp>
 #include <regex>
 
 #include "expect_error.h"
 #include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
 #include "facemvs/synth/synth.h"
 
 namespace facemvs {
@@ -42,21 +44,45 @@ TEST(Run, BuiltinHeadEndToEndAndResume) {
   const double psnr = r["images"]["psnr_mean"].get<double>();
   const double accuracy = r["geometry"]["accuracy_median_mm"].get<double>();
   const double recall = r["geometry"]["recall_1mm"].get<double>();
-  std::printf("built-in head, 18 of 24 views: held-out PSNR %.2f dB (OSMesa %.2f), accuracy "
-              "median %.3f mm, recall %.3f\n",
-              psnr, r["images_osmesa"]["psnr_mean"].get<double>(), accuracy, recall);
+  std::printf("built-in head, 18 of 24 views: held-out PSNR %.2f dB (OSMesa %.2f; covered pixels "
+              "%.2f dB, %.3f covered, SSIM %.3f), accuracy median %.3f mm, recall %.3f\n",
+              psnr, r["images_osmesa"]["psnr_mean"].get<double>(),
+              r["images"]["psnr_covered_mean"].get<double>(),
+              r["images"]["coverage_mean"].get<double>(), r["images"]["ssim_mean"].get<double>(),
+              accuracy, recall);
   EXPECT_EQ(r["images"]["views"].get<int>(), 6);
   // Textured renders of the views no stage saw, over their face masks (3 views) and, where the
   // egg-shaped head shows no face, GrabCut masks from the sparse points (3). The 1-8 % of a mask
   // the mesh misses (its trimmed rim) count as black and dominate the figure (measured: 24.3
   // dB; 41-44 dB on the covered pixels alone). Since the GrabCut masks keep the sparsely
   // featured sides (about 20 % larger, still within 0.2 % of the true silhouette) coverage is
-  // 0.944 and SSIM 0.915 (0.95 and 0.93 before, on smaller masks).
-  EXPECT_GE(psnr, 23.0);
-  EXPECT_GE(r["images_osmesa"]["psnr_mean"].get<double>(), 23.0);
-  EXPECT_GE(r["images"]["psnr_covered_mean"].get<double>(), 40.0);
-  EXPECT_GE(r["images"]["ssim_mean"].get<double>(), 0.9);
-  EXPECT_GE(r["images"]["coverage_mean"].get<double>(), 0.92);
+  // 0.944 and SSIM 0.915 (0.95 and 0.93 before, on smaller masks). Since their discs are 1.5
+  // point spacings: 27.68 dB. Since the photos and the renders integrate their pixels (2 x 2
+  // samples each): 29.14 dB, 0.980 covered, SSIM 0.960, covered pixels 39.05 dB (a pixel
+  // half covered now counts, its missed half black against the photo's background).
+  EXPECT_GE(psnr, 27.0);
+  EXPECT_GE(r["images_osmesa"]["psnr_mean"].get<double>(), 27.0);
+  EXPECT_GE(r["images"]["psnr_covered_mean"].get<double>(), 37.0);
+  EXPECT_GE(r["images"]["ssim_mean"].get<double>(), 0.93);
+  EXPECT_GE(r["images"]["coverage_mean"].get<double>(), 0.95);
+  // The evaluation masks, made without the mesh, hold no background: any that did would count
+  // against the mesh (face masks lie inside the silhouette by design). The GrabCut masks of
+  // view_003, 019 and 023 leave out what no sparse point reaches, the smooth dark side of the
+  // head: measured 66.6, 32.7 and 55.3 % of the true silhouette (not cut to the hull and with
+  // discs of 2.5 spacings: 63.5, 21.5 and 51.3 %), and so flatter the mesh there.
+  for (const std::string name : {"view_003", "view_007", "view_011", "view_015", "view_019",
+                                 "view_023"}) {
+    const cv::Mat mask = ReadGrayImage((dir / "ws/eval/masks" / (name + ".png")).string());
+    const cv::Mat truth = ReadGrayImage((dir / "capture/truth/masks" / (name + ".png")).string());
+    const double extra =
+        cv::countNonZero(mask & ~truth) / std::max(1.0, cv::countNonZero(mask) * 1.0);
+    const double missed =
+        cv::countNonZero(truth & ~mask) / std::max(1.0, cv::countNonZero(truth) * 1.0);
+    std::printf("%s: evaluation mask %.2f %% beyond the true silhouette, %.1f %% of it left out\n",
+                name.c_str(), 100 * extra, 100 * missed);
+    EXPECT_LT(extra, 0.01) << name;
+    EXPECT_LT(missed, 0.7) << name;
+  }
   EXPECT_LE(accuracy, 0.1);
   EXPECT_GE(recall, 0.9);
   // Held-out views stay out of the reconstruction.

@@ -556,8 +556,9 @@ SfmSummary RunSfm(const SfmOptions& o) {
     } else {
       extract.insert(extract.end(), {"--ImageReader.camera_model", "SIMPLE_RADIAL"});
     }
-    // COLMAP takes given parameters as a prior focal length; per size, since it is in pixels.
-    const auto with_exif = [&](std::vector<std::string> args, const std::pair<int, int>& wh) {
+    // COLMAP takes given parameters as a prior focal length (the face's, else Exif's); per size,
+    // since it is in pixels.
+    const auto with_focal = [&](std::vector<std::string> args, const std::pair<int, int>& wh) {
       if (face_focal_px > 0) {
         args.insert(args.end(), {"--ImageReader.camera_params",
                                  Join({face_focal_px, wh.first / 2.0, wh.second / 2.0, 0.0})});
@@ -596,12 +597,12 @@ SfmSummary RunSfm(const SfmOptions& o) {
         std::string text;
         for (const auto& n : sized) text += n + "\n";
         WriteFileAtomic(list, text);
-        std::vector<std::string> group = with_exif(extract, wh);
+        std::vector<std::string> group = with_focal(extract, wh);
         group.insert(group.end(), {"--image_list_path", list});
         run("feature_extractor", group);
       }
     } else {
-      run("feature_extractor", with_exif(extract, size_groups.begin()->first));
+      run("feature_extractor", with_focal(extract, size_groups.begin()->first));
     }
     std::vector<std::string> match = {"--database_path",
                                       database,
@@ -727,14 +728,15 @@ SfmSummary RunSfm(const SfmOptions& o) {
   std::string face_error;
   if (o.init == "auto" && face_possible && o.face_first_min_step_deg > 0) {
     summary.face_step_deg = MedianFaceStepDeg(screen, o.face.model_path);
-    const bool wide = summary.face_step_deg > o.face_first_min_step_deg;
-    photos_far_apart = wide;
+    photos_far_apart = summary.face_step_deg > o.face_first_min_step_deg;
     if (summary.face_step_deg > 0) {
       LogInfo("sfm: the faces put neighbouring photos ", std::round(summary.face_step_deg),
               " degrees apart (median)",
-              wide ? "; COLMAP's mapper needs 10-15, so the face-aware recovery runs first" : "");
+              photos_far_apart
+                  ? "; COLMAP's mapper needs 10-15, so the face-aware recovery runs first"
+                  : "");
     }
-    if (wide) {
+    if (photos_far_apart) {
       recovered_tried = true;
       try {
         recovered = register_faces();

@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "facemvs/core/camera_json.h"
 #include "facemvs/core/dense_io.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
@@ -225,6 +226,7 @@ void SynthOptions::Check() const {
       !(blur_sigma >= 0 && blur_sigma < 50)) {
     ThrowError("--noise and --exposure-jitter must be in [0, 1), --blur in [0, 50).");
   }
+  if (supersample < 1 || supersample > 4) ThrowError("--supersample must be 1 to 4.");
   if (calibration_views < 0 || calibration_views > 100) {
     ThrowError("--calibration-views must be 0 to 100.");
   }
@@ -253,6 +255,7 @@ nlohmann::json SynthOptions::ToJson() const {
           {"noise_sigma", noise_sigma},
           {"exposure_jitter", exposure_jitter},
           {"blur_sigma", blur_sigma},
+          {"supersample", supersample},
           {"background", background == SynthBackground::kPlain ? "plain" : "clutter"},
           {"seed", seed},
           {"calibration_views", calibration_views},
@@ -479,12 +482,19 @@ SynthSummary RunSynth(const SynthOptions& o, const SynthSubject& subject) {
     }
     Renderer& renderer = varied ? *own_renderer : *shared_renderer;
     const RayCaster* caster = varied ? own_caster.get() : shared_caster.get();
+    // The truth at the pixel centres; the photo from the samples over each pixel's area.
     const RenderResult r = renderer.Render(camera, cam_from_subject);
-    cv::Mat color = shaded ? synth_internal::ShadePhoto(o, r, camera, cam_from_subject, caster)
-                           : r.color.clone();
+    const int s = o.supersample;
+    const Camera fine = s == 1 ? camera : ResizeCamera(camera, s * camera.width, s * camera.height);
+    const RenderResult fine_render = s == 1 ? r : renderer.Render(fine, cam_from_subject);
+    cv::Mat color =
+        shaded ? synth_internal::ShadePhoto(o, fine_render, fine, cam_from_subject, caster)
+               : fine_render.color.clone();
     // The room stays where it is: the background follows the camera, not the subject.
-    synth_internal::FillBackground(o, camera, image.cam_from_world, r.mask, subject.head_center,
-                                   &color);
+    synth_internal::FillBackground(o, fine, image.cam_from_world, fine_render.mask,
+                                   subject.head_center, &color);
+    // An exact box mean for an integer factor.
+    if (s > 1) cv::resize(color, color, {camera.width, camera.height}, 0, 0, cv::INTER_AREA);
     const synth_internal::DevelopedPhoto photo = synth_internal::DevelopPhoto(o, color, rng);
     WriteFileAtomic(out.Path("images/" + image.name), photo.bytes);
     WriteDenseMapFile(r.depth, out.Path("truth/depth_maps/" + image.name + ".geometric.bin"));

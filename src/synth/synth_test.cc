@@ -154,6 +154,40 @@ TEST(Synth, TrueDepthMatchesTheTruthMeshAlongRays) {
   EXPECT_LT(worst, 1e-3);  // 95 % within 1 mm (the rest at occluding edges)
 }
 
+// A photo pixel integrates its area: with 2 x 2 samples each pixel is the box mean of the
+// photo rendered at twice the size with one sample per pixel (rounded once instead of per
+// sample: within 1 level), and the outline's pixels lie between the head and the room.
+TEST(Synth, PhotoPixelsAreAreaMeansOfTheirSamples) {
+  const std::string fine_dir = TempDir("area_fine"), area_dir = TempDir("area");
+  SynthOptions o = SmallOptions(fine_dir);
+  o.views = 2;
+  o.calibration_views = 0;
+  o.background = SynthBackground::kClutter;
+  o.width = 2 * 160, o.height = 2 * 120;
+  o.supersample = 1;
+  RunSynth(o, MakeBuiltinSubject());
+  o.out_dir = area_dir;
+  o.width = 160, o.height = 120;
+  o.supersample = 2;
+  RunSynth(o, MakeBuiltinSubject());
+  const SparseModel model = ReadSparseModelText(JoinPath(area_dir, "sparse"));
+  for (const auto& [id, image] : model.images) {
+    const cv::Mat fine = ReadImage(JoinPath(fine_dir, "images/" + image.name));
+    const cv::Mat area = ReadImage(JoinPath(area_dir, "images/" + image.name));
+    cv::Mat fine_mean, diff;
+    cv::resize(fine, fine_mean, area.size(), 0, 0, cv::INTER_AREA);
+    cv::absdiff(fine_mean, area, diff);
+    double worst = 0;
+    cv::minMaxLoc(diff.reshape(1), nullptr, &worst);
+    EXPECT_LE(worst, 1.0) << image.name;
+    // The truth stays at the pixel centres, at the photo's size.
+    const cv::Mat mask = ReadGrayImage(JoinPath(area_dir, "truth/masks/" + image.name));
+    EXPECT_EQ(mask.size(), area.size()) << image.name;
+  }
+  fs::remove_all(fine_dir);
+  fs::remove_all(area_dir);
+}
+
 // The subject moves between realistic shots: truth/sparse_subject holds each shot's camera
 // relative to the subject as it stood, which is the frame the truth depth maps and mesh share;
 // the room's cameras (sparse) are off by the recorded motion.

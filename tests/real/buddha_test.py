@@ -22,25 +22,18 @@ import sys
 import time
 
 SKIP = 77
-# Floors from this set at these settings. Measured 2026-12-24, once `import`'s matching no
-# longer depended on the thread pool (seeded FLANN trees; the sparse points were a different
-# draw in every run before): coverage 0.981, 0.992 and 0.983 per view, PSNR mean 22.56 dB,
-# covered pixels alone 29.18, 25.15 and 27.14 dB, 446,578 fused points. The build before the
-# fix gave 23.50 dB in the same hour with covered-only figures within 0.06 dB (29.12, 25.13,
-# 27.14) and coverage 0.984, 0.997, 0.985: the GrabCut masks, seeded by the projected sparse
-# points, moved with the draw, and each pixel they add beyond the mesh counts as black.
-# Measured 2026-12-23, since `run` gives an object
-# capture a 5 x 5 PatchMatch window and a cost limit of 0.6 (11 x 11 at step 2 and 0.75 before):
-# coverage 0.983, 0.997 and 0.985 per view, PSNR mean 23.43 dB (22.64 before; worst view 22.14,
-# 21.52 before), SSIM 0.858, 446,805 fused points (552,900). Measured 2026-12-21 with the photos
-# and cameras resized by `run` to 800x450 and scored at that size, the held-out masks GrabCut
-# cut to the visual hull of the other views' masks: coverage 0.983, 0.995 and 0.982 per view,
-# PSNR mean 22.67 dB over the subject masks with misses counted, 26.6 dB on the covered pixels,
-# 564,282 fused points. On 2026-12-17, before the visual hull and with an earlier depth stage:
-# coverage 0.938-0.987, 19.43 dB, 373,985 points. The issue's own floor (26 dB with every view)
-# is not met yet and is reported, not asserted.
-MIN_COVERAGE = 0.96
-MIN_PSNR_MEAN = 22.3
+# Floors from this set at these settings. Measured 2026-12-24 with the subject masks' discs of
+# 1.5 point spacings (2.5 before: they handed GrabCut pale background beside the crown and the
+# ear as probable subject) and renders of 2 x 2 samples per pixel: coverage 0.995, 0.999 and
+# 0.995 per view, PSNR mean 25.29 dB, SSIM 0.880, 446,578 fused points (one sample per pixel:
+# 25.10 dB; the wider discs: 22.56 dB, coverage 0.981-0.992). Earlier builds: 23.43 dB
+# (2026-12-23, a 5 x 5 PatchMatch window for objects), 22.67 dB (2026-12-21, masks cut to the
+# visual hull of the other views'), 19.43 dB (2026-12-17). The masks move with the sparse
+# points and each pixel they add beyond the mesh counts as black, so the figures follow the
+# sparse draw, which `import` makes reproducible (seeded FLANN trees). The issue's own floor
+# (26 dB with every 8th of all 67 views held out) is measured on the whole set (README).
+MIN_COVERAGE = 0.98
+MIN_PSNR_MEAN = 24.6
 MIN_FUSED_POINTS = 300000
 
 

@@ -53,7 +53,8 @@ struct SubjectMaskOptions {
   // Dense: above this fraction of the 95th percentile. A side seen at a grazing angle holds a
   // quarter of the points of a frontal one (the Buddha's neck: 0.24); at 0.25 it fell out.
   double density_fraction = 0.1;
-  double splat_spacings = 2.5;      // each point grows to a disc of this many point spacings
+  double splat_spacings = 1.5;      // each point grows to a disc of this many point spacings
+  double close_spacings = 2.5;      // gaps between the discs up to twice this are closed
   double band = 0.04;             // the outline is free within this fraction of the region's size
   void Check() const;
 };

@@ -24,12 +24,10 @@ struct RenderCommandOptions {
   // pixel integrates the light falling on it; 1: one sample at the pixel centre. Point samples
   // make a staircase of the silhouette whose half-covered pixels count as wholly covered or
   // wholly missed against a photo's mixed ones: on the Buddha's held-out views 2 x 2 gave
-  // 24.84 -> 25.21 dB (3 x 3: 25.25) with the same pixels covered. But synth's photos are
-  // point samples themselves, and against them area-sampled renders look blurred (the built-in
-  // head's covered pixels: 41-44 -> 37.6 dB), so 1 stays the default until synth integrates
-  // its pixels too. masks/ marks the pixels at least half covered; depth_maps/ holds the
-  // nearest hit of each such pixel.
-  int supersample = 1;
+  // 24.84 -> 25.21 dB (3 x 3: 25.25) with the same pixels covered. synth's photos integrate
+  // their pixels the same way (SynthOptions::supersample). masks/ marks the pixels at least
+  // half covered; depth_maps/ holds the nearest hit of each such pixel.
+  int supersample = 2;
   void Check() const;
 };
 // Returns the number of views rendered.
