@@ -6,6 +6,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <sstream>
@@ -82,6 +83,17 @@ TEST(Cli, RunKilledAndResumed) {
                           r["geometry"]["accuracy_median_mm"].get<double>());
   };
   const auto clean = figures(dir / "clean");
+  // run.json: each stage once (the mesh stage runs in a process of its own), with a peak memory.
+  const nlohmann::json record =
+      nlohmann::json::parse(ReadFileToString((dir / "clean/run.json").string()));
+  std::map<std::string, int> recorded;
+  for (const auto& stage : record["stages"]) {
+    ++recorded[stage["name"].get<std::string>()];
+    EXPECT_GT(stage["peak_memory_mib"].get<double>(), 1.0) << stage["name"];
+  }
+  for (const char* stage : {"cameras", "depth", "fuse", "mesh", "texture", "render", "eval"}) {
+    EXPECT_EQ(recorded[stage], 1) << stage;
+  }
   // A much longer path than the clean run's: the mesh must not depend on it.
   const fs::path ws = dir / "killed at six moments and resumed each time, ä longer path";
   // Six moments drawn over the uninterrupted run's duration, new ones in every run, so that

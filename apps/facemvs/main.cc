@@ -914,13 +914,17 @@ void AddMesh(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--faces", o->mesh.target_faces, "Decimate to this many faces (0: keep all)")
       ->capture_default_str();
+  // `run` meshes in a process of its own and records the stage itself (hidden: not for users).
+  auto no_record = std::make_shared<bool>(false);
+  cmd->add_flag("--no-record", *no_record, "Do not append to WS/run.json")->group("");
   cmd->callback([=]() {
     StageTimer timer("mesh");
     const MeshSummary s = RunMeshStage(*o);
-    Record(o->workspace, {{"method", o->mesh.method}, {"grid", s.grid},
-                          {"faces", s.faces}, {"holes_filled", s.holes_filled},
-                          {"manifold", s.manifold}},
-           timer);
+    if (!*no_record) {
+      Record(o->workspace, {{"method", o->mesh.method}, {"grid", s.grid}, {"faces", s.faces},
+                            {"holes_filled", s.holes_filled}, {"manifold", s.manifold}},
+             timer);
+    }
     std::printf("mesh: %ld faces, %ld vertices from %ld points (grid %.3g; %ld trimmed, %ld long "
                 "cut, %ld holes filled, %s) in %.1f s -> %s/mesh/mesh.ply\n",
                 static_cast<long>(s.faces), static_cast<long>(s.vertices),

@@ -583,7 +583,10 @@ std::string RunMesh(RunContext& c) {
     ProcessOptions p;
     p.log_path = c.at("logs/mesh.log");
     p.working_directory = c.o.workspace;
-    const int status = RunProcess({c.o.executable, "mesh", "--workspace", "."}, p);
+    // --no-record: the stage's entry in run.json is this process's, with the child's peak
+    // memory (PeakMemoryMiB), once.
+    const int status =
+        RunProcess({c.o.executable, "mesh", "--workspace", ".", "--no-record"}, p);
     if (status != 0) {
       ThrowError("run: the mesh stage failed (exit status ", status, "); see '", p.log_path, "'.");
     }

@@ -8,7 +8,8 @@
 
 namespace facemvs {
 
-// Peak resident memory of this process so far, in MiB.
+// Peak resident memory so far, in MiB: of this process, or of the largest child it waited
+// for (COLMAP, the mesh stage's own process) where that was larger.
 double PeakMemoryMiB();
 // CPU time (user + system) of this process so far, in seconds.
 double ProcessCpuSeconds();
