@@ -750,6 +750,9 @@ void AddDepth(CLI::App& app) {
   cmd->add_flag("!--no-refine-poses", o->refine_poses,
                 "patchmatch: keep the aligned poses (no photometric refinement on the quick "
                 "pass's surface)");
+  cmd->add_flag("--refine-focal", o->refinement.refine_focal,
+                "patchmatch: refine each camera's focal length in that refinement too (for "
+                "recovered cameras; experimental, see README)");
   cmd->add_flag("!--no-align", o->align_views,
                 "patchmatch: keep the cameras' poses (no alignment of the views to each other)");
   cmd->add_flag("!--no-subject", o->use_subject,
@@ -769,7 +772,9 @@ void AddDepth(CLI::App& app) {
             {"consistent_px", o->consistency.max_reprojection_px},
             {"strict_consistency", !o->consistency.fewer_for_few_sources},
             {"refine_poses", o->refine_poses},
+            {"refine_focal", o->refinement.refine_focal},
             {"poses_refined", s.refinement.refined},
+            {"focal_scales", s.refinement.focal_scales},
             {"refinement_residual_px", s.refinement.residual_median_px},
             {"range", s.range_source},
             {"skipped", s.skipped}},

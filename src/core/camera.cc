@@ -42,6 +42,15 @@ int CameraModelNumParams(CameraModel model) {
   return 0;
 }
 
+void ScaleFocalLength(double scale, Camera* camera) {
+  Intrinsics k = camera->GetIntrinsics();
+  k.fx *= scale;
+  k.fy *= scale;
+  const int id = camera->camera_id;
+  *camera = Camera::Create(camera->model, camera->width, camera->height, k);
+  camera->camera_id = id;
+}
+
 Camera Camera::Create(CameraModel model, int width, int height, const Intrinsics& k) {
   Camera camera;
   camera.model = model;

@@ -1,4 +1,5 @@
 #include "facemvs/core/camera.h"
+#include "facemvs/core/undistort.h"
 
 #include <gtest/gtest.h>
 
@@ -113,6 +114,31 @@ TEST(Camera, CalibrationMatrixProjectsLikeThePinhole) {
   const Camera camera = Camera::Create(CameraModel::kPinhole, 800, 600, {520, 530, 401, 299.5});
   const Eigen::Vector3d p = camera.CalibrationMatrix() * Eigen::Vector3d(0.1, -0.2, 1);
   EXPECT_NEAR((p.head<2>() - camera.ImgFromCam({0.1, -0.2})).norm(), 0, 1e-12);
+}
+
+// The depth stage's refined focal lengths are read back against the sparse model's cameras:
+// only a camera whose resampled copy was scaled reports a scale; distortion and centre stay.
+TEST(Camera, FocalScalesOfTheDenseModel) {
+  SparseModel sparse, dense;
+  Intrinsics k{1300, 1300, 801, 598.5};
+  k.k1 = -0.05;
+  sparse.cameras[1] = Camera::Create(CameraModel::kOpenCV, 1600, 1200, k);
+  sparse.cameras[2] = Camera::Create(CameraModel::kPinhole, 1600, 1200, {1250, 1250, 800, 600});
+  sparse.cameras[2].camera_id = 2;
+  for (const auto& [id, camera] : sparse.cameras) dense.cameras[id] = UndistortedCamera(camera, 800);
+  EXPECT_TRUE(FocalScales(sparse, dense).empty());
+  ScaleFocalLength(0.985, &dense.cameras.at(2));
+  EXPECT_EQ(dense.cameras.at(2).camera_id, 2);
+  const std::map<int, double> scales = FocalScales(sparse, dense);
+  ASSERT_EQ(scales.size(), 1u);
+  EXPECT_NEAR(scales.at(2), 0.985, 1e-12);
+  Camera scaled = sparse.cameras.at(1);
+  ScaleFocalLength(1.02, &scaled);
+  const Intrinsics after = scaled.GetIntrinsics();
+  EXPECT_DOUBLE_EQ(after.fx, 1326);
+  EXPECT_DOUBLE_EQ(after.fy, 1326);
+  EXPECT_DOUBLE_EQ(after.cx, 801);
+  EXPECT_DOUBLE_EQ(after.k1, -0.05);
 }
 
 }  // namespace

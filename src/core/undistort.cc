@@ -1,5 +1,7 @@
 #include "facemvs/core/undistort.h"
 
+#include <algorithm>
+#include <cmath>
 #include <opencv2/imgproc.hpp>
 
 #include "facemvs/core/camera_json.h"
@@ -11,6 +13,20 @@ Camera UndistortedCamera(const Camera& camera, int max_size) {
   Camera pinhole = ShrinkCamera(camera.Undistorted(), max_size);
   pinhole.camera_id = camera.camera_id;
   return pinhole;
+}
+
+std::map<int, double> FocalScales(const SparseModel& sparse, const SparseModel& dense) {
+  std::map<int, double> out;
+  for (const auto& [id, refined] : dense.cameras) {
+    const auto original = sparse.cameras.find(id);
+    if (original == sparse.cameras.end()) continue;
+    const Camera expected =
+        UndistortedCamera(original->second, std::max(refined.width, refined.height));
+    if (expected.width != refined.width || expected.height != refined.height) continue;
+    const double scale = refined.GetIntrinsics().fx / expected.GetIntrinsics().fx;
+    if (std::abs(scale - 1) > 1e-9) out[id] = scale;
+  }
+  return out;
 }
 
 cv::Mat UndistortPhoto(const cv::Mat& photo, const Camera& camera, const Camera& pinhole) {

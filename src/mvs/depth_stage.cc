@@ -232,13 +232,15 @@ struct PlanInput {
 };
 
 // A view's planes from the quick pass moved into its corrected camera frame, each kept on its
-// pixel's ray (where the moved plane meets it): where the full-size matching starts.
-PatchMatchResult PlanesInCorrectedFrame(const Camera& small_camera, const PatchMatchResult& r,
-                                        const Rigid3d& new_from_old) {
+// pixel's ray (where the moved plane meets it; `after` may have a refined focal length): where
+// the full-size matching starts.
+PatchMatchResult PlanesInCorrectedFrame(const Camera& before, const Camera& after,
+                                        const PatchMatchResult& r, const Rigid3d& new_from_old) {
   PatchMatchResult out;
   out.raw_depth = cv::Mat(r.raw_depth.size(), CV_32F, cv::Scalar(0));
   out.raw_normal = cv::Mat(r.raw_depth.size(), CV_32FC3, cv::Scalar::all(0));
-  const Eigen::Matrix3d k_inv = small_camera.CalibrationMatrix().inverse();
+  const Eigen::Matrix3d k_inv = before.CalibrationMatrix().inverse();
+  const Eigen::Matrix3d k_inv_after = after.CalibrationMatrix().inverse();
   const Eigen::Matrix3d rotation = new_from_old.rotation.toRotationMatrix();
   for (int y = 0; y < r.raw_depth.rows; ++y) {
     for (int x = 0; x < r.raw_depth.cols; ++x) {
@@ -247,7 +249,8 @@ PatchMatchResult PlanesInCorrectedFrame(const Camera& small_camera, const PatchM
       const cv::Vec3f nv = r.raw_normal.at<cv::Vec3f>(y, x);
       const Eigen::Vector3d ray = k_inv * Eigen::Vector3d(x + 0.5, y + 0.5, 1);
       const Eigen::Vector3d n = rotation * Eigen::Vector3d(nv[0], nv[1], nv[2]);
-      const double denominator = n.dot(ray);
+      const Eigen::Vector3d ray_after = k_inv_after * Eigen::Vector3d(x + 0.5, y + 0.5, 1);
+      const double denominator = n.dot(ray_after);
       if (!(denominator < -1e-6)) continue;
       const double depth = n.dot(new_from_old * Eigen::Vector3d(d * ray)) / denominator;
       if (!(depth > 0)) continue;
@@ -269,6 +272,7 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
                                          PhotometricRefinementSummary* refinement,
                                          std::map<int, PatchMatchResult>* starts) {
   SparseModel small = *model;
+  const std::map<int, Camera> cameras_before = model->cameras;
   std::map<int, Rigid3d> quick_pass_poses;
   for (const auto& [id, image] : small.images) quick_pass_poses[id] = image.cam_from_world;
   std::map<int, cv::Mat> small_images;
@@ -337,9 +341,17 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
     }
     std::map<int, cv::Mat> gray;
     for (const auto& [id, plan] : plans) gray[id] = mvs_internal::ToGrayFloat(images.at(id));
-    const std::map<int, Rigid3d> refined =
+    const PhotometricRefinement refined =
         RefinePosesPhotometric(*model, gray, small, coarse, o.refinement, refinement);
-    for (const auto& [id, pose] : refined) model->images.at(id).cam_from_world = pose;
+    for (const auto& [id, pose] : refined.cam_from_world) {
+      model->images.at(id).cam_from_world = pose;
+    }
+    // The images stay as they were resampled; only their focal length is read anew.
+    for (const auto& [camera, scale] : refined.focal_scale) {
+      ScaleFocalLength(scale, &model->cameras.at(camera));
+      LogInfo("depth: camera ", camera, "'s focal length refined by ", 100 * (scale - 1), " % to ",
+              model->cameras.at(camera).GetIntrinsics().fx, " px");
+    }
     LogInfo("depth: poses refined photometrically (", refinement->refined, " of ",
             refinement->views, "; ", refinement->points, " points, ", refinement->observations,
             " matches, offsets median ", refinement->offset_median_px, " px -> residual ",
@@ -351,7 +363,12 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
   for (auto& [id, start] : *starts) {
     const Rigid3d new_from_old =
         model->images.at(id).cam_from_world * quick_pass_poses.at(id).Inverse();
-    start = PlanesInCorrectedFrame(small.CameraOf(small.images.at(id)), start, new_from_old);
+    const Camera& before = small.CameraOf(small.images.at(id));
+    Camera after = before;
+    ScaleFocalLength(model->CameraOf(model->images.at(id)).GetIntrinsics().fx /
+                         cameras_before.at(before.camera_id).GetIntrinsics().fx,
+                     &after);
+    start = PlanesInCorrectedFrame(before, after, start, new_from_old);
   }
   return summary;
 }

@@ -55,7 +55,7 @@ struct Match {
 };
 
 // Reprojection of a world point through a corrected pose: delta (angle-axis, translation)
-// applied in the camera frame after the initial cam_from_world.
+// applied in the camera frame after the initial cam_from_world, and the focal length scaled.
 struct CorrectedReprojection {
   CorrectedReprojection(const Eigen::Matrix3d& k, const Rigid3d& pose, const Eigen::Vector2d& obs)
       : fx(k(0, 0)),
@@ -66,7 +66,7 @@ struct CorrectedReprojection {
         t(pose.translation),
         obs(obs) {}
   template <typename T>
-  bool operator()(const T* delta, const T* point, T* residual) const {
+  bool operator()(const T* delta, const T* point, const T* focal, T* residual) const {
     T p[3];
     for (int i = 0; i < 3; ++i) {
       p[i] = T(r(i, 0)) * point[0] + T(r(i, 1)) * point[1] + T(r(i, 2)) * point[2] + T(t(i));
@@ -74,13 +74,13 @@ struct CorrectedReprojection {
     T q[3];
     ceres::AngleAxisRotatePoint(delta, p, q);
     for (int i = 0; i < 3; ++i) q[i] += delta[3 + i];
-    residual[0] = T(fx) * q[0] / q[2] + T(cx) - T(obs.x());
-    residual[1] = T(fy) * q[1] / q[2] + T(cy) - T(obs.y());
+    residual[0] = focal[0] * T(fx) * q[0] / q[2] + T(cx) - T(obs.x());
+    residual[1] = focal[0] * T(fy) * q[1] / q[2] + T(cy) - T(obs.y());
     return true;
   }
   static ceres::CostFunction* Create(const Eigen::Matrix3d& k, const Rigid3d& pose,
                                      const Eigen::Vector2d& obs) {
-    return new ceres::AutoDiffCostFunction<CorrectedReprojection, 2, 6, 3>(
+    return new ceres::AutoDiffCostFunction<CorrectedReprojection, 2, 6, 3, 1>(
         new CorrectedReprojection(k, pose, obs));
   }
   double fx, fy, cx, cy;
@@ -339,17 +339,18 @@ void PhotometricRefinementOptions::Check() const {
   if (samples_per_view < 1 || views_per_point < 1 || patch_radius < 1 || search_radius < 1 ||
       rounds < 1 || !(min_ncc > -1 && min_ncc < 1) || !(max_view_angle_deg > 0) ||
       !(huber_px > 0) || !(rotation_prior_deg > 0) || !(translation_prior_fraction > 0) ||
-      !(max_rotation_deg > 0) || !(max_translation_fraction > 0)) {
+      !(max_rotation_deg > 0) || !(max_translation_fraction > 0) ||
+      !(max_focal_change > 0 && max_focal_change < 1)) {
     ThrowError("Photometric refinement options are out of range.");
   }
 }
 
-std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
-                                              const std::map<int, cv::Mat>& gray,
-                                              const SparseModel& coarse,
-                                              const std::map<int, CoarseView>& views,
-                                              const PhotometricRefinementOptions& o,
-                                              PhotometricRefinementSummary* summary) {
+PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
+                                             const std::map<int, cv::Mat>& gray,
+                                             const SparseModel& coarse,
+                                             const std::map<int, CoarseView>& views,
+                                             const PhotometricRefinementOptions& o,
+                                             PhotometricRefinementSummary* summary) {
   o.Check();
   PhotometricRefinementSummary s;
   std::map<int, ViewGeometry> geometry;
@@ -367,11 +368,18 @@ std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
     geometry[id] = g;
   }
   s.views = static_cast<int>(geometry.size());
-  std::map<int, Rigid3d> out;
+  PhotometricRefinement result;
+  std::map<int, Rigid3d>& out = result.cam_from_world;
   if (geometry.size() < 2) {
     if (summary) *summary = s;
-    return out;
+    return result;
   }
+  // One focal-length scale per camera, refined where at least 3 views share it.
+  std::map<int, double> focal;
+  std::map<int, int> views_of_camera;
+  for (const auto& [id, g] : geometry) ++views_of_camera[model.images.at(id).camera_id];
+  for (const auto& [camera, n] : views_of_camera) focal[camera] = 1.0;
+  const auto focal_of = [&](int id) { return &focal.at(model.images.at(id).camera_id); };
   std::vector<Track> tracks;
   for (const auto& [id, g] : geometry) {
     std::vector<Track> t = PickTracks(id, g, o);
@@ -388,8 +396,12 @@ std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
   std::vector<Match> matches;
   for (int round = 0; round < o.rounds; ++round) {
     std::map<int, ViewGeometry> current = geometry;
-    for (auto& [id, g] : current)
+    for (auto& [id, g] : current) {
       g.cam_from_world = Corrected(geometry.at(id).cam_from_world, delta[id].data());
+      g.k(0, 0) *= *focal_of(id);
+      g.k(1, 1) *= *focal_of(id);
+      g.k_inv = g.k.inverse();
+    }
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<std::vector<Match>> per_track(tracks.size());
     cv::parallel_for_(cv::Range(0, static_cast<int>(tracks.size())), [&](const cv::Range& range) {
@@ -444,13 +456,15 @@ std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
       problem.AddResidualBlock(
           CorrectedReprojection::Create(geometry.at(t.ref).k, geometry.at(t.ref).cam_from_world,
                                         t.pixel),
-          new ceres::HuberLoss(o.huber_px), delta[t.ref].data(), tracks[i].point.data());
+          new ceres::HuberLoss(o.huber_px), delta[t.ref].data(), tracks[i].point.data(),
+          focal_of(t.ref));
     }
     for (const Match& m : matches) {
       problem.AddResidualBlock(
           CorrectedReprojection::Create(geometry.at(m.view).k, geometry.at(m.view).cam_from_world,
                                         m.pixel),
-          new ceres::HuberLoss(o.huber_px), delta[m.view].data(), tracks[m.track].point.data());
+          new ceres::HuberLoss(o.huber_px), delta[m.view].data(), tracks[m.track].point.data(),
+          focal_of(m.view));
     }
     for (int id : ids) {
       if (!problem.HasParameterBlock(delta[id].data())) continue;
@@ -458,6 +472,15 @@ std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
           CorrectionPrior::Create(o.rotation_prior_deg * M_PI / 180,
                                   o.translation_prior_fraction * view_distance[id]),
           nullptr, delta[id].data());
+    }
+    for (auto& [camera, scale] : focal) {
+      if (!problem.HasParameterBlock(&scale)) continue;
+      if (!o.refine_focal || views_of_camera.at(camera) < 3) {
+        problem.SetParameterBlockConstant(&scale);
+      } else {
+        problem.SetParameterLowerBound(&scale, 0, 1 - 2 * o.max_focal_change);
+        problem.SetParameterUpperBound(&scale, 0, 1 + 2 * o.max_focal_change);
+      }
     }
     ceres::Solver::Options solver;
     solver.linear_solver_type = ceres::DENSE_SCHUR;
@@ -472,7 +495,10 @@ std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
     std::vector<double> residuals;
     for (const Match& m : matches) {
       const Rigid3d pose = Corrected(geometry.at(m.view).cam_from_world, delta[m.view].data());
-      const Eigen::Vector3d q = geometry.at(m.view).k * (pose * tracks[m.track].point);
+      Eigen::Matrix3d k = geometry.at(m.view).k;
+      k(0, 0) *= *focal_of(m.view);
+      k(1, 1) *= *focal_of(m.view);
+      const Eigen::Vector3d q = k * (pose * tracks[m.track].point);
       residuals.push_back((q.head<2>() / q.z() - m.pixel).norm());
     }
     s.residual_median_px = Median(residuals);
@@ -491,13 +517,20 @@ std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
     const double angle = Eigen::Vector3d(d[0], d[1], d[2]).norm() * 180 / M_PI;
     const double shift = Eigen::Vector3d(d[3], d[4], d[5]).norm();
     const double distance = distances.count(id) ? Median(distances[id]) : 0;
+    const double focal_change = std::abs(*focal_of(id) - 1);
     if (per_view[id] < 30 || angle > o.max_rotation_deg ||
-        !(shift <= o.max_translation_fraction * distance)) {
+        !(shift <= o.max_translation_fraction * distance) ||
+        !(focal_change <= o.max_focal_change)) {
       LogDebug("depth: photometric refinement leaves ", model.images.at(id).name, " (",
-               per_view[id], " matches, correction ", angle, " deg, ", shift, ")");
+               per_view[id], " matches, correction ", angle, " deg, ", shift, ", focal length ",
+               1 + focal_change, ")");
       continue;
     }
     out[id] = Corrected(geometry.at(id).cam_from_world, d.data());
+    const int camera = model.images.at(id).camera_id;
+    if (o.refine_focal && views_of_camera.at(camera) >= 3) {
+      result.focal_scale[camera] = focal[camera];
+    }
   }
   // The adjustment's common motion (what its weak priors left to drift) is taken out: the
   // similarity that puts the adjusted points back onto where the coarse surface had them, so
@@ -559,10 +592,13 @@ std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
     translations.push_back((pose.Inverse().translation - before.Inverse().translation).norm());
   }
   s.refined = static_cast<int>(out.size());
+  for (const auto& [camera, scale] : result.focal_scale) {
+    s.focal_scales[std::to_string(camera)] = scale;
+  }
   s.rotation_median_deg = Median(rotations);
   s.translation_median = Median(translations);
   if (summary) *summary = s;
-  return out;
+  return result;
 }
 
 }  // namespace facemvs

@@ -1,6 +1,7 @@
 #include "facemvs/pipeline/run.h"
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -20,6 +21,7 @@
 #include "facemvs/core/process.h"
 #include "facemvs/core/run_record.h"
 #include "facemvs/core/sparse_model.h"
+#include "facemvs/core/undistort.h"
 #include "facemvs/core/subject.h"
 #include "facemvs/eval/geometry_metrics.h"
 #include "facemvs/eval/report.h"
@@ -546,8 +548,13 @@ std::string RunHoldout(RunContext& c) {
 }
 
 std::string RunDepth(RunContext& c) {
-  RunDepthStage(CaptureDepthOptions(c));
-  return "";
+  const DepthStageSummary s = RunDepthStage(CaptureDepthOptions(c));
+  std::string focal;
+  for (const auto& [camera, scale] : s.refinement.focal_scales) {
+    focal += StrCat(focal.empty() ? "ran: focal length of camera " : ", of camera ", camera, " ",
+                    scale > 1 ? "+" : "", std::round(1000 * (scale - 1)) / 10, " %");
+  }
+  return focal;
 }
 
 std::string RunFuse(RunContext& c) {
@@ -609,11 +616,32 @@ std::string NeedsHeldOut(const RunContext& c) {
   return c.HeldOut().empty() ? "no held-out views (--holdout)" : "";
 }
 
+// The held-out cameras with the focal lengths the depth stage refined on the other views
+// (the same cameras; the mesh is the size those give it).
+std::string RenderedCameras(const RunContext& c) {
+  SparseModel held = ReadSparseModelText(c.at("eval/cameras_holdout"));
+  if (FileExists(c.at("dense/sparse/cameras.txt"))) {
+    const SparseModel sparse = ReadSparseModel(c.at("sparse"));
+    for (const auto& [id, scale] : FocalScales(sparse, ReadSparseModelText(c.at("dense/sparse")))) {
+      const auto camera = held.cameras.find(id);
+      if (camera == held.cameras.end() || camera->second.params != sparse.cameras.at(id).params) {
+        continue;
+      }
+      ScaleFocalLength(scale, &camera->second);
+      LogInfo("render: the held-out views of camera ", id, " with its focal length as refined (",
+              100 * (scale - 1), " %)");
+    }
+  }
+  WriteSparseModelText(held, c.at("eval/cameras_rendered"));
+  return c.at("eval/cameras_rendered");
+}
+
 std::string RunRenders(RunContext& c) {
+  const std::string cameras = RenderedCameras(c);
   for (RendererType type : {RendererType::kEmbree, RendererType::kOSMesa}) {
     RenderCommandOptions r;
     r.mesh_path = c.at("texture/face.obj");
-    r.sparse_dir = c.at("eval/cameras_holdout");
+    r.sparse_dir = cameras;
     r.out_dir = c.at(std::string("eval/renders_") + RendererTypeName(type));
     r.renderer = type;
     r.render.unlit = true;  // the texture holds the photos' shading
@@ -765,7 +793,7 @@ const std::vector<StageSpec>& Stages() {
        Applies, RunTexture},
       {"render", "the held-out views rendered (Embree, OSMesa) -> eval/renders_*/", NoOptions,
        [](const RunContext& c) -> Paths {
-         return {c.at("texture/face.obj"), c.at("eval/cameras_holdout")};
+         return {c.at("texture/face.obj"), c.at("eval/cameras_holdout"), c.at("dense/sparse")};
        },
        [](const RunContext& c) -> Paths {
          return {c.at("eval/renders_embree"), c.at("eval/renders_osmesa")};

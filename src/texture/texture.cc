@@ -578,10 +578,13 @@ std::vector<TextureView> LoadViews(const std::string& ws, int max_size) {
     ThrowError("texture: '", sparse_dir, "' does not exist; run 'facemvs sfm' or 'facemvs import' first.");
   }
   const SparseModel model = ReadSparseModel(sparse_dir);
-  // The depth stage may have refined the poses (the views aligned to each other): the mesh
-  // lives in those.
+  // The depth stage may have refined the poses (the views aligned to each other) and focal
+  // lengths: the mesh lives in those.
   SparseModel dense;
-  if (FileExists(JoinPath(ws, "dense/sparse/images.txt"))) dense = ReadSparseModelText(JoinPath(ws, "dense/sparse"));
+  if (FileExists(JoinPath(ws, "dense/sparse/images.txt"))) {
+    dense = ReadSparseModelText(JoinPath(ws, "dense/sparse"));
+  }
+  const std::map<int, double> focal_scales = FocalScales(model, dense);
   std::vector<TextureView> views;
   for (const auto& [id, image] : model.images) {
     const std::string path = JoinPath(images_dir, image.name);
@@ -603,6 +606,8 @@ std::vector<TextureView> LoadViews(const std::string& ws, int max_size) {
       v.cam_from_world = refined->second.cam_from_world;
     }
     v.image = UndistortPhoto(photo, camera, v.camera);  // 8-bit: a tenth of a float's memory
+    const auto scale = focal_scales.find(camera.camera_id);
+    if (scale != focal_scales.end()) ScaleFocalLength(scale->second, &v.camera);
     const std::string mask_path = JoinPath(ws, "masks/" + FileStem(image.name) + ".png");
     if (FileExists(mask_path)) {
       v.mask = ReadGrayImage(mask_path);

@@ -58,6 +58,9 @@ struct Camera {
   Camera Undistorted() const;
 };
 
+// Multiplies fx and fy by `scale`; the principal point and distortion stay.
+void ScaleFocalLength(double scale, Camera* camera);
+
 // Applies / removes OpenCV distortion on normalized coordinates.
 Eigen::Vector2d Distort(const Intrinsics& intrinsics, const Eigen::Vector2d& undistorted);
 Eigen::Vector2d Undistort(const Intrinsics& intrinsics, const Eigen::Vector2d& distorted);

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <map>
+#include <string>
 #include <opencv2/core.hpp>
 
 #include "facemvs/core/rigid.h"
@@ -31,7 +32,21 @@ struct PhotometricRefinementOptions {
   // A correction larger than this is not applied (a match went wrong): the view keeps its pose.
   double max_rotation_deg = 1.0;
   double max_translation_fraction = 0.02;
+  // Each camera's focal length too, one scale shared by its views (at least 3): recovered
+  // cameras leave it 0-3 % off (the landmarks' metric shape, two-view tracks), which no pose
+  // corrects, and the subject then comes out as much too small or too large against the
+  // cameras. Off by default: it halves that error on the scan but cost a 16-view realistic
+  // face 1.1 dB of held-out PSNR (README, "Depth").
+  bool refine_focal = false;
+  double max_focal_change = 0.05;  // a camera whose scale leaves 1 +- this keeps its views
   void Check() const;
+};
+
+// The corrections: cam_from_world per refined image id (views not refined are absent), and
+// the scale of fx and fy per camera id whose focal length was refined.
+struct PhotometricRefinement {
+  std::map<int, Rigid3d> cam_from_world;
+  std::map<int, double> focal_scale;
 };
 
 struct PhotometricRefinementSummary {
@@ -41,6 +56,7 @@ struct PhotometricRefinementSummary {
   double residual_median_px = 0;     // reprojection error after the last adjustment
   double rotation_median_deg = 0, translation_median = 0;  // of the corrections applied
   double match_seconds = 0, adjust_seconds = 0;
+  std::map<std::string, double> focal_scales;  // per camera id, as applied
 };
 
 // The coarse surface of one view: depth (CV_32F, 0 = none) and normals (CV_32FC3, camera
@@ -50,13 +66,12 @@ struct CoarseView {
 };
 
 // `model` holds the full-size pinhole cameras of `gray` (CV_32F in [0, 1], keyed by image id);
-// `coarse` the same images' cameras at the size of the coarse maps. Returns cam_from_world
-// per refined image id; views not refined are absent.
-std::map<int, Rigid3d> RefinePosesPhotometric(const SparseModel& model,
-                                              const std::map<int, cv::Mat>& gray,
-                                              const SparseModel& coarse,
-                                              const std::map<int, CoarseView>& views,
-                                              const PhotometricRefinementOptions& options,
-                                              PhotometricRefinementSummary* summary = nullptr);
+// `coarse` the same images' cameras at the size of the coarse maps.
+PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
+                                             const std::map<int, cv::Mat>& gray,
+                                             const SparseModel& coarse,
+                                             const std::map<int, CoarseView>& views,
+                                             const PhotometricRefinementOptions& options,
+                                             PhotometricRefinementSummary* summary = nullptr);
 
 }  // namespace facemvs
