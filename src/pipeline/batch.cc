@@ -370,8 +370,9 @@ BatchEntry RunBatchCapture(const BatchPlan& plan, const std::string& name) {
       run.cameras_from = "import";
       run.import_path = JoinPath(capture, "sparse");
     }
-    // Synthetic captures carry their truth: measure against it.
-    if (run.reference_mesh.empty() && FileExists(JoinPath(capture, "truth/mesh.obj"))) {
+    // Synthetic captures carry their truth: measure against it (in their cameras' frame).
+    if (run.reference_mesh.empty() && FileExists(JoinPath(capture, "truth/mesh.obj")) &&
+        (run.cameras_from != "colmap" || !run.reference_cameras.empty())) {
       run.reference_mesh = JoinPath(capture, "truth/mesh.obj");
     }
     // The true face masks where the capture has them (3DMM subjects); otherwise the run's own

@@ -880,6 +880,13 @@ void RunOptions::Check() const {
     ThrowError("--cameras-from import needs --import (a COLMAP model folder or transforms.json).");
   }
   if (holdout < 0 || holdout == 1) ThrowError("--holdout must be 0 (none) or at least 2.");
+  // Recovered cameras are in a frame of their own: measured there, a surface's every point
+  // lies far from the reference (wrong figures, and the distance queries crawl).
+  if (!reference_mesh.empty() && reference_cameras.empty() && cameras_from == "colmap") {
+    ThrowError("run: --reference with cameras recovered from the photos needs "
+               "--reference-cameras DIR (the reference's own cameras, which align the "
+               "reconstruction's frame to it).");
+  }
   CheckExpression();
   if (!IsModelRegionName(depth_mask_region)) {
     ThrowError("--depth-mask-region must be face, face_narrow or head_and_neck, not '",

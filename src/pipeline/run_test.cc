@@ -204,6 +204,9 @@ TEST(Run, BadOptions) {
   o.holdout = 1;
   ExpectErrorContaining([&] { RunPipeline(o); }, "--holdout");
   o.holdout = 0;
+  o.reference_mesh = "truth.obj";  // recovered cameras: the frame needs the reference's
+  ExpectErrorContaining([&] { RunPipeline(o); }, "--reference-cameras");
+  o.reference_mesh = "";
   o.min_expression_gain = 2;
   ExpectErrorContaining([&] { RunPipeline(o); }, "--min-expression-gain must be 0 to 1");
   o.min_expression_gain = 0.12;
