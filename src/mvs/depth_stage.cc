@@ -272,7 +272,6 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
                                          PhotometricRefinementSummary* refinement,
                                          std::map<int, PatchMatchResult>* starts) {
   SparseModel small = *model;
-  const std::map<int, Camera> cameras_before = model->cameras;
   std::map<int, Rigid3d> quick_pass_poses;
   for (const auto& [id, image] : small.images) quick_pass_poses[id] = image.cam_from_world;
   std::map<int, cv::Mat> small_images;
@@ -335,6 +334,7 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
           std::chrono::duration<double>(std::chrono::steady_clock::now() - align_start).count() -
               consistency_seconds,
           " s alignment)");
+  std::map<int, double> focal_scales;  // per camera, where the refinement corrected it
   if (o.refine_poses) {
     for (auto& [id, image] : small.images) {
       image.cam_from_world = model->images.at(id).cam_from_world;
@@ -347,7 +347,8 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
       model->images.at(id).cam_from_world = pose;
     }
     // The images stay as they were resampled; only their focal length is read anew.
-    for (const auto& [camera, scale] : refined.focal_scale) {
+    focal_scales = refined.focal_scale;
+    for (const auto& [camera, scale] : focal_scales) {
       ScaleFocalLength(scale, &model->cameras.at(camera));
       LogInfo("depth: camera ", camera, "'s focal length refined by ", 100 * (scale - 1), " % to ",
               model->cameras.at(camera).GetIntrinsics().fx, " px");
@@ -365,9 +366,8 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
         model->images.at(id).cam_from_world * quick_pass_poses.at(id).Inverse();
     const Camera& before = small.CameraOf(small.images.at(id));
     Camera after = before;
-    ScaleFocalLength(model->CameraOf(model->images.at(id)).GetIntrinsics().fx /
-                         cameras_before.at(before.camera_id).GetIntrinsics().fx,
-                     &after);
+    const auto scale = focal_scales.find(before.camera_id);
+    if (scale != focal_scales.end()) ScaleFocalLength(scale->second, &after);
     start = PlanesInCorrectedFrame(before, after, start, new_from_old);
   }
   return summary;

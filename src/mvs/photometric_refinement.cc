@@ -380,6 +380,16 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
   for (const auto& [id, g] : geometry) ++views_of_camera[model.images.at(id).camera_id];
   for (const auto& [camera, n] : views_of_camera) focal[camera] = 1.0;
   const auto focal_of = [&](int id) { return &focal.at(model.images.at(id).camera_id); };
+  const auto refines_focal = [&](int camera) {
+    return o.refine_focal && views_of_camera.at(camera) >= 3;
+  };
+  // View `id`'s calibration with its camera's current focal-length scale.
+  const auto scaled_k = [&](int id) {
+    Eigen::Matrix3d k = geometry.at(id).k;
+    k(0, 0) *= *focal_of(id);
+    k(1, 1) *= *focal_of(id);
+    return k;
+  };
   std::vector<Track> tracks;
   for (const auto& [id, g] : geometry) {
     std::vector<Track> t = PickTracks(id, g, o);
@@ -398,8 +408,7 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
     std::map<int, ViewGeometry> current = geometry;
     for (auto& [id, g] : current) {
       g.cam_from_world = Corrected(geometry.at(id).cam_from_world, delta[id].data());
-      g.k(0, 0) *= *focal_of(id);
-      g.k(1, 1) *= *focal_of(id);
+      g.k = scaled_k(id);
       g.k_inv = g.k.inverse();
     }
     const auto t0 = std::chrono::steady_clock::now();
@@ -475,7 +484,7 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
     }
     for (auto& [camera, scale] : focal) {
       if (!problem.HasParameterBlock(&scale)) continue;
-      if (!o.refine_focal || views_of_camera.at(camera) < 3) {
+      if (!refines_focal(camera)) {
         problem.SetParameterBlockConstant(&scale);
       } else {
         problem.SetParameterLowerBound(&scale, 0, 1 - 2 * o.max_focal_change);
@@ -495,10 +504,7 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
     std::vector<double> residuals;
     for (const Match& m : matches) {
       const Rigid3d pose = Corrected(geometry.at(m.view).cam_from_world, delta[m.view].data());
-      Eigen::Matrix3d k = geometry.at(m.view).k;
-      k(0, 0) *= *focal_of(m.view);
-      k(1, 1) *= *focal_of(m.view);
-      const Eigen::Vector3d q = k * (pose * tracks[m.track].point);
+      const Eigen::Vector3d q = scaled_k(m.view) * (pose * tracks[m.track].point);
       residuals.push_back((q.head<2>() / q.z() - m.pixel).norm());
     }
     s.residual_median_px = Median(residuals);
@@ -528,9 +534,7 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
     }
     out[id] = Corrected(geometry.at(id).cam_from_world, d.data());
     const int camera = model.images.at(id).camera_id;
-    if (o.refine_focal && views_of_camera.at(camera) >= 3) {
-      result.focal_scale[camera] = focal[camera];
-    }
+    if (refines_focal(camera)) result.focal_scale[camera] = focal[camera];
   }
   // The adjustment's common motion (what its weak priors left to drift) is taken out: the
   // similarity that puts the adjusted points back onto where the coarse surface had them, so

@@ -1,7 +1,6 @@
 #include "facemvs/pipeline/run.h"
 
 #include <chrono>
-#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -548,13 +547,8 @@ std::string RunHoldout(RunContext& c) {
 }
 
 std::string RunDepth(RunContext& c) {
-  const DepthStageSummary s = RunDepthStage(CaptureDepthOptions(c));
-  std::string focal;
-  for (const auto& [camera, scale] : s.refinement.focal_scales) {
-    focal += StrCat(focal.empty() ? "ran: focal length of camera " : ", of camera ", camera, " ",
-                    scale > 1 ? "+" : "", std::round(1000 * (scale - 1)) / 10, " %");
-  }
-  return focal;
+  RunDepthStage(CaptureDepthOptions(c));
+  return "";
 }
 
 std::string RunFuse(RunContext& c) {
@@ -616,21 +610,24 @@ std::string NeedsHeldOut(const RunContext& c) {
   return c.HeldOut().empty() ? "no held-out views (--holdout)" : "";
 }
 
-// The held-out cameras with the focal lengths the depth stage refined on the other views
-// (the same cameras; the mesh is the size those give it).
+// The held-out cameras, with the focal lengths `depth --refine-focal` refined on the other
+// views where it did (the same cameras; the mesh is the size those give it): a copy in
+// eval/cameras_rendered, else eval/cameras_holdout itself.
 std::string RenderedCameras(const RunContext& c) {
+  if (!FileExists(c.at("dense/sparse/cameras.txt"))) return c.at("eval/cameras_holdout");
+  const SparseModel sparse = ReadSparseModel(c.at("sparse"));
+  const std::map<int, double> scales =
+      FocalScales(sparse, ReadSparseModelText(c.at("dense/sparse")));
+  if (scales.empty()) return c.at("eval/cameras_holdout");
   SparseModel held = ReadSparseModelText(c.at("eval/cameras_holdout"));
-  if (FileExists(c.at("dense/sparse/cameras.txt"))) {
-    const SparseModel sparse = ReadSparseModel(c.at("sparse"));
-    for (const auto& [id, scale] : FocalScales(sparse, ReadSparseModelText(c.at("dense/sparse")))) {
-      const auto camera = held.cameras.find(id);
-      if (camera == held.cameras.end() || camera->second.params != sparse.cameras.at(id).params) {
-        continue;
-      }
-      ScaleFocalLength(scale, &camera->second);
-      LogInfo("render: the held-out views of camera ", id, " with its focal length as refined (",
-              100 * (scale - 1), " %)");
+  for (const auto& [id, scale] : scales) {
+    const auto camera = held.cameras.find(id);
+    if (camera == held.cameras.end() || camera->second.params != sparse.cameras.at(id).params) {
+      continue;
     }
+    ScaleFocalLength(scale, &camera->second);
+    LogInfo("render: the held-out views of camera ", id, " with its focal length as refined (",
+            100 * (scale - 1), " %)");
   }
   WriteSparseModelText(held, c.at("eval/cameras_rendered"));
   return c.at("eval/cameras_rendered");
