@@ -561,10 +561,15 @@ void AddSfm(CLI::App& app) {
             {"exif_focal", s.exif_note},
             {"pose_source", s.source},
             {"registered", s.registered},
+            {"duplicates", s.duplicates},
             {"images_total", s.images}},
            timer);
+    const std::string copies =
+        s.duplicates.empty()
+            ? std::string()
+            : StrCat(" and ", s.duplicates.size(), " taken twice with their twins' cameras");
     std::printf(
-        "sfm: %d of %d images registered (%s), %d points, mean reprojection error "
+        "sfm: %d of %d images registered (%s)%s, %d points, mean reprojection error "
         "%.3f px, mean track length %.2f, %.1f s -> %s/sparse\n",
         s.registered, s.images,
         s.method == "colmap"
@@ -572,7 +577,7 @@ void AddSfm(CLI::App& app) {
             : StrCat("face-aware: ", s.face.from_landmarks.size(), " from landmarks, ",
                      s.face.from_features.size(), " from features; COLMAP ", s.colmap_registered)
                   .c_str(),
-        s.points, s.mean_reprojection_error_px, s.mean_track_length, s.seconds,
+        copies.c_str(), s.points, s.mean_reprojection_error_px, s.mean_track_length, s.seconds,
         o->workspace.c_str());
   });
 }

@@ -6,3 +6,4 @@ facemvs_add_library(eval
 facemvs_add_test(eval image_metrics SOURCES image_metrics_test.cc DEPS facemvs_eval)
 facemvs_add_test(eval geometry_metrics SOURCES geometry_metrics_test.cc DEPS facemvs_eval facemvs_synth
                  COST 57)
+facemvs_add_test(eval report SOURCES report_test.cc DEPS facemvs_eval)

@@ -162,6 +162,11 @@ void Summary(std::ostringstream& html, const nlohmann::json& r) {
       const int missing = static_cast<int>(s.value("unregistered", nlohmann::json::array()).size());
       if (missing > 0) html << "; " << missing << " not registered";
       const size_t left_out = Member(s, "left_out").size(), turned = Member(s, "turned_deg").size();
+      const size_t copies = Member(s, "duplicates").size();
+      if (copies > 0) {
+        html << "; " << copies << " more the same photo as a registered one, which take its "
+             << "camera (listed below)";
+      }
       if (left_out > 0)
         html << "; " << left_out << " left out (duplicates or blurred, listed below)";
       if (turned > 0) html << "; " << turned << " stored turned, used upright";
@@ -542,6 +547,11 @@ std::string ReportHtml(const nlohmann::json& report) {
            << (why != whys.end() && why->is_string() ? ": " + HtmlEscape(why->get<std::string>())
                                                      : std::string())
            << "</td></tr>\n";
+    }
+    for (const auto& [name, twin] : Member(sources, "duplicates").items()) {
+      html << "<tr><td>" << HtmlEscape(name) << "</td><td>the same photo as "
+           << HtmlEscape(twin.is_string() ? twin.get<std::string>() : twin.dump())
+           << ": its camera</td></tr>\n";
     }
     for (const auto& [name, why] : Member(sources, "left_out").items()) {
       html << "<tr><td>" << HtmlEscape(name) << "</td><td>left out: "

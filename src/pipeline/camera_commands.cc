@@ -12,6 +12,7 @@
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/core/transforms_io.h"
 #include "facemvs/pipeline/commands.h"
+#include "facemvs/sfm/sfm.h"
 
 namespace facemvs {
 namespace fs = std::filesystem;
@@ -185,6 +186,7 @@ int RunImport(const ImportOptions& o) {
     WriteFileAtomic(JoinPath(o.workspace, "import.json"), record.dump(2) + "\n");
   }
   WriteSparseModelText(model, JoinPath(o.workspace, "sparse"));
+  WriteDuplicates({}, o.workspace);  // an earlier sfm's copies belong to its cameras
   return static_cast<int>(model.images.size());
 }
 
@@ -197,7 +199,11 @@ void ExportOptions::Check() const {
 
 int RunExport(const ExportOptions& o) {
   o.Check();
-  const SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
+  SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
+  // Every photo with a camera out, a photo taken twice with its twin's.
+  if (const int copies = AddDuplicates(ReadDuplicates(o.workspace), &model); copies > 0) {
+    LogInfo("export: ", copies, " photos that are another photo again take its camera");
+  }
   if (!o.colmap_dir.empty()) {
     EnsureWritableDir(o.colmap_dir);
     if (o.binary) {

@@ -3,9 +3,11 @@
 #include <filesystem>
 
 #include "expect_error.h"
+#include "facemvs/core/file_util.h"
 #include "facemvs/core/image_io.h"
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/pipeline/commands.h"
+#include "facemvs/sfm/sfm.h"
 #include "facemvs/synth/synth.h"
 
 namespace facemvs {
@@ -106,6 +108,37 @@ TEST(Import, RefusesToResizeThePhotosInPlace) {
   EXPECT_EQ(ReadImage((ws / "images/view_000.png").string()).cols, 400);
   o.max_image_size = 10;
   ExpectErrorContaining([&] { RunImport(o); }, "at least 64");
+}
+
+// A photo taken twice (WS/duplicates.json, as sfm writes it) leaves `export` with its twin's
+// camera; an import's cameras replace that list, and a list that is not one is refused.
+TEST(Export, DuplicatesTakeTheirTwinsCameras) {
+  const fs::path capture = Capture();
+  const fs::path ws = fs::temp_directory_path() / "export_duplicates";
+  RunImport(OptionsFor(capture, ws));
+  WriteDuplicates({{"view_001_again.png", "view_001.png"}, {"lost.png", "not_there.png"}},
+                  ws.string());
+  ExportOptions e;
+  e.workspace = ws.string();
+  e.colmap_dir = (ws / "out").string();
+  ASSERT_EQ(RunExport(e), 5);  // the four, and the copy whose twin has a camera
+  const SparseModel out = ReadSparseModelText(e.colmap_dir);
+  std::map<std::string, Image> by_name;
+  for (const auto& [id, image] : out.images) by_name[image.name] = image;
+  ASSERT_TRUE(by_name.count("view_001_again.png"));
+  EXPECT_FALSE(by_name.count("lost.png"));
+  const Image& copy = by_name.at("view_001_again.png");
+  const Image& twin = by_name.at("view_001.png");
+  EXPECT_EQ(copy.camera_id, twin.camera_id);
+  EXPECT_TRUE(copy.cam_from_world.rotation.isApprox(twin.cam_from_world.rotation));
+  EXPECT_TRUE(copy.cam_from_world.translation.isApprox(twin.cam_from_world.translation));
+  EXPECT_NE(copy.image_id, twin.image_id);
+  EXPECT_TRUE(copy.points2D.empty());
+  RunImport(OptionsFor(capture, ws));
+  EXPECT_TRUE(ReadDuplicates(ws.string()).empty());
+  EXPECT_EQ(RunExport(e), 4);
+  WriteFileAtomic((ws / kDuplicatesFile).string(), "{\"duplicates\": [1]}");
+  ExpectErrorContaining([&] { RunExport(e); }, "duplicate photos");
 }
 
 }  // namespace

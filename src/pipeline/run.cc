@@ -422,6 +422,7 @@ std::string RunCameras(RunContext& c) {
                                     {"unregistered", r.unregistered},
                                     {"why_unregistered", r.why_unregistered},
                                     {"left_out", r.left_out},
+                                    {"duplicates", r.duplicates},
                                     {"misplaced", r.misplaced},
                                     {"turned_deg", r.turned_deg}};
     WriteFileAtomic(c.at("pose_sources.json"), sources.dump(2) + "\n");

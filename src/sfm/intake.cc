@@ -91,6 +91,7 @@ PhotoScreen ScreenPhotos(const std::vector<std::string>& photos, const PhotoScre
   o.Check();
   struct Info {
     std::string path, name;
+    cv::Size size;
     cv::Mat thumbnail;
     double sharpness = 0;
     cv::Mat small;  // what the face detector sees
@@ -98,8 +99,8 @@ PhotoScreen ScreenPhotos(const std::vector<std::string>& photos, const PhotoScre
   std::vector<Info> infos;
   for (const std::string& path : photos) {
     const cv::Mat image = ReadImage(path);
-    Info info{path, fs::path(path).filename().string(), Thumbnail(image), Sharpness(image),
-              Shrunk(image, o.detector_size)};
+    Info info{path, fs::path(path).filename().string(), image.size(), Thumbnail(image),
+              Sharpness(image), Shrunk(image, o.detector_size)};
     infos.push_back(std::move(info));
   }
   PhotoScreen screen;
@@ -121,10 +122,17 @@ PhotoScreen ScreenPhotos(const std::vector<std::string>& photos, const PhotoScre
       continue;
     }
     for (const Info* earlier : kept) {
-      if (earlier->thumbnail.size() == info.thumbnail.size() &&
-          cv::norm(earlier->thumbnail, info.thumbnail, cv::NORM_L1) / info.thumbnail.total() <
-              o.duplicate_max_difference) {
-        screen.dropped[info.name] = "the same photo as '" + earlier->name + "'";
+      if (cv::norm(earlier->thumbnail, info.thumbnail, cv::NORM_L1) / info.thumbnail.total() <
+          o.duplicate_max_difference) {
+        // A copy at the same size was taken from the same place: it can take that camera.
+        // A resized copy is only left out.
+        if (earlier->size == info.size) {
+          screen.duplicate_of[info.name] = earlier->name;
+          screen.dropped[info.name] = "the same photo as '" + earlier->name + "'";
+        } else {
+          screen.dropped[info.name] = StrCat("the same photo as '", earlier->name, "' at ",
+                                             info.size.width, "x", info.size.height, " px");
+        }
         break;
       }
     }
@@ -162,7 +170,12 @@ PhotoScreen ScreenPhotos(const std::vector<std::string>& photos, const PhotoScre
   }
   for (const Info* info : kept) screen.kept.push_back(info->path);
   for (const auto& [name, why] : screen.dropped) {
-    LogWarning("sfm: '", name, "' is left out: ", why, ".");
+    if (const auto twin = screen.duplicate_of.find(name); twin != screen.duplicate_of.end()) {
+      LogWarning("sfm: '", name, "' is ", why, ": it is used once, and takes the camera of '",
+                 twin->second, "' if that registers.");
+    } else {
+      LogWarning("sfm: '", name, "' is left out: ", why, ".");
+    }
   }
   for (const auto& [name, deg] : screen.rotation_deg) {
     LogWarning("sfm: '", name, "' is stored turned (a face appears only when it is turned ", deg,

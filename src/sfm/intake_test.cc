@@ -19,7 +19,8 @@ namespace {
 namespace fs = std::filesystem;
 
 // Eight photos round the built-in head (60 degrees, every face seen), then what real folders
-// hold: the same photo twice, a photo out of focus, and one stored lying on its side.
+// hold: the same photo twice, once more at half size, a photo out of focus, and one stored
+// lying on its side.
 fs::path Photos() {
   const fs::path dir = fs::temp_directory_path() / "intake";
   fs::remove_all(dir);
@@ -39,6 +40,10 @@ fs::path Photos() {
   cv::Mat side;
   cv::rotate(ReadImage((photos / "view_002.png").string()), side, cv::ROTATE_90_COUNTERCLOCKWISE);
   WriteImage((photos / "view_002_side.png").string(), side);
+  cv::Mat half;
+  cv::resize(ReadImage((photos / "view_006.png").string()), half, cv::Size(320, 240), 0, 0,
+             cv::INTER_AREA);
+  WriteImage((photos / "view_006_half.png").string(), half);
   return photos;
 }
 
@@ -48,9 +53,15 @@ TEST(PhotoScreen, DuplicateBlurredAndSidewaysPhotos) {
   d.max_upsample = 0;
   const LandmarkDetector detector(d);
   const PhotoScreen s = ScreenPhotos(ListImages(photos.string()), PhotoScreenOptions(), &detector);
-  ASSERT_EQ(s.dropped.size(), 2u);
+  ASSERT_EQ(s.dropped.size(), 3u);
   ASSERT_TRUE(s.dropped.count("view_003_again.png"));
   EXPECT_NE(s.dropped.at("view_003_again.png").find("view_003.png"), std::string::npos);
+  // The copy at the same size can take its twin's camera; the resized one cannot.
+  const std::map<std::string, std::string> copies = {{"view_003_again.png", "view_003.png"}};
+  EXPECT_EQ(s.duplicate_of, copies);
+  ASSERT_TRUE(s.dropped.count("view_006_half.png"));
+  EXPECT_NE(s.dropped.at("view_006_half.png").find("'view_006.png' at 320x240"),
+            std::string::npos);
   ASSERT_TRUE(s.dropped.count("view_004_blurred.png"));
   EXPECT_NE(s.dropped.at("view_004_blurred.png").find("blurred"), std::string::npos);
   EXPECT_LT(s.sharpness.at("view_004_blurred.png"), 0.15);
@@ -68,7 +79,7 @@ TEST(PhotoScreen, DuplicateBlurredAndSidewaysPhotos) {
   off.duplicate_max_difference = 0;
   off.blur_min_ratio = 0;
   const PhotoScreen all = ScreenPhotos(ListImages(photos.string()), off, nullptr);
-  EXPECT_EQ(all.kept.size(), 11u);
+  EXPECT_EQ(all.kept.size(), 12u);
   EXPECT_TRUE(all.rotation_deg.empty());
   off.blur_min_ratio = 1.5;
   ExpectErrorContaining([&] { ScreenPhotos({}, off, nullptr); }, "blur");

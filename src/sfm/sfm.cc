@@ -13,6 +13,8 @@
 #include <sstream>
 #include <utility>
 
+#include <nlohmann/json.hpp>
+
 #include "facemvs/core/camera_json.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/exif.h"
@@ -877,6 +879,15 @@ SfmSummary RunSfm(const SfmOptions& o) {
     if (!registered.count(name)) summary.unregistered.push_back(name);
   }
   summary.registered = static_cast<int>(best.images.size());
+  // A photo taken twice: the copy takes its twin's camera, or has none with it.
+  for (const auto& [copy, twin] : screen.duplicate_of) {
+    summary.left_out.erase(copy);
+    if (registered.count(twin)) {
+      summary.duplicates[copy] = twin;
+    } else {
+      summary.unregistered.push_back(copy);
+    }
+  }
   summary.two_view_tracks =
       summary.method == "colmap" && keeps_two_view(summary.features == "affine");
   summary.focal_from_face = summary.method == "colmap" && face_focal_px > 0;
@@ -891,12 +902,25 @@ SfmSummary RunSfm(const SfmOptions& o) {
     summary.mean_track_length = track / summary.points;
   }
   WriteSparseModelText(best, JoinPath(o.workspace, "sparse"));
+  WriteDuplicates(summary.duplicates, o.workspace);
+  if (!summary.duplicates.empty()) {
+    std::string list;
+    for (const auto& [copy, twin] : summary.duplicates) {
+      list += StrCat(list.empty() ? "" : ", ", copy, " (", twin, ")");
+    }
+    const bool one = summary.duplicates.size() == 1;
+    LogInfo("sfm: ", summary.duplicates.size(), one ? " photo is" : " photos are",
+            " the same photo as a registered one and ", one ? "takes its" : "take their",
+            " camera (the dense stages use each photo once): ", list);
+  }
   if (!summary.unregistered.empty()) {
     // Each photo with what it lacked, from the last method that tried it, then what to do.
     std::string names;
     for (const std::string& n : summary.unregistered) {
       std::string why;
-      if (const auto m = summary.misplaced.find(n); m != summary.misplaced.end()) {
+      if (const auto d = screen.duplicate_of.find(n); d != screen.duplicate_of.end()) {
+        why = StrCat("the same photo as '", d->second, "', which did not register");
+      } else if (const auto m = summary.misplaced.find(n); m != summary.misplaced.end()) {
         why = m->second;
       } else if (const auto f = summary.face.why_unregistered.find(n);
                  f != summary.face.why_unregistered.end()) {
@@ -924,6 +948,54 @@ SfmSummary RunSfm(const SfmOptions& o) {
   summary.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return summary;
+}
+
+std::map<std::string, std::string> ReadDuplicates(const std::string& workspace) {
+  const std::string path = JoinPath(workspace, kDuplicatesFile);
+  std::map<std::string, std::string> duplicates;
+  if (!FileExists(path)) return duplicates;
+  nlohmann::json json;
+  try {
+    json = nlohmann::json::parse(ReadFileToString(path));
+    for (const auto& [copy, twin] : json.at("duplicates").items()) {
+      duplicates[copy] = twin.get<std::string>();
+    }
+  } catch (const nlohmann::json::exception& e) {
+    ThrowError("'", path, "' is not a list of duplicate photos (", e.what(),
+               "); run sfm again to rewrite it.");
+  }
+  return duplicates;
+}
+
+void WriteDuplicates(const std::map<std::string, std::string>& duplicates,
+                     const std::string& workspace) {
+  const std::string path = JoinPath(workspace, kDuplicatesFile);
+  std::error_code ec;
+  if (duplicates.empty()) {
+    fs::remove(path, ec);
+    return;
+  }
+  const nlohmann::json json = {{"duplicates", duplicates}};
+  WriteFileAtomic(path, json.dump(2) + "\n");
+}
+
+int AddDuplicates(const std::map<std::string, std::string>& duplicates, SparseModel* model) {
+  std::map<std::string, const Image*> by_name;
+  for (const auto& [id, image] : model->images) by_name[image.name] = &image;
+  int next_id = model->images.empty() ? 1 : model->images.rbegin()->first + 1;
+  std::vector<Image> copies;
+  for (const auto& [copy, twin] : duplicates) {
+    const auto t = by_name.find(twin);
+    if (t == by_name.end() || by_name.count(copy)) continue;
+    Image image;
+    image.image_id = next_id++;
+    image.name = copy;
+    image.camera_id = t->second->camera_id;
+    image.cam_from_world = t->second->cam_from_world;
+    copies.push_back(image);
+  }
+  for (Image& image : copies) model->images[image.image_id] = std::move(image);
+  return static_cast<int>(copies.size());
 }
 
 }  // namespace facemvs

@@ -80,10 +80,17 @@ TEST_P(SfmScan, RegistersEveryViewAccurately) {
 
 INSTANTIATE_TEST_SUITE_P(CleanAndNoisy, SfmScan, ::testing::Bool());
 
+// With one photo in the folder twice: the copy takes its twin's camera, outside the model.
 TEST(Sfm, BuiltinHeadWithoutShared) {
   SynthOptions o;
   const Capture c = Synthesize("builtin", MakeBuiltinSubject(), o);
+  fs::copy_file(c.dir / "images/view_005.png", c.dir / "images/view_005_again.png");
   const SfmSummary s = Reconstruct(c, "ws");
+  EXPECT_EQ(s.images, 24);
+  EXPECT_FALSE(s.left_out.count("view_005_again.png"));
+  const std::map<std::string, std::string> copies = {{"view_005_again.png", "view_005.png"}};
+  EXPECT_EQ(s.duplicates, copies);
+  EXPECT_EQ(ReadDuplicates((c.dir / "ws").string()), copies);
   const CameraErrors e =
       CompareCameras(ReadSparseModelText((c.dir / "ws/sparse").string()), c.truth);
   std::printf("built-in head: %d/%d registered, rotation median %.4f deg, centre median %.3f mm, "

@@ -34,6 +34,9 @@ struct PhotoScreen {
   std::vector<std::string> kept;               // paths, in the given order
   std::map<std::string, int> rotation_deg;     // file name -> clockwise turn to upright
   std::map<std::string, std::string> dropped;  // file name -> why (one sentence)
+  // Dropped photos that are another kept photo again at the same size: file name -> the
+  // kept one's. Such a copy was taken from the same place and can take that camera.
+  std::map<std::string, std::string> duplicate_of;
   std::map<std::string, double> sharpness;     // file name -> relative to the median
   // The face the orientation check found in each kept photo (upright, in the copy of
   // `size` the detector saw): 68 landmarks, for a first look at where the views stand.

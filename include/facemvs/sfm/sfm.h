@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "facemvs/core/camera.h"
+#include "facemvs/core/sparse_model.h"
 #include "facemvs/sfm/face_sfm.h"
 #include "facemvs/sfm/intake.h"
 #include "facemvs/sfm/pair_selection.h"
@@ -117,6 +118,10 @@ struct SfmSummary {
   // photo -> why it has no pose (one clause; what to do is in the warning)
   std::map<std::string, std::string> why_unregistered;
   std::map<std::string, std::string> left_out;  // photo -> why it was not used (one sentence)
+  // Photos that are a registered photo again at the same size (PhotoScreen::duplicate_of):
+  // photo -> that photo, whose camera it takes. They stay out of the model, to which they add
+  // nothing, and are listed in WS/duplicates.json (kDuplicatesFile), which `export` reads.
+  std::map<std::string, std::string> duplicates;
   std::map<std::string, int> turned_deg;        // photo -> clockwise turn applied to its copy
   // photo -> why COLMAP's pose of it was dropped (a centre far off all the others')
   std::map<std::string, std::string> misplaced;
@@ -182,6 +187,17 @@ ViewDisagreement WorstViewRotationDisagreement(const SparseModel& a, const Spars
 // share fewer than two views.
 std::map<std::string, double> ViewRotationDisagreementsDeg(const SparseModel& a,
                                                            const SparseModel& b);
+
+// The photos that are another photo again and take its camera (SfmSummary::duplicates), in
+// WS/kDuplicatesFile as {"duplicates": {photo: its twin}}; read as empty when absent.
+inline constexpr const char* kDuplicatesFile = "duplicates.json";
+std::map<std::string, std::string> ReadDuplicates(const std::string& workspace);
+// Written atomically; removed when there are none (a stale list from an earlier run).
+void WriteDuplicates(const std::map<std::string, std::string>& duplicates,
+                     const std::string& workspace);
+// Adds each duplicate whose twin `model` holds, with the twin's camera and pose and no
+// observations; returns how many.
+int AddDuplicates(const std::map<std::string, std::string>& duplicates, SparseModel* model);
 
 // Lists the photos of a folder (sorted by name): .jpg .jpeg .png .tif .tiff .bmp.
 std::vector<std::string> ListImages(const std::string& dir);
