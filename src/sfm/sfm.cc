@@ -936,8 +936,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
       summary.why_unregistered[n] = why;
       names += StrCat(names.empty() ? "" : "; ", n, " (", why, ")");
     }
-    LogWarning("sfm: ", summary.unregistered.size(), " of ", photos.size(),
-               " photos did not register: ", names,
+    LogWarning("sfm: ", summary.unregistered.size(), " of ",
+               photos.size() + screen.duplicate_of.size(), " photos did not register: ", names,
                mapper_log.empty() ? std::string() : StrCat(" (COLMAP's log: ", mapper_log, ")"),
                summary.unregistered.size() == 1
                    ? "; add photos between it and its neighbouring viewpoints (10-15 degrees "
