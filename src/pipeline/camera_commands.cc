@@ -197,12 +197,42 @@ void ExportOptions::Check() const {
   }
 }
 
+namespace {
+
+// WS/sparse, or where `run` held views out of it, every camera: eval/cameras_all, as long as it
+// is the model sparse/ was cut from (each of sparse/'s views in it, posed the same; a later
+// sfm or import in the workspace leaves it stale).
+SparseModel CamerasToExport(const std::string& workspace) {
+  SparseModel sparse = ReadSparseModel(JoinPath(workspace, "sparse"));
+  const std::string all_dir = JoinPath(workspace, "eval/cameras_all");
+  if (!FileExists(JoinPath(all_dir, "images.txt"))) return sparse;
+  SparseModel all = ReadSparseModelText(all_dir);
+  if (all.images.size() <= sparse.images.size()) return sparse;
+  std::map<std::string, const Image*> by_name;
+  for (const auto& [id, image] : all.images) by_name[image.name] = &image;
+  for (const auto& [id, image] : sparse.images) {
+    const auto a = by_name.find(image.name);
+    if (a == by_name.end()) return sparse;
+    const Rigid3d& p = a->second->cam_from_world;
+    if (p.rotation.angularDistance(image.cam_from_world.rotation) > 1e-9 ||
+        (p.translation - image.cam_from_world.translation).norm() > 1e-9 ||
+        !(all.CameraOf(*a->second).params == sparse.CameraOf(image).params)) {
+      return sparse;
+    }
+  }
+  LogInfo("export: the ", all.images.size() - sparse.images.size(),
+          " views held out of WS/sparse are written too (from eval/cameras_all)");
+  return all;
+}
+
+}  // namespace
+
 int RunExport(const ExportOptions& o) {
   o.Check();
-  SparseModel model = ReadSparseModel(JoinPath(o.workspace, "sparse"));
+  SparseModel model = CamerasToExport(o.workspace);
   // Every photo with a camera out, a photo taken twice with its twin's.
   if (const int copies = AddDuplicates(ReadDuplicates(o.workspace), &model); copies > 0) {
-    LogInfo("export: ", copies, " photos that are another photo again take its camera");
+    LogInfo("export: ", copies, " photos taken twice get the cameras of their twins");
   }
   if (!o.colmap_dir.empty()) {
     EnsureWritableDir(o.colmap_dir);

@@ -141,5 +141,25 @@ TEST(Export, DuplicatesTakeTheirTwinsCameras) {
   ExpectErrorContaining([&] { RunExport(e); }, "duplicate photos");
 }
 
+// After `run --holdout`, WS/sparse lacks the held-out views: export writes every camera from
+// eval/cameras_all, unless that is stale (a later sfm or import moved sparse/'s cameras).
+TEST(Export, WritesTheViewsARunHeldOut) {
+  const fs::path capture = Capture();
+  const fs::path ws = fs::temp_directory_path() / "export_held_out";
+  RunImport(OptionsFor(capture, ws));
+  SparseModel all = ReadSparseModelText((ws / "sparse").string());
+  WriteSparseModelText(all, (ws / "eval/cameras_all").string());
+  SparseModel kept = all;
+  RemoveImages({all.images.rbegin()->first}, &kept);
+  WriteSparseModelText(kept, (ws / "sparse").string());
+  ExportOptions e;
+  e.workspace = ws.string();
+  e.transforms_path = (ws / "out/transforms.json").string();
+  EXPECT_EQ(RunExport(e), 4);
+  kept.images.begin()->second.cam_from_world.translation.x() += 0.01;
+  WriteSparseModelText(kept, (ws / "sparse").string());
+  EXPECT_EQ(RunExport(e), 3);
+}
+
 }  // namespace
 }  // namespace facemvs
