@@ -24,6 +24,13 @@ if(FACEMVS_PYTHON)
                    ${PROJECT_BINARY_DIR}/test_tmp/real_buddha)
   set_tests_properties(real/buddha PROPERTIES LABELS "real;slow;regression" SKIP_RETURN_CODE 77
                        TIMEOUT 1500)
+  # The whole set, publisher's cameras and recovered ones (the real-photos issue's must-show 2).
+  add_test(NAME real/buddha_recovered
+           COMMAND ${FACEMVS_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/real/buddha_recovered_test.py
+                   $<TARGET_FILE:facemvs> ${FACEMVS_SHARED_DIR}
+                   ${PROJECT_BINARY_DIR}/test_tmp/real_buddha_recovered)
+  set_tests_properties(real/buddha_recovered PROPERTIES LABELS "real;slow;regression"
+                       SKIP_RETURN_CODE 77 TIMEOUT 3600)
 endif()
 
 # Real clients read the outputs: trimesh (PyPI) and the Khronos glTF validator (npm), both
