@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cstdlib>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 
 #include "facemvs/core/dense_io.h"
@@ -68,6 +69,12 @@ void ScaleWorkspace(const std::string& ws, double factor) {
   }
   ScaleCloud(JoinPath(ws, "fused.ply"), factor);
   ScaleCloud(JoinPath(ws, "fused_regularized.ply"), factor);
+  // The camera sets kept under eval/ (`run`'s held-out views) share the workspace's frame:
+  // left as they were, their renders would look at the scaled mesh from the old distances.
+  std::error_code error;
+  for (const auto& entry : std::filesystem::directory_iterator(JoinPath(ws, "eval"), error)) {
+    if (entry.is_directory(error)) ScaleSparse(entry.path().string(), factor);
+  }
 }
 
 FitStageSummary RunFitStage(const FitStageOptions& o) {

@@ -6,11 +6,14 @@
 #include <CGAL/Simple_cartesian.h>
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <memory>
 #include <random>
 
 #include "expect_error.h"
 #include "facemvs/core/file_util.h"
+#include "facemvs/core/sparse_model.h"
+#include "facemvs/morph/fit_stage.h"
 #include "fit_costs.h"
 #include "fit_scene.h"
 
@@ -326,6 +329,38 @@ TEST_F(ModelFit, BadInput) {
   FitInput few = s.input;
   few.landmarks.resize(20);  // jaw line and 3 eyebrow points only
   ExpectErrorContaining([&] { FitMorphableModel(model_, few, FitOptions()); }, "at least 6");
+}
+
+// Metric scale from the model moves every camera set of the workspace, the views `run` held
+// out (eval/) too: left behind, they would render the scaled mesh from the old distances.
+TEST(FitStage, ScalingMovesTheHeldOutCamerasToo) {
+  namespace fs = std::filesystem;
+  const fs::path ws = fs::temp_directory_path() / "facemvs_fit_scale_ws";
+  fs::remove_all(ws);
+  SparseModel model;
+  Camera camera;
+  camera.camera_id = 1;
+  camera.width = 640, camera.height = 480;
+  camera.params = {500, 500, 320, 240};
+  model.cameras[1] = camera;
+  Image image;
+  image.image_id = 3, image.name = "a.jpg", image.camera_id = 1;
+  image.cam_from_world.translation = Eigen::Vector3d(0.1, -0.2, 0.5);
+  model.images[3] = image;
+  for (const char* dir : {"sparse", "eval/cameras_all", "eval/cameras_holdout"}) {
+    fs::create_directories(ws / dir);
+    WriteSparseModelText(model, (ws / dir).string());
+  }
+  fs::create_directories(ws / "eval/renders");  // no cameras: left alone
+  ScaleWorkspace(ws.string(), 2.5);
+  for (const char* dir : {"sparse", "eval/cameras_all", "eval/cameras_holdout"}) {
+    const SparseModel scaled = ReadSparseModelText((ws / dir).string());
+    EXPECT_LT((scaled.images.at(3).ProjectionCenter() - 2.5 * image.ProjectionCenter()).norm(),
+              1e-9)
+        << dir;
+  }
+  EXPECT_TRUE(fs::is_empty(ws / "eval/renders"));
+  fs::remove_all(ws);
 }
 
 }  // namespace

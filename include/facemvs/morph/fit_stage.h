@@ -32,7 +32,7 @@ struct FitStageSummary {
 FitStageSummary RunFitStage(const FitStageOptions& options);
 
 // Multiplies every length of the workspace by `factor`: sparse and dense cameras and points,
-// depth maps, 3D landmarks, fused and regularized clouds, fit outputs.
+// depth maps, 3D landmarks, fused and regularized clouds, the camera sets under eval/.
 void ScaleWorkspace(const std::string& workspace, double factor);
 
 }  // namespace facemvs
