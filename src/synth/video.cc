@@ -5,6 +5,7 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "facemvs/core/camera_json.h"
 #include "facemvs/core/error.h"
 #include "facemvs/core/file_util.h"
 #include "facemvs/core/mesh_io.h"
@@ -305,11 +306,19 @@ SynthSummary RunSynthVideo(const SynthOptions& o, const VideoSynthOptions& v,
     }
     const Rigid3d cam_from_world = path.CamFromWorld(t);
     const Rigid3d cam_from_subject = cam_from_world * world_from_subject;
+    // As the photos: the depth at the pixel centres (for the motion blur), the colour from
+    // supersample x supersample samples over each pixel's area, as a sensor integrates it.
     const RenderResult r = renderer->Render(camera, cam_from_subject);
-    cv::Mat color = shaded
-                        ? synth_internal::ShadePhoto(o, r, camera, cam_from_subject, caster.get())
-                        : r.color.clone();
-    synth_internal::FillBackground(o, camera, cam_from_world, r.mask, subject.head_center, &color);
+    const int ss = o.supersample;
+    const Camera fine =
+        ss == 1 ? camera : ResizeCamera(camera, ss * camera.width, ss * camera.height);
+    const RenderResult fine_render = ss == 1 ? r : renderer->Render(fine, cam_from_subject);
+    cv::Mat color = shaded ? synth_internal::ShadePhoto(o, fine_render, fine, cam_from_subject,
+                                                        caster.get())
+                           : fine_render.color.clone();
+    synth_internal::FillBackground(o, fine, cam_from_world, fine_render.mask, subject.head_center,
+                                   &color);
+    if (ss > 1) cv::resize(color, color, {camera.width, camera.height}, 0, 0, cv::INTER_AREA);
     const double half = 0.5 * v.shutter / v.fps;
     const double blur_px =
         v.shutter > 0

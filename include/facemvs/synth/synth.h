@@ -61,9 +61,10 @@ struct SynthOptions {
   double noise_sigma = 0;             // Gaussian pixel noise, in [0, 1] units
   double exposure_jitter = 0;         // per-view gain uniform in 1 +- jitter
   double blur_sigma = 0;              // Gaussian blur in pixels
-  // Each photo pixel is the mean of supersample x supersample samples over its area, as a
-  // sensor's pixel integrates the light on it (1: one sample at its centre, a staircase along
-  // every outline). The truth (depth maps, masks) is sampled at the pixel centres either way.
+  // Each pixel of a photo or video frame is the mean of supersample x supersample samples
+  // over its area, as a sensor's pixel integrates the light on it (1: one sample at its
+  // centre, a staircase along every outline). The truth (depth maps, masks) is sampled at the
+  // pixel centres either way.
   int supersample = 2;
   SynthBackground background = SynthBackground::kPlain;
   uint32_t seed = 0;
