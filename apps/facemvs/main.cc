@@ -612,7 +612,9 @@ void AddImport(CLI::App& app) {
 void AddExport(CLI::App& app) {
   auto* cmd = app.add_subcommand("export", "Export cameras (COLMAP model, transforms.json)");
   auto o = std::make_shared<ExportOptions>();
-  cmd->add_option("--workspace", o->workspace, "Workspace whose cameras are exported (sparse/, with any views a run held out)")->required();
+  cmd->add_option("--workspace", o->workspace,
+                  "Workspace whose cameras are exported (sparse/, with any views a run held out)")
+      ->required();
   cmd->add_option("--colmap", o->colmap_dir, "Write a COLMAP model into this folder");
   cmd->add_flag("--binary", o->binary, "COLMAP binary format instead of text");
   cmd->add_option("--transforms", o->transforms_path,

@@ -87,9 +87,10 @@ def main():
         sources = json.load(f)
     registered = len(sources["views"])
     copies = sources.get("duplicates", {})
+    pairs = ", ".join(f"{c} = {t}" for c, t in sorted(copies.items()))
     print(f"recovered cameras: {seconds:.0f} s; {registered} registered, {len(copies)} the same "
-          f"photo as a registered one ({', '.join(f'{c} = {t}' for c, t in sorted(copies.items()))}),"
-          f" unregistered {sources['unregistered']}, left out {sources['left_out']}")
+          f"photo as a registered one ({pairs}), unregistered {sources['unregistered']}, "
+          f"left out {sources['left_out']}")
     if registered + len(copies) != PHOTOS or sources["unregistered"] or sources["left_out"]:
         failures.append(f"{registered} registered and {len(copies)} copies, not all {PHOTOS}")
     exported = os.path.join(work, "exported")
