@@ -733,6 +733,9 @@ void AddDepth(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--fine-iterations", pm.fine_iterations, "patchmatch: sweeps at finer levels")
       ->capture_default_str();
+  cmd->add_option("--far-directions", pm.fine_far_directions,
+                  "patchmatch: far candidates per sweep above the coarsest level (0, 2 or 4)")
+      ->capture_default_str();
   cmd->add_option("--geometric-iterations", pm.geometric_iterations,
                   "patchmatch: sweeps of the geometric-consistency pass (0: off)")
       ->capture_default_str();
@@ -762,6 +765,9 @@ void AddDepth(CLI::App& app) {
                 "recovered cameras; experimental, see README)");
   cmd->add_flag("!--no-align", o->align_views,
                 "patchmatch: keep the cameras' poses (no alignment of the views to each other)");
+  cmd->add_option("--align-size", o->align_max_size,
+                  "patchmatch: longer image side of the quick pass the views are aligned on, px")
+      ->capture_default_str();
   cmd->add_flag("!--no-subject", o->use_subject,
                 "Match every pixel, not only those whose ray meets the subject's sphere");
   cmd->add_flag("--bench", *bench, "Print pixel x hypothesis x view evaluations per second");

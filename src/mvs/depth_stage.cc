@@ -336,11 +336,11 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
           " s alignment)");
   std::map<int, double> focal_scales;  // per camera, where the refinement corrected it
   if (o.refine_poses) {
+    std::map<int, cv::Mat> gray;
+    for (const auto& [id, plan] : plans) gray[id] = mvs_internal::ToGrayFloat(images.at(id));
     for (auto& [id, image] : small.images) {
       image.cam_from_world = model->images.at(id).cam_from_world;
     }
-    std::map<int, cv::Mat> gray;
-    for (const auto& [id, plan] : plans) gray[id] = mvs_internal::ToGrayFloat(images.at(id));
     const PhotometricRefinement refined =
         RefinePosesPhotometric(*model, gray, small, coarse, o.refinement, refinement);
     for (const auto& [id, pose] : refined.cam_from_world) {
@@ -350,12 +350,14 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
     focal_scales = refined.focal_scale;
     for (const auto& [camera, scale] : focal_scales) {
       ScaleFocalLength(scale, &model->cameras.at(camera));
-      LogInfo("depth: camera ", camera, "'s focal length refined by ", 100 * (scale - 1), " % to ",
-              model->cameras.at(camera).GetIntrinsics().fx, " px");
+      LogInfo("depth: camera ", camera, "'s focal length refined by ", 100 * (scale - 1),
+              " % to ", model->cameras.at(camera).GetIntrinsics().fx, " px");
     }
     LogInfo("depth: poses refined photometrically (", refinement->refined, " of ",
             refinement->views, "; ", refinement->points, " points, ", refinement->observations,
-            " matches, offsets median ", refinement->offset_median_px, " px -> residual ",
+            " matches, offsets median ", refinement->offset_median_px, " px, ",
+            refinement->points_only_residual_px, " px by the points alone, ",
+            refinement->agreeing, " views agree -> residual ",
             refinement->residual_median_px, " px; corrections median ",
             refinement->rotation_median_deg, " deg, ", refinement->translation_median, "; ",
             refinement->match_seconds, " s matching, ", refinement->adjust_seconds,
@@ -378,6 +380,7 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
 void DepthStageOptions::Check() const {
   if (workspace.empty()) ThrowError("depth needs --workspace.");
   if (max_image_size < 64) ThrowError("--max-image-size must be at least 64.");
+  if (align_max_size < 64) ThrowError("--align-size must be at least 64.");
   if (method != "patchmatch" && method != "sweep") {
     ThrowError("--method must be patchmatch or sweep, not '", method, "'.");
   }

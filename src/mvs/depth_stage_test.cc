@@ -36,11 +36,15 @@ TEST(DepthStage, BuiltinHeadDepthMapsAgainstTruth) {
   const fs::path dir = Capture("depth_builtin", 8, 70);
   DepthStageOptions o;
   o.workspace = dir.string();
-  // The maps are compared in the true cameras' frames, which the photometric refinement would
-  // move along what the photos cannot tell apart (mvs/photometric_refinement measures it).
-  o.refine_poses = false;
+  // The maps are compared in the true cameras' frames: exact cameras agree with the photos,
+  // so the photometric refinement leaves them (the alignment's corrections are a few
+  // hundredths of a degree).
   const DepthStageSummary s = RunDepthStage(o);
   EXPECT_EQ(s.views, 8);
+  std::printf("points alone %.3f px: %d of %d views agree\n",
+              s.refinement.points_only_residual_px, s.refinement.agreeing, s.refinement.views);
+  EXPECT_EQ(s.refinement.agreeing, 8);
+  EXPECT_EQ(s.refinement.refined, 0);
   EXPECT_EQ(s.range_source, "camera arrangement");
   std::vector<double> errors;
   double coverage = 0;

@@ -309,7 +309,15 @@ class LevelSolver {
     // other colour 3 to 11 steps away (ACMH's far candidates, Xu & Tao, CVPR 2019).
     static constexpr int kDirs[4][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}};
     for (int far = 0; far < 2; ++far) {
-      for (const auto& dir : kDirs) {
+      for (int d = 0; d < 4; ++d) {
+        // Above the coarsest level the planes start from a converged search: fewer far
+        // candidates (see PatchMatchOptions::fine_far_directions).
+        if (far && !fresh_guess &&
+            (o_.fine_far_directions == 0 ||
+             (o_.fine_far_directions == 2 && d / 2 != (iteration & 1)))) {
+          continue;
+        }
+        const int* dir = kDirs[d];
         Hypothesis h[kPmLanes];
         bool use[kPmLanes] = {};
         bool any = false;
@@ -408,6 +416,9 @@ void PatchMatchOptions::Check() const {
                "samples).");
   }
   if (!(sigma_color > 0)) ThrowError("--sigma-color must be positive.");
+  if (fine_far_directions != 0 && fine_far_directions != 2 && fine_far_directions != 4) {
+    ThrowError("--far-directions must be 0, 2 or 4.");
+  }
   if (num_sources < 1 || num_sources > 16 || best_k < 1) {
     ThrowError("--views must be 1 to 16 and best-k at least 1.");
   }

@@ -8,6 +8,9 @@
 #if defined(__AVX2__) && defined(__FMA__)
 #include <immintrin.h>
 #define FACEMVS_PM_AVX2 1
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+#define FACEMVS_PM_AVX512 1
+#endif
 #endif
 
 namespace facemvs::internal {
@@ -288,7 +291,66 @@ void EvaluatePatch(const PmPatch& p, const PmWindow& window, const PmQuadImage& 
   const __m256 unit = _mm256_set1_ps(1.0f / 255.0f);
   const int* quads = reinterpret_cast<const int*>(src.quads.data());
   __m256 sum_s = zero, sum_ss = zero, sum_rs = zero;
-  for (int k = 0; k < p.samples; ++k) {
+  int k = 0;
+#ifdef FACEMVS_PM_AVX512
+// GCC 12's AVX-512 intrinsics pass _mm512_undefined_ps() as the unused merge operand, which
+// -Wuninitialized reports inside its own header.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+  // Two samples per step: lanes 0-7 sample k, lanes 8-15 sample k + 1 (the gather and the
+  // division have twice the width for the same instruction count).
+  {
+    const auto twice = [](__m256 a) { return _mm512_broadcast_f32x8(a); };
+    __m512 h2[8];
+    for (int i = 0; i < 8; ++i) h2[i] = twice(h[i]);
+    const __m512 c0w = twice(c0), c1w = twice(c1), c2w = twice(c2);
+    const __m512 zero2 = _mm512_setzero_ps(), unit2 = _mm512_set1_ps(1.0f / 255.0f);
+    const __m512i ix_max2 = _mm512_set1_epi32(src.width - 2);
+    const __m512i iy_max2 = _mm512_set1_epi32(src.height - 2);
+    const __m512i stride2 = _mm512_set1_epi32(src.width), byte2 = _mm512_set1_epi32(0xFF);
+    __m512 s2 = zero2, ss2 = zero2, rs2 = zero2;
+    for (; k + 1 < p.samples; k += 2) {
+      const __m512 dx = _mm512_insertf32x8(_mm512_set1_ps(window.dx[k]),
+                                           _mm256_set1_ps(window.dx[k + 1]), 1);
+      const __m512 dy = _mm512_insertf32x8(_mm512_set1_ps(window.dy[k]),
+                                           _mm256_set1_ps(window.dy[k + 1]), 1);
+      const __m512 u0 = _mm512_fmadd_ps(h2[0], dx, _mm512_fmadd_ps(h2[1], dy, c0w));
+      const __m512 u1 = _mm512_fmadd_ps(h2[3], dx, _mm512_fmadd_ps(h2[4], dy, c1w));
+      const __m512 u2 = _mm512_fmadd_ps(h2[6], dx, _mm512_fmadd_ps(h2[7], dy, c2w));
+      const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), u2);
+      const __m512 sx = _mm512_max_ps(_mm512_mul_ps(u0, inv), zero2);
+      const __m512 sy = _mm512_max_ps(_mm512_mul_ps(u1, inv), zero2);
+      const __m512i ix = _mm512_min_epi32(_mm512_cvttps_epi32(sx), ix_max2);
+      const __m512i iy = _mm512_min_epi32(_mm512_cvttps_epi32(sy), iy_max2);
+      const __m512 fx = _mm512_sub_ps(sx, _mm512_cvtepi32_ps(ix));
+      const __m512 fy = _mm512_sub_ps(sy, _mm512_cvtepi32_ps(iy));
+      const __m512i idx = _mm512_add_epi32(_mm512_mullo_epi32(iy, stride2), ix);
+      const __m512i q = _mm512_i32gather_epi32(idx, quads, 4);
+      const __m512 p00 = _mm512_cvtepi32_ps(_mm512_and_si512(q, byte2));
+      const __m512 p01 = _mm512_cvtepi32_ps(_mm512_and_si512(_mm512_srli_epi32(q, 8), byte2));
+      const __m512 p10 = _mm512_cvtepi32_ps(_mm512_and_si512(_mm512_srli_epi32(q, 16), byte2));
+      const __m512 p11 = _mm512_cvtepi32_ps(_mm512_srli_epi32(q, 24));
+      const __m512 top = _mm512_fmadd_ps(fx, _mm512_sub_ps(p01, p00), p00);
+      const __m512 bottom = _mm512_fmadd_ps(fx, _mm512_sub_ps(p11, p10), p10);
+      const __m512 v = _mm512_mul_ps(_mm512_fmadd_ps(fy, _mm512_sub_ps(bottom, top), top), unit2);
+      const __m512 ws = _mm512_mul_ps(_mm512_loadu_ps(p.w[k]), v);
+      s2 = _mm512_add_ps(s2, ws);
+      ss2 = _mm512_fmadd_ps(ws, v, ss2);
+      rs2 = _mm512_fmadd_ps(ws, _mm512_loadu_ps(p.r[k]), rs2);
+    }
+    const auto fold = [](__m512 a) {
+      return _mm256_add_ps(_mm512_castps512_ps256(a), _mm512_extractf32x8_ps(a, 1));
+    };
+    sum_s = fold(s2), sum_ss = fold(ss2), sum_rs = fold(rs2);
+  }
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic pop
+#endif
+#endif
+  for (; k < p.samples; ++k) {
     const __m256 dx = _mm256_broadcast_ss(&window.dx[k]), dy = _mm256_broadcast_ss(&window.dy[k]);
     const __m256 u0 = _mm256_fmadd_ps(h[0], dx, _mm256_fmadd_ps(h[1], dy, c0));
     const __m256 u1 = _mm256_fmadd_ps(h[3], dx, _mm256_fmadd_ps(h[4], dy, c1));
@@ -315,14 +377,17 @@ void EvaluatePatch(const PmPatch& p, const PmWindow& window, const PmQuadImage& 
     sum_ss = _mm256_fmadd_ps(ws, v, sum_ss);
     sum_rs = _mm256_fmadd_ps(ws, _mm256_load_ps(p.r[k]), sum_rs);
   }
-  alignas(32) float s[kPmLanes], ss[kPmLanes], rs[kPmLanes];
-  _mm256_store_ps(s, sum_s);
-  _mm256_store_ps(ss, sum_ss);
-  _mm256_store_ps(rs, sum_rs);
-  const int valid = _mm256_movemask_ps(ok);
-  for (int l = 0; l < kPmLanes; ++l) {
-    cost[l] = (valid >> l) & 1 ? CostFromSums(p.var_r[l], s[l], ss[l], rs[l]) : kPmNoMatch;
-  }
+  // CostFromSums on all lanes.
+  const __m256 min_var = _mm256_set1_ps(kPmMinVariance);
+  const __m256 var_r = _mm256_loadu_ps(p.var_r);
+  const __m256 var_s = _mm256_sub_ps(sum_ss, _mm256_mul_ps(sum_s, sum_s));
+  ok = _mm256_and_ps(ok, _mm256_cmp_ps(var_r, min_var, _CMP_GT_OQ));
+  ok = _mm256_and_ps(ok, _mm256_cmp_ps(var_s, min_var, _CMP_GT_OQ));
+  const __m256 ncc = _mm256_div_ps(sum_rs, _mm256_sqrt_ps(_mm256_mul_ps(var_r, var_s)));
+  const __m256 no_match = _mm256_set1_ps(kPmNoMatch);
+  const __m256 c = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(_mm256_set1_ps(1.0f), ncc), zero),
+                                 no_match);
+  _mm256_storeu_ps(cost, _mm256_blendv_ps(no_match, c, ok));
 }
 #else
 void EvaluatePatch(const PmPatch& p, const PmWindow& window, const PmQuadImage& src,

@@ -452,6 +452,11 @@ TEST(PatchMatch, BadOptions) {
   o = PatchMatchOptions();
   o.max_angle_deg = 1;
   EXPECT_THROW(o.Check(), Error);
+  o = PatchMatchOptions();
+  o.fine_far_directions = 3;
+  EXPECT_THROW(o.Check(), Error);
+  o.fine_far_directions = 0;
+  EXPECT_NO_THROW(o.Check());
 }
 
 }  // namespace

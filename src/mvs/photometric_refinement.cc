@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <set>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -340,7 +341,7 @@ void PhotometricRefinementOptions::Check() const {
       rounds < 1 || !(min_ncc > -1 && min_ncc < 1) || !(max_view_angle_deg > 0) ||
       !(huber_px > 0) || !(rotation_prior_deg > 0) || !(translation_prior_fraction > 0) ||
       !(max_rotation_deg > 0) || !(max_translation_fraction > 0) ||
-      !(max_focal_change > 0 && max_focal_change < 1)) {
+      !(max_focal_change > 0 && max_focal_change < 1) || !(agree_px >= 0)) {
     ThrowError("Photometric refinement options are out of range.");
   }
 }
@@ -404,6 +405,8 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
   std::vector<bool> last_used;
   std::vector<double> first_offsets;
   std::vector<Match> matches;
+  std::set<int> agreeing;  // views that keep their poses (all or none)
+  bool all_agree = false;
   for (int round = 0; round < o.rounds; ++round) {
     std::map<int, ViewGeometry> current = geometry;
     for (auto& [id, g] : current) {
@@ -497,10 +500,65 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
     solver.num_threads = 1;  // threaded Schur sums differ in the last bits from run to run
     solver.logging_type = ceres::SILENT;
     ceres::Solver::Summary result;
-    if (problem.NumResidualBlocks() > 0) ceres::Solve(solver, &problem, &result);
+    // Each view's observations' reprojection errors under the current poses and points.
+    const auto view_residuals = [&]() {
+      std::map<int, std::vector<double>> r;
+      const auto add = [&](int view, const Eigen::Vector3d& point, const Eigen::Vector2d& pixel) {
+        const Rigid3d pose = Corrected(geometry.at(view).cam_from_world, delta[view].data());
+        const Eigen::Vector3d q = scaled_k(view) * (pose * point);
+        r[view].push_back((q.head<2>() / q.z() - pixel).norm());
+      };
+      for (size_t i = 0; i < tracks.size(); ++i) {
+        if (used[i]) add(tracks[i].ref, tracks[i].point, tracks[i].pixel);
+      }
+      for (const Match& m : matches) add(m.view, tracks[m.track].point, m.pixel);
+      return r;
+    };
+    if (round == 0 && problem.NumResidualBlocks() > 0 && o.agree_px > 0 && !o.refine_focal) {
+      // The points alone first: where they then explain every view's observations to within
+      // agree_px, the views already agree with the photos, and moving them would fit the
+      // matches' own small bias instead (the scan's exact cameras: 0.075 px with the points
+      // alone, and the poses, adjusted anyway, moved by 0.06 degrees).
+      for (int id : ids) {
+        if (problem.HasParameterBlock(delta[id].data())) {
+          problem.SetParameterBlockConstant(delta[id].data());
+        }
+      }
+      for (auto& [camera, scale] : focal) {
+        if (problem.HasParameterBlock(&scale)) problem.SetParameterBlockConstant(&scale);
+      }
+      std::vector<Eigen::Vector3d> points;
+      for (const Track& t : tracks) points.push_back(t.point);
+      ceres::Solve(solver, &problem, &result);
+      std::vector<double> all;
+      for (const auto& [id, r] : view_residuals()) {
+        all.insert(all.end(), r.begin(), r.end());
+        if (static_cast<int>(r.size()) >= 30 && Median(r) <= o.agree_px) agreeing.insert(id);
+      }
+      s.points_only_residual_px = Median(all);
+      s.agreeing = static_cast<int>(agreeing.size());
+      all_agree = agreeing.size() == ids.size();
+      if (!all_agree) {
+        // Then every view is adjusted, from where the points were (holding the agreeing views
+        // took the frame from them: on the Buddha's reference cameras, 15 of 28 views agreed,
+        // and held they cost 0.08 dB of held-out PSNR).
+        agreeing.clear();
+        for (size_t i = 0; i < tracks.size(); ++i) tracks[i].point = points[i];
+        for (int id : ids) {
+          if (problem.HasParameterBlock(delta[id].data())) {
+            problem.SetParameterBlockVariable(delta[id].data());
+          }
+        }
+        for (auto& [camera, scale] : focal) {
+          if (problem.HasParameterBlock(&scale) && refines_focal(camera)) {
+            problem.SetParameterBlockVariable(&scale);
+          }
+        }
+      }
+    }
+    if (!all_agree && problem.NumResidualBlocks() > 0) ceres::Solve(solver, &problem, &result);
     s.adjust_seconds +=
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
-    // Residuals of the matches after this round.
     std::vector<double> residuals;
     for (const Match& m : matches) {
       const Rigid3d pose = Corrected(geometry.at(m.view).cam_from_world, delta[m.view].data());
@@ -511,6 +569,7 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
     s.points = static_cast<int>(std::count(used.begin(), used.end(), true));
     last_used = used;
     s.observations = static_cast<int>(matches.size());
+    if (all_agree) break;
   }
   s.offset_median_px = Median(first_offsets);
   std::map<int, int> per_view;
@@ -532,6 +591,7 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
                1 + focal_change, ")");
       continue;
     }
+    if (agreeing.count(id)) continue;
     out[id] = Corrected(geometry.at(id).cam_from_world, d.data());
     const int camera = model.images.at(id).camera_id;
     if (refines_focal(camera)) result.focal_scale[camera] = focal[camera];

@@ -53,17 +53,22 @@ double TriangulationRmsMm(const Scene& s, const std::map<int, Rigid3d>& poses, b
   return 1000 * std::sqrt(sum / truth.size());
 }
 
+// The views' grey images, and their true depth and normals as the coarse surface.
+void TrueViews(const Scene& s, std::map<int, cv::Mat>* gray, std::map<int, CoarseView>* coarse) {
+  for (const auto& [id, image] : s.images) {
+    (*gray)[id] = mvs_internal::ToGrayFloat(image);
+    const Camera& camera = s.model.CameraOf(s.model.images.at(id));
+    (*coarse)[id] = {s.depths.at(id), NormalsFromDepth(camera, s.depths.at(id))};
+  }
+}
+
 // Five views of a textured sphere, one turned by 0.2 degrees and shifted by 1 mm (about 3 px): the
 // 2D matches through the true surface put it back.
 TEST(PhotometricRefinement, TurnedViewIsPutBack) {
   const Scene s = Render(MakeSurface(false), {0.0, -15.0, 15.0, -30.0, 30.0});
   std::map<int, cv::Mat> gray;
   std::map<int, CoarseView> coarse;
-  for (const auto& [id, image] : s.images) {
-    gray[id] = mvs_internal::ToGrayFloat(image);
-    const Camera& camera = s.model.CameraOf(s.model.images.at(id));
-    coarse[id] = {s.depths.at(id), NormalsFromDepth(camera, s.depths.at(id))};
-  }
+  TrueViews(s, &gray, &coarse);
   SparseModel perturbed = s.model;
   Rigid3d turn;
   turn.rotation = Eigen::AngleAxisd(0.2 * M_PI / 180, Eigen::Vector3d(0.3, 1, 0.2).normalized());
@@ -83,11 +88,14 @@ TEST(PhotometricRefinement, TurnedViewIsPutBack) {
   }());
   const double rms_before = TriangulationRmsMm(s, before), rms_after = TriangulationRmsMm(s, after);
   std::printf(
-      "%d of %d views refined, %d points, %d matches, offsets median %.2f px, residual "
-      "%.3f px; true surface triangulated by every pair: RMS %.3f mm (true poses %.3f) "
-      "-> %.3f mm\n",
-      summary.refined, summary.views, summary.points, summary.observations,
-      summary.offset_median_px, summary.residual_median_px, rms_before, rms_truth, rms_after);
+      "%d of %d views refined (%d agree), %d points, %d matches, offsets median %.2f px, "
+      "points alone %.3f px, residual %.3f px; true surface triangulated by every pair: RMS "
+      "%.3f mm (true poses %.3f) -> %.3f mm\n",
+      summary.refined, summary.views, summary.agreeing, summary.points, summary.observations,
+      summary.offset_median_px, summary.points_only_residual_px, summary.residual_median_px,
+      rms_before, rms_truth, rms_after);
+  // The turned view's matches disagree, so every view is adjusted.
+  EXPECT_LT(summary.agreeing, 5);
   ASSERT_EQ(after.size(), 5u);
   EXPECT_TRUE(result.focal_scale.empty());  // not refined by default
   // Refined, the focal length (right here) stays within a few tenths of a percent (measured
@@ -106,6 +114,32 @@ TEST(PhotometricRefinement, TurnedViewIsPutBack) {
   const double unaligned = TriangulationRmsMm(s, after, false);
   std::printf("without the similarity: %.3f mm\n", unaligned);
   EXPECT_LT(unaligned, 0.3);
+}
+
+// Exact cameras: the points alone explain every view's matches (0.04-0.08 px), so no pose
+// moves. (Adjusted anyway, the shared scan's exact cameras moved by 0.06 degrees, median, and
+// its fused accuracy median went 0.066 -> 0.080 mm.)
+TEST(PhotometricRefinement, ExactCamerasKeepTheirPoses) {
+  const Scene s = Render(MakeSurface(false), {0.0, -15.0, 15.0, -30.0, 30.0});
+  std::map<int, cv::Mat> gray;
+  std::map<int, CoarseView> coarse;
+  TrueViews(s, &gray, &coarse);
+  PhotometricRefinementOptions o;
+  PhotometricRefinementSummary summary;
+  const PhotometricRefinement result =
+      RefinePosesPhotometric(s.model, gray, s.model, coarse, o, &summary);
+  std::printf("%d of %d views agree, points alone %.3f px\n", summary.agreeing, summary.views,
+              summary.points_only_residual_px);
+  EXPECT_EQ(summary.agreeing, 5);
+  EXPECT_TRUE(result.cam_from_world.empty());
+  EXPECT_LT(summary.points_only_residual_px, o.agree_px);
+  // With the test off, the adjustment moves them.
+  o.agree_px = 0;
+  PhotometricRefinementSummary adjusted;
+  EXPECT_EQ(RefinePosesPhotometric(s.model, gray, s.model, coarse, o, &adjusted)
+                .cam_from_world.size(),
+            5u);
+  EXPECT_EQ(adjusted.agreeing, 0);
 }
 
 // Every view's focal length 2 % long, as the face-aware recovery can leave it: the shared scale
@@ -180,6 +214,9 @@ TEST(PhotometricRefinement, BadOptions) {
   EXPECT_THROW(o.Check(), Error);
   o = PhotometricRefinementOptions();
   o.search_radius = 0;
+  EXPECT_THROW(o.Check(), Error);
+  o = PhotometricRefinementOptions();
+  o.agree_px = -0.1;
   EXPECT_THROW(o.Check(), Error);
 }
 

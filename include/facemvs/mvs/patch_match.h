@@ -31,6 +31,10 @@ struct PatchMatchOptions {
   int levels = 3;            // pyramid levels; the coarsest is 1 / 2^(levels - 1) of the size
   int coarse_iterations = 5; // red-black sweeps at the coarsest level
   int fine_iterations = 2;   // at every finer level
+  // Far candidates (ACMH) in the sweeps above the coarsest level, which start from converged
+  // planes: 4 = every direction in every sweep, 2 = the horizontal pair and the vertical pair
+  // in alternate sweeps, 0 = none (the coarsest level always tries all four).
+  int fine_far_directions = 4;
   // Geometric pass at full size: adds weight x min(forward-backward error px, max px) per
   // source against the other views' photometric maps (0 iterations: off).
   int geometric_iterations = 1;

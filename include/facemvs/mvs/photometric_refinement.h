@@ -29,6 +29,10 @@ struct PhotometricRefinementOptions {
   double rotation_prior_deg = 0.25;
   double translation_prior_fraction = 0.003;  // of the view's distance to its points
   int rounds = 2;  // match, adjust, match again from the adjusted poses, adjust
+  // When an adjustment of the points alone explains each view's matches to within this
+  // (median, px), every view keeps its pose (0: always adjust). Not with refine_focal: a focal
+  // length off by a few percent barely shows against the points.
+  double agree_px = 0.15;
   // A correction larger than this is not applied (a match went wrong): the view keeps its pose.
   double max_rotation_deg = 1.0;
   double max_translation_fraction = 0.02;
@@ -54,6 +58,8 @@ struct PhotometricRefinementSummary {
   int points = 0, observations = 0;  // of the last round
   double offset_median_px = 0;       // of the first round's matches from the predictions
   double residual_median_px = 0;     // reprojection error after the last adjustment
+  double points_only_residual_px = 0;  // the first round's, with only the points adjusted
+  int agreeing = 0;  // views the points alone explained (all of them: no pose adjusted)
   double rotation_median_deg = 0, translation_median = 0;  // of the corrections applied
   double match_seconds = 0, adjust_seconds = 0;
   std::map<std::string, double> focal_scales;  // per camera id, as applied
