@@ -3,7 +3,8 @@
 # kernel's pixel x hypothesis x view evaluations per second, on the shared scan (24 views
 # 800x600, `synth --seed 4`, true cameras, no masks) and, with --buddha, on the real Buddha
 # photos with their reference cameras (67 views, --buddha-size px; about 10 min at 800), with
-# the 5 x 5 PatchMatch window and cost limit `run` gives a capture without a face.
+# the 5 x 5 PatchMatch window, cost limit and geometric far candidates `run` gives a capture
+# without a face.
 # With --baseline BINARY, an older facemvs build runs each case too, on the same capture and
 # alternating with this one (same hour, same load), with its own defaults: "slower than
 # before" is then a ratio measured in one run, not figures from different days.
@@ -101,10 +102,11 @@ fi
 if [ "$buddha" = 1 ]; then
   root=$shared/real/buddha
   if [ -d "$root/images" ]; then
-    # The window and cost limit `run` gives a capture without a face (kObject* in
+    # The window, cost limit and far candidates `run` gives a capture without a face (kObject* in
     # src/pipeline/run.cc; the sweep has its own).
     object_window=()
-    [ "$method" = patchmatch ] && object_window=(--window-radius 2 --window-step 1 --max-cost 0.6)
+    [ "$method" = patchmatch ] && object_window=(--window-radius 2 --window-step 1 --max-cost 0.6
+                                             --geometric-far-directions 4 --align-window-radius 2)
     run_case "Buddha, 67 real photos at ${buddha_size} px" buddha "$root/reference_sparse" \
       "$root/images" "$buddha_size" "${object_window[@]}"
   else

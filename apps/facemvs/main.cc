@@ -733,11 +733,17 @@ void AddDepth(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--fine-iterations", pm.fine_iterations, "patchmatch: sweeps at finer levels")
       ->capture_default_str();
+  cmd->add_option("--resumed-iterations", pm.resumed_iterations,
+                  "patchmatch: sweeps at the first level above the alignment pass's result")
+      ->capture_default_str();
   cmd->add_option("--far-directions", pm.fine_far_directions,
                   "patchmatch: far candidates per sweep above the coarsest level (0, 2 or 4)")
       ->capture_default_str();
   cmd->add_option("--geometric-iterations", pm.geometric_iterations,
                   "patchmatch: sweeps of the geometric-consistency pass (0: off)")
+      ->capture_default_str();
+  cmd->add_option("--geometric-far-directions", pm.geometric_far_directions,
+                  "patchmatch: far candidates per sweep of the geometric pass (0, 2 or 4)")
       ->capture_default_str();
   cmd->add_flag("!--geometric-total-cost", pm.geometric_photometric_limit,
                 "patchmatch: the geometric pass rejects by the whole cost, geometric part "
@@ -768,6 +774,9 @@ void AddDepth(CLI::App& app) {
   cmd->add_option("--align-size", o->align_max_size,
                   "patchmatch: longer image side of the quick pass the views are aligned on, px")
       ->capture_default_str();
+  cmd->add_option("--align-window-radius", o->align_window_radius,
+                  "patchmatch: patch half side of that quick pass, px")
+      ->capture_default_str();
   cmd->add_flag("!--no-subject", o->use_subject,
                 "Match every pixel, not only those whose ray meets the subject's sphere");
   cmd->add_flag("--bench", *bench, "Print pixel x hypothesis x view evaluations per second");
@@ -780,10 +789,19 @@ void AddDepth(CLI::App& app) {
     Record(o->workspace,
            {{"method", o->method},
             {"max_image_size", o->max_image_size},
-            {"views", o->method == "sweep" ? o->sweep.num_sources : pm.num_sources},
+            {"views", o->method == "sweep" ? o->sweep.num_sources : o->patch_match.num_sources},
             {"min_consistent", o->consistency.min_consistent},
             {"consistent_px", o->consistency.max_reprojection_px},
             {"strict_consistency", !o->consistency.fewer_for_few_sources},
+            {"max_cost", o->method == "sweep" ? o->sweep.max_cost : o->patch_match.max_cost},
+            {"window_radius", o->patch_match.window_radius},
+            {"window_step", o->patch_match.window_step},
+            {"far_directions", o->patch_match.fine_far_directions},
+            {"geometric_far_directions", o->patch_match.geometric_far_directions},
+            {"geometric_iterations", o->patch_match.geometric_iterations},
+            {"align_views", o->align_views},
+            {"align_max_size", o->align_max_size},
+            {"align_window_radius", o->align_window_radius},
             {"refine_poses", o->refine_poses},
             {"refine_focal", o->refinement.refine_focal},
             {"poses_refined", s.refinement.refined},

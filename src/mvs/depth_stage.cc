@@ -281,6 +281,8 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
     cv::resize(images.at(id), small_images[id], cv::Size(c.width, c.height), 0, 0, cv::INTER_AREA);
   }
   PatchMatchOptions pm = o.patch_match;
+  pm.window_radius = o.align_window_radius;
+  pm.window_step = std::min(pm.window_step, pm.window_radius);
   pm.levels = std::min(pm.levels, 2);
   pm.geometric_iterations = 0;
   std::map<int, cv::Mat> depths, normals;
@@ -381,6 +383,9 @@ void DepthStageOptions::Check() const {
   if (workspace.empty()) ThrowError("depth needs --workspace.");
   if (max_image_size < 64) ThrowError("--max-image-size must be at least 64.");
   if (align_max_size < 64) ThrowError("--align-size must be at least 64.");
+  if (align_window_radius < 1 || align_window_radius > 10) {
+    ThrowError("--align-window-radius must be 1 to 10.");
+  }
   if (method != "patchmatch" && method != "sweep") {
     ThrowError("--method must be patchmatch or sweep, not '", method, "'.");
   }

@@ -115,5 +115,21 @@ TEST(DepthStage, BadWorkspaces) {
   ExpectErrorContaining([&] { RunDepthStage(o); }, "neighbour");
 }
 
+TEST(DepthStage, BadOptions) {
+  DepthStageOptions o;
+  o.workspace = "ws";
+  EXPECT_NO_THROW(o.Check());
+  o.align_window_radius = 0;
+  ExpectErrorContaining([&] { o.Check(); }, "--align-window-radius");
+  o = DepthStageOptions();
+  o.workspace = "ws";
+  o.align_max_size = 32;
+  ExpectErrorContaining([&] { o.Check(); }, "--align-size");
+  o = DepthStageOptions();
+  o.workspace = "ws";
+  o.patch_match.geometric_far_directions = 3;
+  ExpectErrorContaining([&] { o.Check(); }, "--geometric-far-directions");
+}
+
 }  // namespace
 }  // namespace facemvs

@@ -419,6 +419,10 @@ void PatchMatchOptions::Check() const {
   if (fine_far_directions != 0 && fine_far_directions != 2 && fine_far_directions != 4) {
     ThrowError("--far-directions must be 0, 2 or 4.");
   }
+  if (geometric_far_directions != 0 && geometric_far_directions != 2 &&
+      geometric_far_directions != 4) {
+    ThrowError("--geometric-far-directions must be 0, 2 or 4.");
+  }
   if (num_sources < 1 || num_sources > 16 || best_k < 1) {
     ThrowError("--views must be 1 to 16 and best-k at least 1.");
   }
@@ -426,7 +430,7 @@ void PatchMatchOptions::Check() const {
     ThrowError("The triangulation angle range must be increasing.");
   }
   if (levels < 1 || levels > 6 || coarse_iterations < 1 || fine_iterations < 0 ||
-      geometric_iterations < 0) {
+      resumed_iterations < 0 || geometric_iterations < 0) {
     ThrowError("PatchMatch needs 1 to 6 levels and at least one iteration at the coarsest.");
   }
   if (!(geometric_weight >= 0) || !(geometric_max_px > 0) || !(max_cost > 0)) {
@@ -537,7 +541,10 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
     active = TexturedPixels(ref_image, active, o);
     const uint32_t seed = o.seed * 7919u + static_cast<uint32_t>(ref_image_id) * 131u +
                           static_cast<uint32_t>(level) * 17u + (geometric ? 1000003u : 0u);
-    const LevelSolver solver(ref_image, k_ref, level_sources, active, range, o, seed);
+    // The geometric pass's sweep has its own far candidates.
+    PatchMatchOptions level_o = o;
+    if (geometric) level_o.fine_far_directions = o.geometric_far_directions;
+    const LevelSolver solver(ref_image, k_ref, level_sources, active, range, level_o, seed);
     // Start: random at the coarsest level, the coarser level's planes above it, or `init`.
     State next;
     next.depth = cv::Mat(size, CV_32F, cv::Scalar(0));
@@ -589,8 +596,11 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
     state = next;
     solver.Score(&state, &result.evaluations);
     const bool coarsest = level == levels - 1 && !geometric && !from_coarse;
-    const int iterations =
-        geometric ? o.geometric_iterations : (coarsest ? o.coarse_iterations : o.fine_iterations);
+    const bool resumed = from_coarse && level == top;
+    const int iterations = geometric   ? o.geometric_iterations
+                           : coarsest  ? o.coarse_iterations
+                           : resumed   ? o.resumed_iterations
+                                       : o.fine_iterations;
     for (int it = 0; it < iterations; ++it) {
       const float scale = std::pow(0.5f, static_cast<float>(it));
       const float depth_spread = (coarsest ? 0.05f : 0.01f) * scale;

@@ -410,7 +410,7 @@ TEST(PatchMatch, GeometricPassCostIsThePhotometricCostOfItsPlanes) {
       s.model, s.images, 1, sources, {0.3, 1.2}, o, cv::Mat(), &source_depths, &first);
   PatchMatchOptions score_only = o;  // the geometric pass's planes, scored and kept as they are
   score_only.levels = 1;
-  score_only.fine_iterations = 0;
+  score_only.resumed_iterations = 0;
   const PatchMatchResult scored = ComputePatchMatchDepth(
       s.model, s.images, 1, sources, {0.3, 1.2}, score_only, cv::Mat(), nullptr, &geometric);
   PatchMatchOptions total = o;  // judged on the whole cost: that cost, geometric part included
@@ -456,6 +456,13 @@ TEST(PatchMatch, BadOptions) {
   o.fine_far_directions = 3;
   EXPECT_THROW(o.Check(), Error);
   o.fine_far_directions = 0;
+  EXPECT_NO_THROW(o.Check());
+  o.geometric_far_directions = 1;
+  EXPECT_THROW(o.Check(), Error);
+  o.geometric_far_directions = 2;
+  o.resumed_iterations = -1;
+  EXPECT_THROW(o.Check(), Error);
+  o.resumed_iterations = 0;
   EXPECT_NO_THROW(o.Check());
 }
 

@@ -183,7 +183,7 @@ constexpr int kVideoDepthSources = 6;
 constexpr int kVideoBestK = 3;  // and the best 3 of their costs averaged
 
 // The PatchMatch window of an object capture (no face found): 5 x 5 pixels, every pixel,
-// instead of the 11 x 11 every second pixel smooth skin needs. On the real Buddha photos
+// instead of the 9 x 9 (11 x 11 until 2026-12-25), every second pixel, of smooth skin. On the real Buddha photos
 // (reference cameras, 800 px, every 8th held out) the wide window rounds off the curls of
 // the hair, and the mesh's outline then falls a pixel short of the photos' along them:
 // held-out PSNR 23.31 -> 24.71 dB, SSIM 0.840 -> 0.879, 26.44 -> 27.27 dB on the covered
@@ -196,6 +196,10 @@ constexpr int kVideoBestK = 3;  // and the best 3 of their costs averaged
 constexpr int kObjectWindowRadius = 2;
 constexpr int kObjectWindowStep = 1;
 constexpr double kObjectMaxCost = 0.6;
+// Objects keep the geometric pass's far candidates (faces dropped them for speed on
+// 2026-12-25): the Buddha's held-out PSNR, 26.02 dB against a 26 dB floor, was measured with
+// them, and the fill they give on a real object was not measured without.
+constexpr int kObjectGeometricFarDirections = 4;
 
 // The depth stage's settings for this capture; `record` (optional) gets those that differ
 // from the stage's defaults, for run.json and the stage's up-to-date check.
@@ -208,7 +212,11 @@ DepthStageOptions CaptureDepthOptions(const RunContext& c, nlohmann::json* recor
     d.patch_match.window_radius = kObjectWindowRadius;
     d.patch_match.window_step = kObjectWindowStep;
     d.patch_match.max_cost = kObjectMaxCost;
+    d.patch_match.geometric_far_directions = kObjectGeometricFarDirections;
+    d.align_window_radius = kObjectWindowRadius;
     j["window_radius"] = kObjectWindowRadius;
+    j["geometric_far_directions"] = kObjectGeometricFarDirections;
+    j["align_window_radius"] = kObjectWindowRadius;
     j["window_step"] = kObjectWindowStep;
     j["max_cost"] = kObjectMaxCost;
   }

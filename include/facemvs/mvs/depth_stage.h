@@ -36,6 +36,10 @@ struct DepthStageOptions {
   // from that pass's planes instead of coarser pyramid levels.
   bool align_views = true;
   int align_max_size = 480;
+  // The quick pass's PatchMatch window half side (its step is the full-size pass's). 5 while
+  // the full-size pass has 4: on 24 swaying realistic photos of identity 1 at 1600x1200 the
+  // cameras refined against the subject were 0.109 degrees with 4 here, 0.089 with 5.
+  int align_window_radius = 5;
   ViewAlignmentOptions alignment;
   // ... then the poses refined photometrically on the quick pass's surface (needs align_views).
   bool refine_poses = true;

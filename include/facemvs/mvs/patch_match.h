@@ -19,7 +19,12 @@
 namespace facemvs {
 
 struct PatchMatchOptions {
-  int window_radius = 5;     // patch half side in pixels of each pyramid level
+  // Patch half side in pixels of each pyramid level (the depth stage's alignment pass has its
+  // own, DepthStageOptions::align_window_radius). 4 (25 samples) rather than 5 (36): on
+  // the shared scan 24 views 800x600 the fused accuracy median 0.060 -> 0.052 mm, recall
+  // 0.997 both, depth 0.8x the time; on the realistic scan 0.297 -> 0.300 mm, recall at 1 mm
+  // 0.965 -> 0.959.
+  int window_radius = 4;
   int window_step = 2;       // every step-th pixel of the patch is compared
   double sigma_color = 0.1;  // bilateral weight of an intensity difference (intensities 0-1)
   // Source views per reference view. 4 rather than 6 and one geometric sweep rather than two:
@@ -31,6 +36,10 @@ struct PatchMatchOptions {
   int levels = 3;            // pyramid levels; the coarsest is 1 / 2^(levels - 1) of the size
   int coarse_iterations = 5; // red-black sweeps at the coarsest level
   int fine_iterations = 2;   // at every finer level
+  // At the first level above an earlier result (`init` from a smaller pass), which starts from
+  // planes already converged there. 1 on the shared scan: 0.9x the depth time, fused accuracy
+  // median 0.063 -> 0.069 mm.
+  int resumed_iterations = 2;
   // Far candidates (ACMH) in the sweeps above the coarsest level, which start from converged
   // planes: 4 = every direction in every sweep, 2 = the horizontal pair and the vertical pair
   // in alternate sweeps, 0 = none (the coarsest level always tries all four).
@@ -38,6 +47,12 @@ struct PatchMatchOptions {
   // Geometric pass at full size: adds weight x min(forward-backward error px, max px) per
   // source against the other views' photometric maps (0 iterations: off).
   int geometric_iterations = 1;
+  // Far candidates in the geometric pass (as fine_far_directions). It starts from the
+  // photometric pass's converged planes, and its candidates cost the most (the reprojection
+  // against every source too): 0 rather than 4 on the shared scan, 24 views 800x600, fused
+  // accuracy median 0.063 mm both in about 0.8x the depth time; on the realistic scan recall
+  // at 1 mm 0.976 -> 0.967 at 0.298 mm.
+  int geometric_far_directions = 0;
   double geometric_weight = 0.3;
   double geometric_max_px = 3;
   // Aggregated 1 - NCC above this: no depth. Smooth skin under sensor noise and JPEG matches
