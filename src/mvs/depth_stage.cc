@@ -19,6 +19,7 @@
 #include "facemvs/core/subject.h"
 #include "facemvs/core/undistort.h"
 #include "facemvs/mvs/view_alignment.h"
+#include "patch_match_kernel.h"
 #include "view_selection.h"
 
 namespace facemvs {
@@ -262,6 +263,17 @@ PatchMatchResult PlanesInCorrectedFrame(const Camera& before, const Camera& afte
   return out;
 }
 
+// The alignment pass's PatchMatch: its own window (the full-size pass's step, no larger than
+// the window), at most two levels, no geometric pass.
+PatchMatchOptions QuickPassOptions(const DepthStageOptions& o) {
+  PatchMatchOptions pm = o.patch_match;
+  pm.window_radius = o.align_window_radius;
+  pm.window_step = std::min(pm.window_step, pm.window_radius);
+  pm.levels = std::min(pm.levels, 2);
+  pm.geometric_iterations = 0;
+  return pm;
+}
+
 // A quick photometric pass on small copies, its confident points per view, and the rigid
 // corrections that align the views' points with each other: the subject's sway between shots
 // and small camera errors, taken out before the full-size matching. `starts` gets each view's
@@ -280,11 +292,7 @@ ViewAlignmentSummary AlignBeforeMatching(const DepthStageOptions& o,
     const Camera& c = small.CameraOf(small.images.at(id));
     cv::resize(images.at(id), small_images[id], cv::Size(c.width, c.height), 0, 0, cv::INTER_AREA);
   }
-  PatchMatchOptions pm = o.patch_match;
-  pm.window_radius = o.align_window_radius;
-  pm.window_step = std::min(pm.window_step, pm.window_radius);
-  pm.levels = std::min(pm.levels, 2);
-  pm.geometric_iterations = 0;
+  const PatchMatchOptions pm = QuickPassOptions(o);
   std::map<int, cv::Mat> depths, normals;
   Progress progress("depth: alignment pass", plans.size());
   for (const auto& [id, plan] : plans) {
@@ -383,8 +391,14 @@ void DepthStageOptions::Check() const {
   if (workspace.empty()) ThrowError("depth needs --workspace.");
   if (max_image_size < 64) ThrowError("--max-image-size must be at least 64.");
   if (align_max_size < 64) ThrowError("--align-size must be at least 64.");
-  if (align_window_radius < 1 || align_window_radius > 10) {
-    ThrowError("--align-window-radius must be 1 to 10.");
+  // The window as the quick pass uses it: an 11 x 11 radius at step 1 is more samples than
+  // the kernel holds.
+  const PatchMatchOptions quick = QuickPassOptions(*this);
+  const int side = 2 * (quick.window_radius / std::max(quick.window_step, 1)) + 1;
+  if (align_window_radius < 1 || align_window_radius > 10 ||
+      side * side > internal::kPmMaxSamples) {
+    ThrowError("--align-window-radius must be 1 to 10, at most 5 steps of --window-step (at ",
+               "most 121 samples).");
   }
   if (method != "patchmatch" && method != "sweep") {
     ThrowError("--method must be patchmatch or sweep, not '", method, "'.");

@@ -121,6 +121,9 @@ TEST(DepthStage, BadOptions) {
   EXPECT_NO_THROW(o.Check());
   o.align_window_radius = 0;
   ExpectErrorContaining([&] { o.Check(); }, "--align-window-radius");
+  o.align_window_radius = 10;
+  o.patch_match.window_step = 1;  // 21 x 21 samples: more than the kernel holds
+  ExpectErrorContaining([&] { o.Check(); }, "--align-window-radius");
   o = DepthStageOptions();
   o.workspace = "ws";
   o.align_max_size = 32;

@@ -416,12 +416,12 @@ void PatchMatchOptions::Check() const {
                "samples).");
   }
   if (!(sigma_color > 0)) ThrowError("--sigma-color must be positive.");
-  if (fine_far_directions != 0 && fine_far_directions != 2 && fine_far_directions != 4) {
-    ThrowError("--far-directions must be 0, 2 or 4.");
-  }
-  if (geometric_far_directions != 0 && geometric_far_directions != 2 &&
-      geometric_far_directions != 4) {
-    ThrowError("--geometric-far-directions must be 0, 2 or 4.");
+  for (const auto& [directions, flag] : {std::pair{fine_far_directions, "--far-directions"},
+                                         std::pair{geometric_far_directions,
+                                                   "--geometric-far-directions"}}) {
+    if (directions != 0 && directions != 2 && directions != 4) {
+      ThrowError(flag, " must be 0, 2 or 4.");
+    }
   }
   if (num_sources < 1 || num_sources > 16 || best_k < 1) {
     ThrowError("--views must be 1 to 16 and best-k at least 1.");

@@ -9,7 +9,6 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
-#include <set>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -405,8 +404,7 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
   std::vector<bool> last_used;
   std::vector<double> first_offsets;
   std::vector<Match> matches;
-  std::set<int> agreeing;  // views that keep their poses (all or none)
-  bool all_agree = false;
+  bool all_agree = false;  // every view keeps its pose
   for (int round = 0; round < o.rounds; ++round) {
     std::map<int, ViewGeometry> current = geometry;
     for (auto& [id, g] : current) {
@@ -533,16 +531,14 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
       std::vector<double> all;
       for (const auto& [id, r] : view_residuals()) {
         all.insert(all.end(), r.begin(), r.end());
-        if (static_cast<int>(r.size()) >= 30 && Median(r) <= o.agree_px) agreeing.insert(id);
+        if (static_cast<int>(r.size()) >= 30 && Median(r) <= o.agree_px) ++s.agreeing;
       }
       s.points_only_residual_px = Median(all);
-      s.agreeing = static_cast<int>(agreeing.size());
-      all_agree = agreeing.size() == ids.size();
+      all_agree = s.agreeing == static_cast<int>(ids.size());
       if (!all_agree) {
         // Then every view is adjusted, from where the points were (holding the agreeing views
         // took the frame from them: on the Buddha's reference cameras, 15 of 28 views agreed,
         // and held they cost 0.08 dB of held-out PSNR).
-        agreeing.clear();
         for (size_t i = 0; i < tracks.size(); ++i) tracks[i].point = points[i];
         for (int id : ids) {
           if (problem.HasParameterBlock(delta[id].data())) {
@@ -591,7 +587,7 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
                1 + focal_change, ")");
       continue;
     }
-    if (agreeing.count(id)) continue;
+    if (all_agree) continue;
     out[id] = Corrected(geometry.at(id).cam_from_world, d.data());
     const int camera = model.images.at(id).camera_id;
     if (refines_focal(camera)) result.focal_scale[camera] = focal[camera];

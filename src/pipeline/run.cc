@@ -183,11 +183,12 @@ constexpr int kVideoDepthSources = 6;
 constexpr int kVideoBestK = 3;  // and the best 3 of their costs averaged
 
 // The PatchMatch window of an object capture (no face found): 5 x 5 pixels, every pixel,
-// instead of the 9 x 9 (11 x 11 until 2026-12-25), every second pixel, of smooth skin. On the real Buddha photos
-// (reference cameras, 800 px, every 8th held out) the wide window rounds off the curls of
-// the hair, and the mesh's outline then falls a pixel short of the photos' along them:
-// held-out PSNR 23.31 -> 24.71 dB, SSIM 0.840 -> 0.879, 26.44 -> 27.27 dB on the covered
-// pixels, depth 233 -> 169 s (7 x 7: 24.42 dB, 252 s; with the cost limit below: 24.69 dB).
+// instead of the 9 x 9 (11 x 11 until 2026-12-25), every second pixel, of smooth skin. On the
+// real Buddha photos (reference cameras, 800 px, every 8th held out) the wide window rounds
+// off the curls of the hair, and the mesh's outline then falls a pixel short of the photos'
+// along them: held-out PSNR 23.31 -> 24.71 dB, SSIM 0.840 -> 0.879, 26.44 -> 27.27 dB on the
+// covered pixels, depth 233 -> 169 s (7 x 7: 24.42 dB, 252 s; with the cost limit below:
+// 24.69 dB).
 // On 24 realistic renders of the scan's skin the small window loses what the wide one finds:
 // recall at 1 mm 0.979 -> 0.862.
 // Fewer samples match noise by chance more often, so the window asks a closer match: on four
