@@ -11,6 +11,7 @@
 #include "facemvs/eval/geometry_metrics.h"
 #include "facemvs/mvs/fusion.h"
 #include "facemvs/core/file_util.h"
+#include "facemvs/core/image_io.h"
 #include "facemvs/synth/synth.h"
 #include "expect_error.h"
 
@@ -105,9 +106,15 @@ TEST(DepthStage, BadWorkspaces) {
   fs::create_directories(o.workspace);
   ExpectErrorContaining([&] { RunDepthStage(o); }, "no cameras");
   const fs::path dir = Capture("depth_bad", 3, 30);
+  // The photos are read a view per core: the first failing view in order is the one named.
   fs::remove(dir / "images/view_001.png");
+  fs::remove(dir / "images/view_002.png");
   o.workspace = dir.string();
   ExpectErrorContaining([&] { RunDepthStage(o); }, "view_001.png");
+  fs::copy_file(dir / "images/view_000.png", dir / "images/view_002.png");
+  cv::Mat small(10, 12, CV_8UC3, cv::Scalar::all(128));
+  WriteImage((dir / "images/view_000.png").string(), small);
+  ExpectErrorContaining([&] { RunDepthStage(o); }, "view_000.png' is 12x10 but its camera is");
   // No source view within the angle limits: every view is skipped, which is an error.
   const fs::path far = Capture("depth_far", 3, 179);
   o.workspace = far.string();

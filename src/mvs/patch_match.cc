@@ -476,20 +476,23 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
   const Image& ref = model.images.at(ref_image_id);
   const Camera& ref_camera = model.CameraOf(ref);
   const int levels = geometric ? 1 : o.levels;
-  // Pyramids of the reference and the sources.
-  std::vector<std::vector<cv::Mat>> pyramid(sources.size() + 1);
-  pyramid[0].push_back(ToGrayFloat(images.at(ref_image_id)));
-  FACEMVS_CHECK(mask.empty() || mask.size() == pyramid[0][0].size());
-  for (size_t s = 0; s < sources.size(); ++s) {
-    pyramid[s + 1].push_back(ToGrayFloat(images.at(sources[s])));
-  }
-  for (auto& p : pyramid) {
-    for (int l = 1; l < levels; ++l) {
-      cv::Mat down;
-      cv::pyrDown(p.back(), down);
-      p.push_back(down);
+  // Pyramids of the reference and the sources, an image per core (here and for the sources'
+  // quad images below: a second of one core on the shared scan's 48 passes otherwise).
+  std::vector<int> pyramid_ids = {ref_image_id};
+  pyramid_ids.insert(pyramid_ids.end(), sources.begin(), sources.end());
+  for (int id : pyramid_ids) FACEMVS_CHECK(images.count(id) && !images.at(id).empty());
+  std::vector<std::vector<cv::Mat>> pyramid(pyramid_ids.size());
+  cv::parallel_for_(cv::Range(0, static_cast<int>(pyramid.size())), [&](const cv::Range& r) {
+    for (int i = r.start; i < r.end; ++i) {
+      pyramid[i].push_back(ToGrayFloat(images.at(pyramid_ids[i])));
+      for (int l = 1; l < levels; ++l) {
+        cv::Mat down;
+        cv::pyrDown(pyramid[i].back(), down);
+        pyramid[i].push_back(down);
+      }
     }
-  }
+  });
+  FACEMVS_CHECK(mask.empty() || mask.size() == pyramid[0][0].size());
   PatchMatchResult result;
   State state;
   int top = levels - 1;
@@ -504,34 +507,36 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
     const cv::Mat& ref_image = pyramid[0][level];
     const cv::Size size = ref_image.size();
     const Eigen::Matrix3d k_ref = IndexCalibration(ref_camera, size);
-    std::vector<LevelSource> level_sources;
-    for (size_t s = 0; s < sources.size(); ++s) {
-      const Image& src = model.images.at(sources[s]);
-      const cv::Mat& src_image = pyramid[s + 1][level];
-      const Eigen::Matrix3d k_src = IndexCalibration(model.CameraOf(src), src_image.size());
-      const Rigid3d src_from_ref = src.cam_from_world * ref.cam_from_world.Inverse();
-      const Eigen::Matrix3d r = src_from_ref.rotation.toRotationMatrix();
-      const Eigen::Matrix3d a = k_src * r * k_ref.inverse();
-      const Eigen::Vector3d b = k_src * src_from_ref.translation;
-      LevelSource ls;
-      ls.image = std::make_shared<internal::PmQuadImage>(View(src_image));
-      for (int i = 0; i < 9; ++i) ls.geometry.a[i] = static_cast<float>(a(i / 3, i % 3));
-      for (int i = 0; i < 3; ++i) ls.geometry.b[i] = static_cast<float>(b(i));
-      if (geometric) {
-        const auto it = source_depths->find(sources[s]);
-        if (it != source_depths->end() && it->second.size() == src_image.size()) {
-          FACEMVS_CHECK(it->second.type() == CV_32F);
-          const Eigen::Matrix3d m = k_ref * r.transpose() * k_src.inverse();
-          const Eigen::Vector3d c = k_ref * r.transpose() * src_from_ref.translation;
-          for (int i = 0; i < 9; ++i) ls.back.m[i] = static_cast<float>(m(i / 3, i % 3));
-          for (int i = 0; i < 3; ++i) ls.back.c[i] = static_cast<float>(c(i));
-          ls.back.depth = it->second.ptr<float>();
-          ls.back.width = it->second.cols, ls.back.height = it->second.rows;
-          ls.back.stride = static_cast<int>(it->second.step1());
+    std::vector<LevelSource> level_sources(sources.size());
+    cv::parallel_for_(cv::Range(0, static_cast<int>(sources.size())), [&](const cv::Range& rs) {
+      for (int s = rs.start; s < rs.end; ++s) {
+        const Image& src = model.images.at(sources[s]);
+        const cv::Mat& src_image = pyramid[s + 1][level];
+        const Eigen::Matrix3d k_src = IndexCalibration(model.CameraOf(src), src_image.size());
+        const Rigid3d src_from_ref = src.cam_from_world * ref.cam_from_world.Inverse();
+        const Eigen::Matrix3d r = src_from_ref.rotation.toRotationMatrix();
+        const Eigen::Matrix3d a = k_src * r * k_ref.inverse();
+        const Eigen::Vector3d b = k_src * src_from_ref.translation;
+        LevelSource ls;
+        ls.image = std::make_shared<internal::PmQuadImage>(View(src_image));
+        for (int i = 0; i < 9; ++i) ls.geometry.a[i] = static_cast<float>(a(i / 3, i % 3));
+        for (int i = 0; i < 3; ++i) ls.geometry.b[i] = static_cast<float>(b(i));
+        if (geometric) {
+          const auto it = source_depths->find(sources[s]);
+          if (it != source_depths->end() && it->second.size() == src_image.size()) {
+            FACEMVS_CHECK(it->second.type() == CV_32F);
+            const Eigen::Matrix3d m = k_ref * r.transpose() * k_src.inverse();
+            const Eigen::Vector3d c = k_ref * r.transpose() * src_from_ref.translation;
+            for (int i = 0; i < 9; ++i) ls.back.m[i] = static_cast<float>(m(i / 3, i % 3));
+            for (int i = 0; i < 3; ++i) ls.back.c[i] = static_cast<float>(c(i));
+            ls.back.depth = it->second.ptr<float>();
+            ls.back.width = it->second.cols, ls.back.height = it->second.rows;
+            ls.back.stride = static_cast<int>(it->second.step1());
+          }
         }
+        level_sources[s] = ls;
       }
-      level_sources.push_back(ls);
-    }
+    });
     cv::Mat active;
     if (!mask.empty()) {
       cv::Mat m;
@@ -557,38 +562,41 @@ PatchMatchResult ComputePatchMatchDepth(const SparseModel& model,
       to_coarse_x = static_cast<float>(state.depth.cols) / size.width;
       to_coarse_y = static_cast<float>(state.depth.rows) / size.height;
     }
-    for (int y = 0; y < size.height; ++y) {
-      for (int x = 0; x < size.width; ++x) {
-        Hypothesis h;
-        bool set = false;
-        if (geometric && init->raw_depth.at<float>(y, x) > 0) {
-          const cv::Vec3f n = init->raw_normal.at<cv::Vec3f>(y, x);
-          h.depth = init->raw_depth.at<float>(y, x);
-          h.normal = Eigen::Vector3f(n[0], n[1], n[2]);
-          set = true;
-        } else if (!state.depth.empty()) {
-          // x / 2 between pyramid levels (pyrDown centres coarse pixel i on fine pixel 2i);
-          // from an earlier result, the coarse pixel whose area holds this pixel's centre.
-          const bool from_init = from_coarse && level == top;
-          const int cx = std::min(from_init ? static_cast<int>((x + 0.5f) * to_coarse_x) : x / 2,
-                                  state.depth.cols - 1);
-          const int cy = std::min(from_init ? static_cast<int>((y + 0.5f) * to_coarse_y) : y / 2,
-                                  state.depth.rows - 1);
-          const Hypothesis c = state.At(cx, cy);
-          const Eigen::Vector3f coarse_ray = k_coarse_inv * Eigen::Vector3f(cx, cy, 1);
-          const float rho = c.depth * c.normal.dot(coarse_ray);
-          const float denominator = c.normal.dot(solver.Ray(x, y));
-          if (c.depth > 0 && denominator < -1e-6f) {
-            h.depth = std::clamp(rho / denominator, static_cast<float>(range.min_depth),
-                                 static_cast<float>(range.max_depth));
-            h.normal = c.normal;
+    // Rows on every core: each pixel's start depends on its own position only.
+    cv::parallel_for_(cv::Range(0, size.height), [&](const cv::Range& rows) {
+      for (int y = rows.start; y < rows.end; ++y) {
+        for (int x = 0; x < size.width; ++x) {
+          Hypothesis h;
+          bool set = false;
+          if (geometric && init->raw_depth.at<float>(y, x) > 0) {
+            const cv::Vec3f n = init->raw_normal.at<cv::Vec3f>(y, x);
+            h.depth = init->raw_depth.at<float>(y, x);
+            h.normal = Eigen::Vector3f(n[0], n[1], n[2]);
             set = true;
+          } else if (!state.depth.empty()) {
+            // x / 2 between pyramid levels (pyrDown centres coarse pixel i on fine pixel 2i);
+            // from an earlier result, the coarse pixel whose area holds this pixel's centre.
+            const bool from_init = from_coarse && level == top;
+            const int cx = std::min(from_init ? static_cast<int>((x + 0.5f) * to_coarse_x) : x / 2,
+                                    state.depth.cols - 1);
+            const int cy = std::min(from_init ? static_cast<int>((y + 0.5f) * to_coarse_y) : y / 2,
+                                    state.depth.rows - 1);
+            const Hypothesis c = state.At(cx, cy);
+            const Eigen::Vector3f coarse_ray = k_coarse_inv * Eigen::Vector3f(cx, cy, 1);
+            const float rho = c.depth * c.normal.dot(coarse_ray);
+            const float denominator = c.normal.dot(solver.Ray(x, y));
+            if (c.depth > 0 && denominator < -1e-6f) {
+              h.depth = std::clamp(rho / denominator, static_cast<float>(range.min_depth),
+                                   static_cast<float>(range.max_depth));
+              h.normal = c.normal;
+              set = true;
+            }
           }
+          if (!set) h = solver.Random(x, y, 1);
+          next.Set(x, y, h, kPmNoMatch);
         }
-        if (!set) h = solver.Random(x, y, 1);
-        next.Set(x, y, h, kPmNoMatch);
       }
-    }
+    });
     // The geometric pass keeps each plane's photometric cost too, for max_cost to judge
     // (instead of scoring the kept planes again without the geometric term).
     const bool photometric_limit = geometric && o.geometric_photometric_limit;

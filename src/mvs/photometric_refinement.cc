@@ -248,18 +248,41 @@ bool MatchTrack(const Track& t, const ViewGeometry& ref, const ViewGeometry& v,
   const int s = search_radius, grid = 2 * s + 1;
   std::vector<double> ncc(grid * grid, -2);
   std::vector<float> values(n);
+  // The offsets are whole pixels, so each sample's bilinear taps and weights (as Sample finds
+  // them) are the same at every offset, only shifted: found once, and the offsets that keep
+  // every tap inside the image are those within the taps' bounding box.
+  const cv::Mat& gray = *v.gray;
+  const std::ptrdiff_t stride = static_cast<std::ptrdiff_t>(gray.step1());
+  std::vector<std::ptrdiff_t> tap(nc);
+  std::vector<std::array<float, 4>> weight(nc);
+  int min_x = std::numeric_limits<int>::max(), min_y = min_x, max_x = -min_x, max_y = -min_x;
+  for (int k = 0; k < nc; ++k) {
+    const double u = where[coarse[k]].x() - 0.5, w = where[coarse[k]].y() - 0.5;
+    const int x0 = static_cast<int>(std::floor(u)), y0 = static_cast<int>(std::floor(w));
+    const float a = static_cast<float>(u - x0), b = static_cast<float>(w - y0);
+    min_x = std::min(min_x, x0), max_x = std::max(max_x, x0);
+    min_y = std::min(min_y, y0), max_y = std::max(max_y, y0);
+    tap[k] = y0 * stride + x0;
+    weight[k] = {1 - a, a, 1 - b, b};
+  }
+  const float* origin = gray.ptr<float>(0);
   for (int oy = -s; oy <= s; ++oy) {
+    if (min_y + oy < 0 || max_y + oy + 1 >= gray.rows) continue;
     for (int ox = -s; ox <= s; ++ox) {
+      if (min_x + ox < 0 || max_x + ox + 1 >= gray.cols) continue;
+      const std::ptrdiff_t shift = oy * stride + ox;
       double sum = 0, sum2 = 0, cross = 0;
-      bool inside = true;
-      for (int k = 0; k < nc && inside; ++k) {
-        float value;
-        inside = Sample(*v.gray, where[coarse[k]].x() + ox, where[coarse[k]].y() + oy, &value);
+      for (int k = 0; k < nc; ++k) {
+        const float* r0 = origin + (tap[k] + shift);
+        const float* r1 = r0 + stride;
+        const std::array<float, 4>& c = weight[k];
+        // Sample's arithmetic, in its order: the same values.
+        const float value =
+            c[2] * (c[0] * r0[0] + c[1] * r0[1]) + c[3] * (c[0] * r1[0] + c[1] * r1[1]);
         sum += value;
         sum2 += static_cast<double>(value) * value;
         cross += static_cast<double>(value) * coarse_patch[k];
       }
-      if (!inside) continue;
       const double vv = sum2 - sum * sum / nc;
       if (vv < 1e-8 * nc) continue;
       ncc[(oy + s) * grid + ox + s] = cross / std::sqrt(vv * coarse_var);
@@ -517,17 +540,34 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
       // agree_px, the views already agree with the photos, and moving them would fit the
       // matches' own small bias instead (the scan's exact cameras: 0.075 px with the points
       // alone, and the poses, adjusted anyway, moved by 0.06 degrees).
-      for (int id : ids) {
-        if (problem.HasParameterBlock(delta[id].data())) {
-          problem.SetParameterBlockConstant(delta[id].data());
-        }
-      }
-      for (auto& [camera, scale] : focal) {
-        if (problem.HasParameterBlock(&scale)) problem.SetParameterBlockConstant(&scale);
-      }
+      // With the views held, each point is a problem of its own: solved a point per core (the
+      // whole problem took a second of one core on the shared scan). Each has its own copies
+      // of its views' corrections and focal scales, held constant.
       std::vector<Eigen::Vector3d> points;
       for (const Track& t : tracks) points.push_back(t.point);
-      ceres::Solve(solver, &problem, &result);
+      ceres::Solver::Options one_point = solver;
+      one_point.linear_solver_type = ceres::DENSE_QR;
+      cv::parallel_for_(cv::Range(0, static_cast<int>(tracks.size())), [&](const cv::Range& range) {
+        for (int i = range.start; i < range.end; ++i) {
+          if (!used[i]) continue;
+          ceres::Problem one;
+          std::map<int, std::array<double, 6>> held_delta;
+          std::map<int, double> held_focal;
+          const auto add = [&](int view, const Eigen::Vector2d& pixel) {
+            double* d = held_delta.emplace(view, delta.at(view)).first->second.data();
+            double* f = &held_focal.emplace(view, *focal_of(view)).first->second;
+            one.AddResidualBlock(CorrectedReprojection::Create(
+                                     geometry.at(view).k, geometry.at(view).cam_from_world, pixel),
+                                 new ceres::HuberLoss(o.huber_px), d, tracks[i].point.data(), f);
+            one.SetParameterBlockConstant(d);
+            one.SetParameterBlockConstant(f);
+          };
+          add(tracks[i].ref, tracks[i].pixel);
+          for (const Match& m : per_track[i]) add(m.view, m.pixel);
+          ceres::Solver::Summary summary;
+          ceres::Solve(one_point, &one, &summary);
+        }
+      });
       std::vector<double> all;
       for (const auto& [id, r] : view_residuals()) {
         all.insert(all.end(), r.begin(), r.end());
@@ -540,16 +580,6 @@ PhotometricRefinement RefinePosesPhotometric(const SparseModel& model,
         // took the frame from them: on the Buddha's reference cameras, 15 of 28 views agreed,
         // and held they cost 0.08 dB of held-out PSNR).
         for (size_t i = 0; i < tracks.size(); ++i) tracks[i].point = points[i];
-        for (int id : ids) {
-          if (problem.HasParameterBlock(delta[id].data())) {
-            problem.SetParameterBlockVariable(delta[id].data());
-          }
-        }
-        for (auto& [camera, scale] : focal) {
-          if (problem.HasParameterBlock(&scale) && refines_focal(camera)) {
-            problem.SetParameterBlockVariable(&scale);
-          }
-        }
       }
     }
     if (!all_agree && problem.NumResidualBlocks() > 0) ceres::Solve(solver, &problem, &result);

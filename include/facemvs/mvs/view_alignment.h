@@ -19,7 +19,11 @@ struct ViewCloud {
 };
 
 struct ViewAlignmentOptions {
-  int iterations = 6;
+  // Gauss-Newton sweeps. 3 rather than 6 (the corrections are hundredths of a degree): on the
+  // shared scan, 24 views 800x600, fused accuracy median 0.057 -> 0.053 mm in half the time
+  // (1.3 s less); realistic scan 0.311 -> 0.307 mm; a realistic identity's views against the
+  // subject 0.0888 -> 0.0887 degrees.
+  int iterations = 3;
   // Pairs farther apart than this many times the clouds' median nearest-neighbour distance
   // and beyond 3 robust deviations of the residuals are left out.
   double max_distance_spacings = 10;
