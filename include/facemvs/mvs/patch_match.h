@@ -47,12 +47,13 @@ struct PatchMatchOptions {
   // Geometric pass at full size: adds weight x min(forward-backward error px, max px) per
   // source against the other views' photometric maps (0 iterations: off).
   int geometric_iterations = 1;
-  // Far candidates in the geometric pass (as fine_far_directions). It starts from the
-  // photometric pass's converged planes, and its candidates cost the most (the reprojection
-  // against every source too): 0 rather than 4 on the shared scan, 24 views 800x600, fused
-  // accuracy median 0.063 mm both in about 0.8x the depth time; on the realistic scan recall
-  // at 1 mm 0.976 -> 0.967 at 0.298 mm.
-  int geometric_far_directions = 0;
+  // Far candidates in the geometric pass (as fine_far_directions; in its one sweep, 2 is the
+  // horizontal pair). It starts from the photometric pass's converged planes, and its
+  // candidates cost the most (the reprojection against every source too). 2 rather than 0 or 4:
+  // 10 realistic 1600x1200 photos of the scan, fused recall at 1 mm 0.829 / 0.852 / 0.862
+  // (0.0979 / 0.0997 / 0.100 mm); the scan, 24 views 800x600, depth 24.0 / 23.1 / 27.5 s in
+  // one quiet round (45.8 / 44.3 / 52.9 CPU s), 0.0529 / 0.0536 / 0.0539 mm.
+  int geometric_far_directions = 2;
   double geometric_weight = 0.3;
   double geometric_max_px = 3;
   // Aggregated 1 - NCC above this: no depth. Smooth skin under sensor noise and JPEG matches
