@@ -3,7 +3,6 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <chrono>
-#include <exception>
 #include <fstream>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
@@ -42,33 +41,23 @@ SparseModel Undistort(const SparseModel& model, const std::string& workspace, in
     views.emplace_back(id, &image);
     (*images)[id] = cv::Mat();
   }
-  std::vector<std::exception_ptr> failures(views.size());
-  cv::parallel_for_(cv::Range(0, static_cast<int>(views.size())), [&](const cv::Range& range) {
-    for (int i = range.start; i < range.end; ++i) {
-      try {
-        const Image& image = *views[i].second;
-        const std::string path = JoinPath(workspace, "images/" + image.name);
-        if (!FileExists(path)) {
-          ThrowError("depth: image '", path, "' listed in sparse/images.txt is missing; put the ",
-                     "photo there or re-run sfm/import.");
-        }
-        const cv::Mat photo = ReadImage(path);
-        const Camera& camera = model.CameraOf(image);
-        if (photo.cols != camera.width || photo.rows != camera.height) {
-          ThrowError("depth: image '", path, "' is ", photo.cols, "x", photo.rows,
-                     " but its camera is ", camera.width, "x", camera.height, ".");
-        }
-        const cv::Mat undistorted = UndistortPhoto(photo, camera, out.CameraOf(image));
-        WriteImage(JoinPath(dir, image.name), undistorted);
-        images->at(views[i].first) = undistorted;
-      } catch (...) {
-        failures[i] = std::current_exception();
-      }
+  mvs_internal::ParallelForInOrder(static_cast<int>(views.size()), [&](int i) {
+    const Image& image = *views[i].second;
+    const std::string path = JoinPath(workspace, "images/" + image.name);
+    if (!FileExists(path)) {
+      ThrowError("depth: image '", path, "' listed in sparse/images.txt is missing; put the ",
+                 "photo there or re-run sfm/import.");
     }
+    const cv::Mat photo = ReadImage(path);
+    const Camera& camera = model.CameraOf(image);
+    if (photo.cols != camera.width || photo.rows != camera.height) {
+      ThrowError("depth: image '", path, "' is ", photo.cols, "x", photo.rows,
+                 " but its camera is ", camera.width, "x", camera.height, ".");
+    }
+    const cv::Mat undistorted = UndistortPhoto(photo, camera, out.CameraOf(image));
+    WriteImage(JoinPath(dir, image.name), undistorted);
+    images->at(views[i].first) = undistorted;
   });
-  for (const auto& failure : failures) {
-    if (failure) std::rethrow_exception(failure);
-  }
   WriteSparseModelText(out, JoinPath(workspace, "dense/sparse"));
   return out;
 }
@@ -574,46 +563,36 @@ DepthStageSummary RunDepthStage(const DepthStageOptions& o) {
   std::vector<int> ids;
   for (const auto& [id, depth] : refined) ids.push_back(id);
   std::vector<cv::Mat> kept(ids.size());
-  std::vector<std::exception_ptr> failures(ids.size());
-  cv::parallel_for_(cv::Range(0, static_cast<int>(ids.size())), [&](const cv::Range& range) {
-    for (int i = range.start; i < range.end; ++i) {
-      try {
-        const int id = ids[i];
-        const Image& image = model.images.at(id);
-        const auto path = [&](const char* dir, const char* suffix) {
-          return JoinPath(stereo, std::string(dir) + "/" + image.name + suffix);
-        };
-        WriteDenseMapFile(confidence.at(id), path("confidence_maps", ".bin"));
-        ConsistencyGraph graph;
-        const cv::Mat geometric =
-            FilterConsistent(model, refined, id, sources.at(id), o.consistency, &graph);
-        for (size_t k = 0; k < graph.data.size(); k += 3 + graph.data[k + 2]) {
-          for (int j = 0; j < graph.data[k + 2]; ++j) {
-            graph.data[k + 3 + j] = index_of.at(graph.data[k + 3 + j]);
-          }
-        }
-        WriteConsistencyGraphFile(graph, path("consistency_graphs", ".geometric.bin"));
-        WriteDenseMapFile(geometric, path("depth_maps", ".geometric.bin"));
-        cv::Mat geometric_normals, photometric_normals;
-        if (patch_match) {
-          geometric_normals = normals.at(id).clone();
-          geometric_normals.setTo(cv::Scalar::all(0), geometric == 0);
-          photometric_normals = normals.at(id);
-        } else {
-          geometric_normals = NormalsFromDepth(model.CameraOf(image), geometric);
-          photometric_normals = NormalsFromDepth(model.CameraOf(image), refined.at(id));
-        }
-        WriteDenseMapFile(geometric_normals, path("normal_maps", ".geometric.bin"));
-        WriteDenseMapFile(photometric_normals, path("normal_maps", ".photometric.bin"));
-        kept[i] = geometric;
-      } catch (...) {
-        failures[i] = std::current_exception();
+  mvs_internal::ParallelForInOrder(static_cast<int>(ids.size()), [&](int i) {
+    const int id = ids[i];
+    const Image& image = model.images.at(id);
+    const auto path = [&](const char* dir, const char* suffix) {
+      return JoinPath(stereo, std::string(dir) + "/" + image.name + suffix);
+    };
+    WriteDenseMapFile(confidence.at(id), path("confidence_maps", ".bin"));
+    ConsistencyGraph graph;
+    const cv::Mat geometric =
+        FilterConsistent(model, refined, id, sources.at(id), o.consistency, &graph);
+    for (size_t k = 0; k < graph.data.size(); k += 3 + graph.data[k + 2]) {
+      for (int j = 0; j < graph.data[k + 2]; ++j) {
+        graph.data[k + 3 + j] = index_of.at(graph.data[k + 3 + j]);
       }
     }
+    WriteConsistencyGraphFile(graph, path("consistency_graphs", ".geometric.bin"));
+    WriteDenseMapFile(geometric, path("depth_maps", ".geometric.bin"));
+    cv::Mat geometric_normals, photometric_normals;
+    if (patch_match) {
+      geometric_normals = normals.at(id).clone();
+      geometric_normals.setTo(cv::Scalar::all(0), geometric == 0);
+      photometric_normals = normals.at(id);
+    } else {
+      geometric_normals = NormalsFromDepth(model.CameraOf(image), geometric);
+      photometric_normals = NormalsFromDepth(model.CameraOf(image), refined.at(id));
+    }
+    WriteDenseMapFile(geometric_normals, path("normal_maps", ".geometric.bin"));
+    WriteDenseMapFile(photometric_normals, path("normal_maps", ".photometric.bin"));
+    kept[i] = geometric;
   });
-  for (const auto& failure : failures) {
-    if (failure) std::rethrow_exception(failure);
-  }
   std::string patch_text, fusion_text;
   std::map<int, cv::Mat> geometric_maps;
   for (size_t i = 0; i < ids.size(); ++i) {

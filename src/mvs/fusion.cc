@@ -3,7 +3,6 @@
 #include <Eigen/Dense>
 #include <atomic>
 #include <chrono>
-#include <exception>
 #include <cmath>
 #include <opencv2/core/utility.hpp>
 #include <vector>
@@ -17,6 +16,7 @@
 #include "facemvs/core/sparse_model.h"
 #include "facemvs/core/subject.h"
 #include "fusion_kernel.h"
+#include "view_selection.h"
 
 namespace facemvs {
 namespace {
@@ -148,19 +148,9 @@ FusionSummary RunFusion(const FusionOptions& o, TriangleMesh* cloud_out) {
     if (FileExists(DepthMapPath(o, dense, image.name))) with_depth.emplace_back(&image, index);
   }
   std::vector<View> views(with_depth.size());
-  std::vector<std::exception_ptr> failures(with_depth.size());
-  cv::parallel_for_(cv::Range(0, static_cast<int>(with_depth.size())), [&](const cv::Range& r) {
-    for (int i = r.start; i < r.end; ++i) {
-      try {
-        views[i] = LoadView(o, dense, model, *with_depth[i].first, with_depth[i].second);
-      } catch (...) {
-        failures[i] = std::current_exception();
-      }
-    }
+  mvs_internal::ParallelForInOrder(static_cast<int>(with_depth.size()), [&](int i) {
+    views[i] = LoadView(o, dense, model, *with_depth[i].first, with_depth[i].second);
   });
-  for (const std::exception_ptr& failure : failures) {
-    if (failure) std::rethrow_exception(failure);
-  }
   if (views.empty()) {
     ThrowError("fuse: no ", o.depth_type, " depth maps in '", JoinPath(dense, "stereo/depth_maps"),
                "'; run 'facemvs depth' first.");

@@ -3,6 +3,8 @@
 #pragma once
 
 #include <algorithm>
+#include <exception>
+#include <functional>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 #include <utility>
@@ -11,6 +13,25 @@
 #include "facemvs/core/statistics.h"
 
 namespace facemvs::mvs_internal {
+
+// body(i) for i in [0, n) on every core; an exception thrown in a body is kept, and the one of
+// the smallest i is rethrown after all have run, so the error reported is the one a loop in
+// order would have stopped at.
+inline void ParallelForInOrder(int n, const std::function<void(int)>& body) {
+  std::vector<std::exception_ptr> failures(n);
+  cv::parallel_for_(cv::Range(0, n), [&](const cv::Range& range) {
+    for (int i = range.start; i < range.end; ++i) {
+      try {
+        body(i);
+      } catch (...) {
+        failures[i] = std::current_exception();
+      }
+    }
+  });
+  for (const std::exception_ptr& failure : failures) {
+    if (failure) std::rethrow_exception(failure);
+  }
+}
 
 // The ids of the n candidates with the smallest keys (key, image id), best first.
 inline std::vector<int> BestCandidates(std::vector<std::pair<double, int>> candidates, int n) {
